@@ -1,0 +1,1 @@
+"""Throughput benchmarks run by ``callwm bench TARGET`` (one module per target)."""

@@ -1,0 +1,1 @@
+"""Visibility and per-agent semantic bird's-eye-view rasters."""

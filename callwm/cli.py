@@ -1,0 +1,86 @@
+"""The ``callwm`` command.
+
+Each subcommand lives in ``callwm/commands/<name>.py`` with two functions:
+``add_arguments(parser)`` and ``run(args) -> int``. Expected user errors (``UserError``)
+become one line on stderr and exit code 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from callwm import __version__
+from callwm.errors import UserError
+from callwm.log import setup_logging
+
+COMMANDS: dict[str, str] = {
+    "train": "train N agents with a shared world model and actor-critic",
+    "evaluate": "evaluate a trained run: success, TTC, collisions, bandwidth, prediction IoU",
+    "compare": "train and evaluate every information setting; write the report",
+    "sweep": "sweep one config value (e.g. comm.c) and plot return and bandwidth",
+    "render": "render agents' BEVs and a top-down overview to a GIF or MP4",
+    "bench": "throughput benchmarks, printed as JSON",
+    "maps": "list, import and show road networks",
+    "doctor": "check the installation (torch, libsumo, netconvert, run directory)",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but usage errors are one line (exit 2) instead of a usage dump."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UserError(f"{message} (see {self.prog} --help)")
+
+
+def config_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options every config-driven command takes."""
+    group = parser.add_argument_group("configuration")
+    group.add_argument("--preset", default="quick", help="named preset (smoke, quick, paper)")
+    group.add_argument("--config", metavar="FILE", help="YAML file of config overrides")
+    group.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config value, e.g. --set train.steps=1000 (repeatable)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="callwm",
+        description="CALL: communicative world models for autonomous driving on SUMO.",
+    )
+    parser.add_argument("--version", action="version", version=f"callwm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, help_text in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        verbosity = p.add_mutually_exclusive_group()
+        verbosity.add_argument("-v", "--verbose", action="count", default=0, help="more output")
+        verbosity.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+        importlib.import_module(f"callwm.commands.{name}").add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        setup_logging(-1 if args.quiet else args.verbose)
+        return importlib.import_module(f"callwm.commands.{args.command}").run(args)
+    except UserError as exc:
+        print(f"callwm: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("callwm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""V2V communication: messages, channel, bandwidth, range policies and latent fusion."""

@@ -1,0 +1,20 @@
+"""callwm sweep"""
+
+from __future__ import annotations
+
+import argparse
+
+from callwm.cli import config_arguments
+from callwm.commands import config_from_args, not_implemented
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    config_arguments(parser)
+    parser.add_argument("--param", required=True, help="config key to sweep, e.g. comm.c")
+    parser.add_argument("--values", required=True, help="comma-separated values, e.g. 0,10,30")
+    parser.add_argument("--out", metavar="DIR", help="output directory (default: new in runs/)")
+
+
+def run(args: argparse.Namespace) -> int:
+    config_from_args(args)
+    return not_implemented("sweep", "the MARL training issue")

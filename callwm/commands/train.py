@@ -1,0 +1,19 @@
+"""callwm train"""
+
+from __future__ import annotations
+
+import argparse
+
+from callwm.cli import config_arguments
+from callwm.commands import config_from_args, not_implemented
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    config_arguments(parser)
+    parser.add_argument("--out", metavar="DIR", help="run directory (default: a new one in runs/)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="resume a run from its checkpoint")
+
+
+def run(args: argparse.Namespace) -> int:
+    config_from_args(args)
+    return not_implemented("train", "the MARL training issue")

@@ -1,0 +1,344 @@
+"""Typed configuration: one dataclass section per part, presets, overrides.
+
+A configuration is built in layers, each overriding the one before:
+
+1. the defaults written in the dataclasses below,
+2. a named preset shipped in ``callwm/presets/NAME.yaml`` (``smoke``, ``quick``, ``paper``),
+3. a user YAML file (``--config file.yaml``),
+4. command-line overrides (``--set train.steps=1000``, repeatable).
+
+Every key and value is checked against the dataclass types; an unknown key or a wrong
+type raises ``ConfigError`` with a one-line message naming the key and the valid choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from callwm.errors import ConfigError
+
+Setting = Literal["local", "lss", "lsi", "full", "oracle"]
+SETTINGS: tuple[str, ...] = typing.get_args(Setting)
+
+
+@dataclass
+class RewardConfig:
+    """Weights of the paper's reward terms (appendix "Experiments Details")."""
+
+    safety: float = 1.0  # time-to-collision term
+    comfort: float = 0.05  # jerk / acceleration term
+    time: float = 0.1  # per-step time penalty
+    velocity: float = 1.0  # speed above 5 m/s while the leader is too close
+    orientation: float = 0.5  # heading against the route direction
+    target: float = 1.0  # progress along / distance to the planned waypoints
+    collision: float = 10.0  # one-off penalty when an episode ends in a collision
+    ttc_threshold: float = 3.0  # s: TTC below this is penalised
+    close_leader_distance: float = 10.0  # m: "leader too close" for the velocity term
+
+
+@dataclass
+class SimConfig:
+    map: str = "four_lane"  # a built-in generator name, an imported map name or an .xodr path
+    vehicles: int = 150  # background vehicles kept on the network
+    agents: int = 4  # learning vehicles (1-32)
+    connected_rate: float = 1.0  # share of background vehicles that communicate
+    max_steps: int = 600  # episode time limit, in 0.1 s steps
+    dt: float = 0.1  # s per step
+    section_length: float = 150.0  # m: the task section agents drive
+    waypoints: int = 10  # W: planned waypoints per vehicle (its intention)
+    waypoint_spacing: float = 3.0  # m between planned waypoints
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+
+@dataclass
+class BevConfig:
+    size: int = 128  # pixels per side
+    meters: float = 32.0  # metres across
+    ego_offset: float = 12.0  # m from the bottom edge to the ego
+    sensor_range: float = 32.0  # m
+    fov_deg: float = 150.0  # sensor field of view
+    occlusion: bool = True
+
+
+@dataclass
+class CommConfig:
+    policy: Literal["none", "all", "fixed", "call"] = "call"
+    range_init: float = 5.0  # m: starting communication range r_i
+    range_step: float = 5.0  # m added when the prediction error exceeds c
+    range_max: float = 60.0  # m: r_max
+    fixed_range: float = 30.0  # m: range of the "fixed" policy
+    c: float = 45.0  # prediction-error threshold
+    window: int = 5  # K: steps of prediction error kept
+    eval_every: int = 20  # steps between range decisions
+    narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
+    h_dtype: Literal["float16", "float32", "int8"] = "float16"
+    authenticate: bool = True
+    latency_steps: int = 0
+    drop_prob: float = 0.0
+    max_age_steps: int = 5  # messages older than this are stale and dropped
+
+
+@dataclass
+class ModelConfig:
+    size: Literal["XS", "S", "M", "L"] = "S"
+    image: int = 64  # model input resolution (the BEV is resized to this)
+    wm_lr: float = 1e-4
+    wm_eps: float = 1e-8
+    wm_clip: float = 1000.0
+    actor_lr: float = 3e-5
+    critic_lr: float = 3e-5
+    ac_eps: float = 1e-5
+    ac_clip: float = 100.0
+    horizon: int = 15
+    discount_horizon: float = 333.0
+    return_lambda: float = 0.95
+    entropy: float = 3e-4
+    device: str = "auto"  # "auto", "cpu", "cuda", "cuda:1", ...
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 20000  # environment steps per agent
+    train_ratio: float = 32.0  # replayed transitions per environment transition
+    batch: int = 16
+    length: int = 64
+    prefill: int = 1000  # environment steps before the first update
+    replay_capacity: int = 500_000  # transitions kept across all agent streams
+    log_every: int = 250
+    checkpoint_every: int = 2000
+    workers: int = 0  # 0: in-process rollouts; N>0: N Ray rollout workers
+
+
+@dataclass
+class EvalConfig:
+    steps: int = 1000
+    horizons: tuple[int, ...] = (5, 30, 60)
+    context: int = 5
+    seeds: tuple[int, ...] = (0, 1, 2)
+
+
+@dataclass
+class Config:
+    seed: int = 0
+    setting: Setting = "lsi"
+    preset: str = "default"
+    run_root: str = "runs"
+    sim: SimConfig = field(default_factory=SimConfig)
+    bev: BevConfig = field(default_factory=BevConfig)
+    comm: CommConfig = field(default_factory=CommConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+# ---------------------------------------------------------------- validation
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return f"a list of {_type_name(typing.get_args(tp)[0])}"
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """Check ``value`` against the annotation ``tp``; return it in canonical form."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        if value in typing.get_args(tp):
+            return value
+    elif origin in (typing.Union, types.UnionType):
+        for option in typing.get_args(tp):
+            try:
+                return _coerce(value, option, key)
+            except ConfigError:
+                continue
+    elif origin is tuple:
+        if isinstance(value, list | tuple):
+            inner = typing.get_args(tp)[0]
+            return tuple(_coerce(v, inner, key) for v in value)
+    elif tp is type(None):
+        if value is None:
+            return None
+    elif tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    else:  # pragma: no cover - a new annotation kind needs a case above
+        raise TypeError(f"config field {key} has unsupported type {tp!r}")
+    raise ConfigError(f"config key '{key}' must be {_type_name(tp)}, got {value!r}")
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def _merge(obj: Any, updates: dict[str, Any], prefix: str = "") -> None:
+    """Apply a nested dict of updates to a dataclass instance, validating every key."""
+    if not isinstance(updates, dict):
+        raise ConfigError(
+            f"config section '{prefix.rstrip('.') or '<top>'}' must be a mapping, got {updates!r}"
+        )
+    types_ = _field_types(type(obj))
+    for name, value in updates.items():
+        key = f"{prefix}{name}"
+        if name not in types_:
+            where = f"section '{prefix.rstrip('.')}'" if prefix else "the top level"
+            raise ConfigError(
+                f"unknown config key '{key}{_leaf_suffix(value)}': no '{name}' in {where}; "
+                f"valid keys there: {', '.join(types_)}"
+            )
+        tp = types_[name]
+        if dataclasses.is_dataclass(tp):
+            _merge(getattr(obj, name), value, prefix=f"{key}.")
+        else:
+            setattr(obj, name, _coerce(value, tp, key))
+
+
+def _leaf_suffix(value: Any) -> str:
+    """'.b.c' for {'b': {'c': 1}}: the rest of a dotted key, for error messages."""
+    suffix = ""
+    while isinstance(value, dict) and len(value) == 1:
+        ((name, value),) = value.items()
+        suffix += f".{name}"
+    return suffix
+
+
+def _dotted_to_nested(key: str, value: Any) -> dict[str, Any]:
+    out: dict[str, Any] = value
+    for part in reversed(key.split(".")):
+        if not part:
+            raise ConfigError(f"malformed config key '{key}'")
+        out = {part: out}
+    return out
+
+
+def parse_override(text: str) -> dict[str, Any]:
+    """``"train.steps=1000"`` -> ``{"train": {"steps": 1000}}`` (the value is parsed as YAML)."""
+    if "=" not in text:
+        raise ConfigError(f"override '{text}' must look like section.key=value")
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return _dotted_to_nested(key.strip(), value)
+
+
+# ---------------------------------------------------------------- presets and loading
+
+
+def preset_names() -> list[str]:
+    folder = resources.files("callwm") / "presets"
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def _read_yaml(text: str, source: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        at = f" (line {line + 1})" if line is not None else ""
+        raise ConfigError(f"{source} is not valid YAML{at}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source} must hold a mapping of config sections")
+    return data
+
+
+def load_preset(name: str) -> dict[str, Any]:
+    if name not in preset_names():
+        raise ConfigError(f"unknown preset '{name}'; choose one of: {', '.join(preset_names())}")
+    text = (resources.files("callwm") / "presets" / f"{name}.yaml").read_text()
+    return _read_yaml(text, f"preset '{name}'")
+
+
+def load_config(
+    preset: str | None = "quick",
+    config_file: str | Path | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+) -> Config:
+    """Build a validated ``Config`` from a preset, a YAML file and ``key=value`` overrides."""
+    cfg = Config()
+    if preset is not None:
+        _merge(cfg, load_preset(preset))
+        cfg.preset = preset
+    if config_file is not None:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"config file '{path}' not found")
+        _merge(cfg, _read_yaml(path.read_text(), f"config file '{path}'"))
+    for text in overrides:
+        _merge(cfg, parse_override(text))
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: Config) -> None:
+    """Cross-field checks that single types cannot express."""
+    if not 1 <= cfg.sim.agents <= 32:
+        raise ConfigError(f"sim.agents must be between 1 and 32, got {cfg.sim.agents}")
+    if cfg.sim.vehicles < 0:
+        raise ConfigError(f"sim.vehicles must be >= 0, got {cfg.sim.vehicles}")
+    if not 0.0 <= cfg.sim.connected_rate <= 1.0:
+        raise ConfigError(f"sim.connected_rate must be in [0, 1], got {cfg.sim.connected_rate}")
+    if not 0.0 <= cfg.comm.drop_prob <= 1.0:
+        raise ConfigError(f"comm.drop_prob must be in [0, 1], got {cfg.comm.drop_prob}")
+    if cfg.bev.size <= 0 or cfg.model.image <= 0:
+        raise ConfigError("bev.size and model.image must be positive")
+    if cfg.train.steps <= 0:
+        raise ConfigError(f"train.steps must be positive, got {cfg.train.steps}")
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain, YAML-safe dict (tuples become lists) that ``from_dict`` reads back."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple | list):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    return plain(dataclasses.asdict(cfg))
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Rebuild a ``Config`` from ``to_dict`` output (e.g. a run's saved config.yaml)."""
+    cfg = Config()
+    _merge(cfg, data)
+    validate(cfg)
+    return cfg
+
+
+def load_run_config(path: str | Path) -> Config:
+    """Read a run directory's resolved ``config.yaml``."""
+    path = Path(path)
+    file = path / "config.yaml" if path.is_dir() else path
+    if not file.is_file():
+        raise ConfigError(f"no config.yaml in '{path}'; is it a callwm run directory?")
+    return from_dict(_read_yaml(file.read_text(), f"'{file}'"))

@@ -1,0 +1,1 @@
+"""DreamerV3 world model and actor-critic in PyTorch."""

@@ -1,0 +1,1 @@
+"""The ego-centric multi-agent loop: training, evaluation and metrics."""

@@ -1,0 +1,28 @@
+# paper: the sizes of the paper's experiments, for a GPU (appendix "Experiments Details").
+sim:
+  map: four_lane
+  vehicles: 150
+  agents: 10
+  max_steps: 1000
+bev:
+  size: 128
+model:
+  size: L
+  image: 128
+train:
+  steps: 300000
+  batch: 16
+  length: 64
+  prefill: 5000
+  train_ratio: 512.0
+  replay_capacity: 1000000
+  log_every: 1000
+  checkpoint_every: 10000
+comm:
+  c: 45.0
+  eval_every: 2000
+eval:
+  steps: 2000
+  horizons: [5, 30, 60]
+  context: 5
+  seeds: [0, 1, 2]

@@ -1,0 +1,1 @@
+"""The SUMO traffic world: roads, vehicles, agents, rewards and the PettingZoo env."""

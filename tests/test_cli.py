@@ -1,0 +1,77 @@
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from callwm.cli import COMMANDS, main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "callwm.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def test_unknown_config_key_is_one_line_exit_2():
+    proc = run_cli("train", "--set", "nosuch.key=1")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert "nosuch.key" in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_usage_errors_are_one_line(capsys):
+    assert main(["nosuchcommand"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "invalid choice" in err[0]
+
+
+def test_every_command_has_help(capsys):
+    for name in COMMANDS:
+        with pytest.raises(SystemExit) as info:
+            main([name, "--help"])
+        assert info.value.code == 0
+        assert name in capsys.readouterr().out
+
+
+def test_doctor_passes_here(tmp_path):
+    proc = run_cli("doctor", "--run-root", str(tmp_path / "runs"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for word in ("torch", "libsumo", "netconvert", "run directory"):
+        assert word in proc.stdout
+    assert "FAIL" not in proc.stdout
+
+
+def test_doctor_fails_on_unwritable_run_root(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    proc = run_cli("doctor", "--run-root", str(blocker / "runs"))
+    assert proc.returncode == 1
+    assert "FAIL" in proc.stdout
+
+
+def _readme_commands():
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", text, re.S).group(1)
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def test_readme_opens_with_two_commands_that_ci_runs():
+    commands = _readme_commands()
+    assert len(commands) == 2
+    ci = (ROOT / ".ci" / "run").read_text()
+    # command 2 = venv && activate && install && test: CI runs its install and test steps
+    steps = [s.strip() for s in commands[1].split("&&")]
+    install, test = steps[-2], steps[-1]
+    ci_lines = [line.strip() for line in ci.splitlines()]
+    assert install in ci_lines
+    assert test in ci_lines
