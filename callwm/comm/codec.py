@@ -1,0 +1,221 @@
+"""The binary wire format of a message, batched with numpy, authenticated with HMAC.
+
+Layout (big-endian, one message):
+
+    header     1 B   version (high 6 bits) | h precision code (low 2 bits)
+    sender     4 B   uint32 vehicle id
+    seq        4 B   uint32 sequence number
+    timestamp  4 B   uint32 ms since the episode started
+    pose      12 B   float32 x, y, yaw
+    z               G indices of ceil(log2(classes)) bits, packed (32 x 5 bits = 20 B)
+    h               D x float16 | D x float32 | float32 scale + D x int8
+    waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
+    tag             HMAC-SHA256 truncated to ``tag_bytes`` (absent without authentication)
+
+The waypoint count makes the length variable; a receiver knows every other size from the
+shared world model, so a message of any other length is malformed.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from callwm.comm.auth import Keyring
+from callwm.comm.bits import pack_uint, packed_bytes, unpack_uint
+from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Message, Messages
+
+VERSION = 1
+H_CODES = {"float32": 0, "float16": 1, "int8": 2}
+WAYPOINT_BITS = 14  # 7 bits per axis of the 128x128 grid
+_AXIS_BITS = WAYPOINT_BITS // 2
+assert 1 << _AXIS_BITS == WAYPOINT_GRID
+
+
+def _h_bytes(fmt: LatentFormat) -> int:
+    return {"float32": 4 * fmt.deter, "float16": 2 * fmt.deter, "int8": 4 + fmt.deter}[fmt.h_dtype]
+
+
+def _be(values: np.ndarray, dtype: str) -> np.ndarray:
+    """(M, k) values -> (M, k * itemsize) uint8 in big-endian ``dtype``."""
+    a = np.ascontiguousarray(np.asarray(values).astype(dtype))
+    return a.view(np.uint8).reshape(a.shape[0], -1)
+
+
+def _from_be(data: np.ndarray, dtype: str) -> np.ndarray:
+    """(M, k * itemsize) uint8 -> (M, k) native values."""
+    return np.ascontiguousarray(data).view(dtype).astype(np.dtype(dtype).newbyteorder("="))
+
+
+class Codec:
+    """Encodes and decodes batches of ``Messages`` for one latent format."""
+
+    def __init__(self, fmt: LatentFormat, keyring: Keyring | None = None) -> None:
+        self.fmt = fmt
+        self.keyring = keyring
+        self.tag_bytes = 0 if keyring is None else keyring.tag_bytes
+        self.sizes = {
+            "header": 1,
+            "sender": 4,
+            "seq": 4,
+            "timestamp": 4,
+            "pose": 12,
+            "z": packed_bytes(fmt.groups, fmt.z_bits),
+            "h": _h_bytes(fmt),
+        }
+        self.fixed = sum(self.sizes.values())  # bytes before the waypoint count
+        self.header_byte = (VERSION << 2) | H_CODES[fmt.h_dtype]
+        # waypoint payload bytes -> waypoint count (ceil(1.75 n) is strictly increasing)
+        self._count_of = {packed_bytes(n, WAYPOINT_BITS): n for n in range(fmt.max_waypoints + 1)}
+
+    def length(self, n_waypoints: int) -> int:
+        return self.fixed + 1 + packed_bytes(n_waypoints, WAYPOINT_BITS) + self.tag_bytes
+
+    # ------------------------------------------------------------ encode
+
+    def _h_field(self, h: np.ndarray) -> np.ndarray:
+        if self.fmt.h_dtype == "float32":
+            return _be(h, ">f4")
+        if self.fmt.h_dtype == "float16":
+            return _be(h, ">f2")
+        peak = np.abs(h).max(axis=1, keepdims=True)  # (M, 1)
+        scale = np.where(peak > 0, peak / 127.0, 1.0).astype(np.float32)
+        with np.errstate(invalid="ignore"):
+            q = np.where(np.isfinite(h / scale), np.rint(h / scale), 0).clip(-127, 127)
+        return np.concatenate([_be(scale, ">f4"), _be(q, "i1")], axis=1)
+
+    def encode(self, m: Messages) -> list[bytes]:
+        """One ``bytes`` per message row."""
+        fmt, count = self.fmt, len(m)
+        if count and (m.sender.min() < 0 or m.sender.max() >= 1 << 32):
+            raise ValueError("sender ids must fit in 32 bits")
+        if count and (m.z.min() < 0 or m.z.max() >= fmt.classes):
+            raise ValueError(f"z indices must be in [0, {fmt.classes})")
+        if count and m.n_waypoints.max() > fmt.max_waypoints:
+            raise ValueError(f"at most {fmt.max_waypoints} waypoints per message")
+        body = np.concatenate(
+            [
+                np.full((count, 1), self.header_byte, np.uint8),
+                _be(m.sender[:, None], ">u4"),
+                _be(m.seq[:, None] % (1 << 32), ">u4"),
+                _be(m.time_ms[:, None], ">u4"),
+                _be(m.pose, ">f4"),
+                pack_uint(m.z, fmt.z_bits),
+                self._h_field(m.h),
+            ],
+            axis=1,
+        )  # (M, fixed)
+        slot = np.arange(fmt.max_waypoints)[None, :]
+        cells = np.clip(m.waypoints, 0, WAYPOINT_GRID - 1)
+        code = (cells[..., 0] << _AXIS_BITS) | cells[..., 1]  # (M, W) 14-bit values
+        code = np.where(slot < m.n_waypoints[:, None], code, 0)  # zero padding bits
+        wp = pack_uint(code, WAYPOINT_BITS)  # (M, ceil(14 W / 8))
+        out = []
+        for i in range(count):
+            n = int(m.n_waypoints[i])
+            data = (
+                body[i].tobytes() + bytes([n]) + wp[i, : packed_bytes(n, WAYPOINT_BITS)].tobytes()
+            )
+            if self.keyring is not None:
+                data += self.keyring.tag(int(m.sender[i]), data)
+            out.append(data)
+        return out
+
+    def encode_one(self, m: Message) -> bytes:
+        return self.encode(Messages.of([m], self.fmt))[0]
+
+    # ------------------------------------------------------------ decode
+
+    def split(self, data: bytes) -> dict[str, bytes]:
+        """The fields of one encoded message, as bytes (for byte accounting)."""
+        out, at = {}, 0
+        for name, size in self.sizes.items():
+            out[name], at = data[at : at + size], at + size
+        end = len(data) - self.tag_bytes
+        out["waypoints"], out["tag"] = data[at:end], data[end:]
+        return out
+
+    def decode(self, payloads: list[bytes]) -> tuple[Messages, np.ndarray, Counter]:
+        """Decode and check payloads; malformed or unauthentic ones are dropped.
+
+        Returns the decoded messages, the index into ``payloads`` of each, and the
+        rejections counted by reason ("length", "format", "tag", "value").
+        """
+        rejected: Counter = Counter()
+        by_length: dict[int, list[int]] = {}
+        for i, p in enumerate(payloads):
+            by_length.setdefault(len(p), []).append(i)
+        parts, index = [], []
+        for length, idx in by_length.items():
+            n = self._count_of.get(length - self.fixed - 1 - self.tag_bytes)
+            if n is None:
+                rejected["length"] += len(idx)
+                continue
+            idx = np.asarray(idx)
+            raw = np.frombuffer(b"".join(payloads[i] for i in idx), np.uint8)
+            raw = raw.reshape(len(idx), length)  # (M, L)
+            ok = raw[:, self.fixed] == n
+            rejected["length"] += int((~ok).sum())
+            good = raw[:, 0] == self.header_byte
+            rejected["format"] += int((ok & ~good).sum())
+            ok &= good
+            if self.keyring is not None:
+                ok &= self._verify(raw, ok, rejected)
+            m = self._parse(raw[ok], n)
+            bad = self._impossible(m)
+            rejected["value"] += int(bad.sum())
+            parts.append(m.take(~bad))
+            index.append(idx[ok][~bad])
+        index_arr = np.concatenate(index) if index else np.zeros(0, np.int64)
+        return Messages.concat(parts, self.fmt), index_arr, +rejected
+
+    def decode_one(self, data: bytes) -> Message | None:
+        m, _, _ = self.decode([data])
+        return m.message(0) if len(m) else None
+
+    def _verify(self, raw: np.ndarray, ok: np.ndarray, rejected: Counter) -> np.ndarray:
+        senders = _from_be(raw[:, 1:5], ">u4")[:, 0]
+        end = raw.shape[1] - self.tag_bytes
+        valid = np.zeros(raw.shape[0], bool)
+        for i in np.flatnonzero(ok):
+            row = raw[i]
+            valid[i] = self.keyring.verify(
+                int(senders[i]), row[:end].tobytes(), row[end:].tobytes()
+            )
+        rejected["tag"] += int((ok & ~valid).sum())
+        return valid
+
+    def _parse(self, raw: np.ndarray, n: int) -> Messages:
+        fmt, at, cols = self.fmt, 0, {}
+        for name, size in self.sizes.items():
+            cols[name], at = raw[:, at : at + size], at + size
+        if fmt.h_dtype == "int8":
+            scale = _from_be(cols["h"][:, :4], ">f4")
+            with np.errstate(invalid="ignore", over="ignore"):  # bad scales -> "value"
+                h = _from_be(cols["h"][:, 4:], "i1").astype(np.float32) * scale
+        else:
+            h = _from_be(cols["h"], ">f4" if fmt.h_dtype == "float32" else ">f2")
+        code = unpack_uint(
+            raw[:, at + 1 : at + 1 + packed_bytes(n, WAYPOINT_BITS)], n, WAYPOINT_BITS
+        )
+        wp = np.zeros((raw.shape[0], fmt.max_waypoints, 2), np.int64)
+        wp[:, :n, 0], wp[:, :n, 1] = code >> _AXIS_BITS, code & (WAYPOINT_GRID - 1)
+        return Messages(
+            sender=_from_be(cols["sender"], ">u4")[:, 0].astype(np.int64),
+            seq=_from_be(cols["seq"], ">u4")[:, 0].astype(np.int64),
+            time_ms=_from_be(cols["timestamp"], ">u4")[:, 0].astype(np.int64),
+            pose=_from_be(cols["pose"], ">f4"),
+            z=unpack_uint(cols["z"], fmt.groups, fmt.z_bits),
+            h=h.astype(np.float32),
+            waypoints=wp,
+            n_waypoints=np.full(raw.shape[0], n, np.int64),
+        )
+
+    def _impossible(self, m: Messages) -> np.ndarray:
+        """(M,) True where a value cannot come from an honest sender."""
+        return (
+            ~np.isfinite(m.pose).all(axis=1)
+            | ~np.isfinite(m.h).all(axis=1)
+            | (m.z >= self.fmt.classes).any(axis=1)
+        )

@@ -1,0 +1,138 @@
+"""What a vehicle shares each step: its latent state (z, h) and latent intention (waypoints).
+
+``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
+of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
+window (7 bits per axis, 14 bits per waypoint, as the paper counts them), whatever the
+raster size of the BEV itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Literal
+
+import numpy as np
+
+from callwm.bev.frame import BevFrame
+
+HDtype = Literal["float16", "float32", "int8"]
+WAYPOINT_GRID = 128  # cells per side of the waypoint grid (7 bits per axis)
+
+
+@dataclass(frozen=True)
+class LatentFormat:
+    """The shape of the shared latents, fixed by the (shared) world model and the config."""
+
+    groups: int = 32  # z: number of categorical variables
+    classes: int = 32  # z: classes per variable
+    deter: int = 2048  # D: size of the recurrent state h (the paper's model: 2048)
+    h_dtype: HDtype = "float16"  # precision h travels in
+    max_waypoints: int = 10  # W: waypoints per message at most
+
+    @property
+    def z_bits(self) -> int:
+        """Bits per categorical index: ceil(log2(classes)), 5 for 32 classes."""
+        return max(1, (self.classes - 1).bit_length())
+
+
+@dataclass(frozen=True, eq=False)
+class Message:
+    sender: int  # vehicle id
+    seq: int  # per-sender sequence number, +1 per message
+    time_ms: int  # send time, ms since the episode started
+    pose: np.ndarray  # (3,) x, y, yaw of the sender (world frame, float32 precision)
+    z: np.ndarray  # (G,) category index of each stochastic variable
+    h: np.ndarray  # (D,) recurrent state
+    waypoints: np.ndarray  # (n, 2) (column, row) cells of the sender's waypoint grid, n <= W
+
+
+@dataclass(frozen=True, eq=False)
+class Messages:
+    """M messages as arrays; waypoints beyond a row's ``n_waypoints`` are ignored."""
+
+    sender: np.ndarray  # (M,) int64
+    seq: np.ndarray  # (M,) int64
+    time_ms: np.ndarray  # (M,) int64
+    pose: np.ndarray  # (M, 3) float32
+    z: np.ndarray  # (M, G) int64
+    h: np.ndarray  # (M, D) float32
+    waypoints: np.ndarray  # (M, W, 2) int64 cells
+    n_waypoints: np.ndarray  # (M,) int64
+
+    def __len__(self) -> int:
+        return int(self.sender.shape[0])
+
+    def take(self, idx: np.ndarray) -> Messages:
+        return Messages(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    def message(self, i: int) -> Message:
+        n = int(self.n_waypoints[i])
+        return Message(
+            sender=int(self.sender[i]),
+            seq=int(self.seq[i]),
+            time_ms=int(self.time_ms[i]),
+            pose=self.pose[i],
+            z=self.z[i],
+            h=self.h[i],
+            waypoints=self.waypoints[i, :n],
+        )
+
+    @staticmethod
+    def of(messages: list[Message], fmt: LatentFormat) -> Messages:
+        m = len(messages)
+        wp = np.zeros((m, fmt.max_waypoints, 2), np.int64)
+        for i, msg in enumerate(messages):
+            wp[i, : len(msg.waypoints)] = msg.waypoints
+        return Messages(
+            sender=np.array([msg.sender for msg in messages], np.int64),
+            seq=np.array([msg.seq for msg in messages], np.int64),
+            time_ms=np.array([msg.time_ms for msg in messages], np.int64),
+            pose=np.array([msg.pose for msg in messages], np.float32).reshape(m, 3),
+            z=np.array([msg.z for msg in messages], np.int64).reshape(m, fmt.groups),
+            h=np.array([msg.h for msg in messages], np.float32).reshape(m, fmt.deter),
+            waypoints=wp,
+            n_waypoints=np.array([len(msg.waypoints) for msg in messages], np.int64),
+        )
+
+    @staticmethod
+    def concat(parts: list[Messages], fmt: LatentFormat) -> Messages:
+        if not parts:
+            return Messages.of([], fmt)
+        return Messages(
+            **{
+                f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                for f in fields(Messages)
+            }
+        )
+
+
+def waypoint_grid(frame: BevFrame) -> BevFrame:
+    """The 128x128 grid over the same window as ``frame``, in which waypoints are quantised."""
+    return BevFrame(size=WAYPOINT_GRID, meters=frame.meters, ego_offset=frame.ego_offset)
+
+
+def quantise_waypoints(
+    frame: BevFrame, points: np.ndarray, valid: np.ndarray, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World waypoints -> grid cells of each sender's window, valid ones first.
+
+    points (M, W, 2) world metres, valid (M, W), pose (M, 3). Waypoints outside the
+    sender's window cannot be expressed in 14 bits and are left out.
+    Returns cells (M, W, 2) int64 (column, row) and n_waypoints (M,).
+    """
+    grid = waypoint_grid(frame)
+    uv = grid.world_to_pixel(points, pose[:, :2], pose[:, 2])  # (M, W, 2)
+    cells = np.floor(uv).astype(np.int64)
+    inside = valid & np.all((cells >= 0) & (cells < WAYPOINT_GRID), axis=-1)  # (M, W)
+    order = np.argsort(~inside, axis=1, kind="stable")  # valid first, in route order
+    cells = np.take_along_axis(cells, order[..., None], axis=1)
+    n = inside.sum(axis=1)
+    cells[np.arange(cells.shape[1])[None, :] >= n[:, None]] = 0
+    return cells, n.astype(np.int64)
+
+
+def waypoints_to_world(frame: BevFrame, cells: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Cell centres back to world metres: cells (M, W, 2), pose (M, 3) -> (M, W, 2)."""
+    grid = waypoint_grid(frame)
+    ego = grid.pixel_to_ego(cells.astype(np.float64) + 0.5)
+    return grid.ego_to_world(ego, pose[:, :2].astype(np.float64), pose[:, 2].astype(np.float64))

@@ -1,0 +1,185 @@
+import hashlib
+import hmac
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from callwm.comm.auth import Keyring
+from callwm.comm.bits import pack_uint, unpack_uint
+from callwm.comm.codec import Codec
+from callwm.comm.message import LatentFormat, Message
+
+FMT = LatentFormat(deter=64, max_waypoints=10)
+
+
+@st.composite
+def messages(draw, fmt=FMT):
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n = draw(st.integers(0, fmt.max_waypoints))
+    return Message(
+        sender=draw(st.integers(0, 2**32 - 1)),
+        seq=draw(st.integers(0, 2**32 - 1)),
+        time_ms=draw(st.integers(0, 2**32 - 1)),
+        pose=rng.uniform(-1e4, 1e4, 3).astype(np.float32),
+        z=rng.integers(0, fmt.classes, fmt.groups),
+        h=rng.normal(0, draw(st.floats(1e-3, 1e3)), fmt.deter).astype(np.float32),
+        waypoints=rng.integers(0, 128, (n, 2)),
+    )
+
+
+def assert_same(a: Message, b: Message, h_atol: float) -> None:
+    assert (a.sender, a.seq, a.time_ms) == (b.sender, b.seq, b.time_ms)
+    assert np.array_equal(a.pose, b.pose)
+    assert np.array_equal(a.z, b.z)
+    assert np.array_equal(a.waypoints, b.waypoints)
+    assert np.allclose(a.h, b.h, rtol=0, atol=h_atol)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 16), st.integers(1, 32))
+def test_bit_packing_round_trip(bits, n):
+    rng = np.random.default_rng(bits * 100 + n)
+    v = rng.integers(0, 1 << bits, (3, n))
+    packed = pack_uint(v, bits)
+    assert packed.shape == (3, (n * bits + 7) // 8)
+    assert np.array_equal(unpack_uint(packed, n, bits), v)
+
+
+@settings(max_examples=40, deadline=None)
+@given(messages(), st.sampled_from(["float16", "float32", "int8"]), st.booleans())
+def test_round_trip_within_h_precision(m, h_dtype, auth):
+    fmt = LatentFormat(deter=FMT.deter, h_dtype=h_dtype)
+    codec = Codec(fmt, Keyring(b"run", 16) if auth else None)
+    back = codec.decode_one(codec.encode_one(m))
+    peak = float(np.abs(m.h).max())
+    tol = {"float32": 0.0, "float16": peak * 2**-10 + 1e-7, "int8": peak / 254 * 1.001}[h_dtype]
+    assert back is not None
+    assert_same(m, back, tol)
+
+
+@settings(max_examples=30, deadline=None)
+@given(messages())
+def test_sizes_are_bit_exact(m):
+    codec = Codec(FMT, Keyring(b"run", 12))
+    data = codec.encode_one(m)
+    n = len(m.waypoints)
+    fields = {k: len(v) for k, v in codec.split(data).items()}
+    assert fields["z"] == 20  # 32 indices x 5 bits
+    assert fields["h"] == 2 * FMT.deter
+    assert fields["waypoints"] == 1 + (14 * n + 7) // 8
+    assert fields["tag"] == 12
+    assert len(data) == 1 + 4 + 4 + 4 + 12 + 20 + 2 * FMT.deter + 1 + (14 * n + 7) // 8 + 12
+    assert sum(fields.values()) == len(data) == codec.length(n)
+
+
+def test_paper_size_h_and_int8_scale():
+    m = Message(
+        1,
+        0,
+        0,
+        np.zeros(3, np.float32),
+        np.zeros(32, int),
+        np.ones(2048, np.float32),
+        np.zeros((0, 2), int),
+    )
+    assert (
+        len(
+            Codec(LatentFormat(h_dtype="float32")).split(
+                Codec(LatentFormat(h_dtype="float32")).encode_one(m)
+            )["h"]
+        )
+        == 8192
+    )
+    int8 = Codec(LatentFormat(h_dtype="int8"))
+    assert len(int8.split(int8.encode_one(m))["h"]) == 2048 + 4
+
+
+def test_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
+    ring = Keyring(b"secret", 16)
+    codec = Codec(FMT, ring)
+    m = Message(
+        42,
+        1,
+        100,
+        np.zeros(3, np.float32),
+        np.zeros(32, int),
+        np.zeros(64, np.float32),
+        np.zeros((0, 2), int),
+    )
+    data = codec.encode_one(m)
+    body, tag = data[:-16], data[-16:]
+    assert tag == hmac.new(ring.key(42), body, hashlib.sha256).digest()[:16]
+    assert ring.key(42) != ring.key(43)
+    assert Keyring(b"other").key(42) != ring.key(42)
+
+
+def test_wrong_length_and_tampering_are_rejected_and_counted():
+    codec = Codec(FMT, Keyring(b"run"))
+    m = Message(
+        5,
+        9,
+        100,
+        np.ones(3, np.float32),
+        np.arange(32) % 32,
+        np.ones(64, np.float32),
+        np.array([[3, 4]]),
+    )
+    data = codec.encode_one(m)
+    flipped = bytearray(data)
+    flipped[40] ^= 1
+    other_key = Codec(FMT, Keyring(b"forger")).encode_one(m)
+    count_lie = bytearray(data)
+    count_lie[codec.fixed] = 0  # says no waypoints but carries one
+    out, idx, rejected = codec.decode(
+        [data, data[:-1], data + b"\0", bytes(flipped), other_key, bytes(count_lie)]
+    )
+    assert idx.tolist() == [0]
+    assert rejected == {"length": 3, "tag": 2}
+
+
+def test_impossible_values_are_rejected():
+    codec = Codec(FMT, Keyring(b"run"))
+    base = dict(sender=5, seq=1, time_ms=0, z=np.zeros(32, int), waypoints=np.zeros((0, 2), int))
+    nan_pose = Message(
+        pose=np.array([np.nan, 0, 0], np.float32), h=np.zeros(64, np.float32), **base
+    )
+    inf_h = Message(pose=np.zeros(3, np.float32), h=np.full(64, np.inf, np.float32), **base)
+    fine = Message(pose=np.zeros(3, np.float32), h=np.zeros(64, np.float32), **base)
+    _, idx, rejected = codec.decode([codec.encode_one(x) for x in (nan_pose, inf_h, fine)])
+    assert idx.tolist() == [2] and rejected == {"value": 2}
+    i8 = Codec(LatentFormat(deter=64, h_dtype="int8"), Keyring(b"run"))
+    assert i8.decode_one(i8.encode_one(inf_h)) is None
+
+
+def test_a_receiver_with_another_precision_rejects_the_format():
+    m = Message(
+        5,
+        1,
+        0,
+        np.zeros(3, np.float32),
+        np.zeros(32, int),
+        np.zeros(64, np.float32),
+        np.zeros((0, 2), int),
+    )
+    data = Codec(FMT).encode_one(m)
+    # same length, other h precision code in the header: refused, not misread
+    fake = bytes([data[0] ^ 1]) + data[1:]
+    _, idx, rejected = Codec(FMT).decode([fake])
+    assert len(idx) == 0 and rejected == {"format": 1}
+
+
+def test_encode_refuses_values_the_format_cannot_carry():
+    codec = Codec(FMT)
+    bad_z = Message(
+        1,
+        0,
+        0,
+        np.zeros(3, np.float32),
+        np.full(32, 32),
+        np.zeros(64, np.float32),
+        np.zeros((0, 2), int),
+    )
+    with pytest.raises(ValueError, match="z indices"):
+        codec.encode_one(bad_z)
