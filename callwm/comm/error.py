@@ -1,0 +1,36 @@
+"""Prediction-error measures that drive the CALL range policy.
+
+``latent_error`` is the paper's E = ||X_hat - X|| for one step: X concatenates the
+one-hot latent state z (G x C) and the intention w (the waypoints as cells of the 128x128
+waypoint grid). Its unit is therefore mixed but concrete: a wrong category of z adds 2
+to the squared norm (less for a soft prediction), a waypoint off by d grid cells
+(d x 0.25 m at the default 32 m window) adds d^2. ``bev_error`` is the appendix's pixel
+error: the mean over pixels and channels of |P - G|, masks on a 0-255 scale, so its unit
+is grey levels per pixel. c is compared with whichever measure the caller feeds to
+``RangePolicy.observe`` (the mean over the last K steps).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def latent_error(
+    z_pred: np.ndarray,
+    z_true: np.ndarray,
+    w_pred: np.ndarray,
+    w_true: np.ndarray,
+    w_valid: np.ndarray,
+) -> np.ndarray:
+    """z_pred (A, G, C) class probabilities, z_true (A, G) indices, w_pred / w_true
+    (A, W, 2) grid cells, w_valid (A, W) where both exist. Returns (A,)."""
+    onehot = np.eye(z_pred.shape[-1])[z_true]  # (A, G, C)
+    dz2 = ((z_pred - onehot) ** 2).sum(axis=(1, 2))
+    dw2 = (((w_pred - w_true) ** 2).sum(axis=-1) * w_valid).sum(axis=1)
+    return np.sqrt(dz2 + dw2)
+
+
+def bev_error(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """pred, true (A, C, H, W) on 0-255 -> (A,) mean absolute pixel error."""
+    diff = np.abs(pred.astype(np.float32) - true.astype(np.float32))
+    return diff.reshape(diff.shape[0], -1).mean(axis=1)

@@ -1,0 +1,99 @@
+"""Latent fusion: received neighbours' views written into each receiver's BEV.
+
+Each accepted message brings a vehicle layer (the sender's BEV vehicles, decoded once per
+sender from its latents) in the sender's frame, and the sender's waypoints. The layer is
+warped into the receiver's frame by the relative pose and written into the "shared"
+channel where the receiver does not see directly; the waypoints are drawn into the
+"intentions" channel.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from callwm.bev.frame import CHANNEL_INDEX, BevFrame
+from callwm.comm.message import waypoints_to_world
+
+_BASIS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # pixel points spanning an affine map
+
+
+def pixel_transforms(
+    frame: BevFrame, sender_pose: np.ndarray, receiver_pose: np.ndarray
+) -> np.ndarray:
+    """Affine maps from sender pixels to receiver pixels.
+
+    sender_pose (M, 3), receiver_pose (A, 3) -> (A, M, 2, 3) as cv2.warpAffine takes them.
+    """
+    ego = frame.pixel_to_ego(_BASIS)  # (3, 2)
+    world = frame.ego_to_world(ego[None], sender_pose[:, :2], sender_pose[:, 2])  # (M, 3, 2)
+    pos = receiver_pose[:, None, :2]  # (A, 1, 2)
+    uv = frame.world_to_pixel(world[None], pos, receiver_pose[:, None, 2])  # (A, M, 3, 2)
+    origin = uv[..., 0, :]  # (A, M, 2)
+    cols = np.stack([uv[..., 1, :] - origin, uv[..., 2, :] - origin, origin], axis=-1)
+    return cols  # (A, M, 2, 3)
+
+
+class Fusion:
+    def __init__(self, frame: BevFrame, waypoint_radius_m: float = 0.5) -> None:
+        self.frame = frame
+        r = max(0, round(waypoint_radius_m * frame.ppm))
+        self._disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+    def fuse(
+        self,
+        bev: np.ndarray,
+        receiver_pose: np.ndarray,
+        accepted: np.ndarray,
+        sender_pose: np.ndarray,
+        layers: np.ndarray | None,
+        waypoints: np.ndarray | None = None,
+        n_waypoints: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The receivers' updated BEVs.
+
+        bev (A, C, H, W) uint8 local BEVs, receiver_pose (A, 3), accepted (A, M) bool,
+        sender_pose (M, 3), layers (M, H, W) uint8 vehicle layers in each sender's frame
+        (None: states not shared), waypoints (M, W, 2) grid cells with n_waypoints (M,)
+        (None: intentions not shared). Returns a fused copy of ``bev``.
+        """
+        out = bev.copy()
+        size = self.frame.size
+        if layers is not None:
+            mats = pixel_transforms(self.frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
+            own = (bev[:, CHANNEL_INDEX["seen"]] > 0) | (bev[:, CHANNEL_INDEX["ego"]] > 0)
+            for a in range(bev.shape[0]):
+                heard = np.flatnonzero(accepted[a])
+                if heard.size == 0:
+                    continue
+                known = np.zeros((size, size), np.uint8)
+                for m in heard:
+                    warped = cv2.warpAffine(
+                        layers[m], mats[a, m], (size, size), flags=cv2.INTER_LINEAR
+                    )
+                    np.maximum(known, warped, out=known)
+                new = (known >= 128) & ~own[a]
+                out[a, CHANNEL_INDEX["shared"]][new] = 255
+        if waypoints is not None:
+            out[:, CHANNEL_INDEX["intentions"]] |= self._intentions(
+                receiver_pose, accepted, sender_pose, waypoints, n_waypoints
+            )
+        return out
+
+    def _intentions(self, receiver_pose, accepted, sender_pose, waypoints, n_waypoints):
+        """(A, H, W) uint8: every accepted sender's waypoints as discs."""
+        a_count, size = receiver_pose.shape[0], self.frame.size
+        world = waypoints_to_world(self.frame, waypoints, sender_pose)  # (M, W, 2)
+        m_count, w_count = world.shape[:2]
+        pts = world.reshape(1, m_count * w_count, 2)
+        uv = self.frame.world_to_pixel(pts, receiver_pose[:, :2], receiver_pose[:, 2])  # (A, MW, 2)
+        cell = np.floor(uv).astype(np.int64)
+        slot_ok = np.arange(w_count)[None, :] < n_waypoints[:, None]  # (M, W)
+        use = (accepted[:, :, None] & slot_ok[None]).reshape(a_count, -1)
+        use &= np.all((cell >= 0) & (cell < size), axis=-1)
+        img = np.zeros((a_count, size, size), np.uint8)
+        a_idx, p_idx = np.nonzero(use)
+        img[a_idx, cell[a_idx, p_idx, 1], cell[a_idx, p_idx, 0]] = 255
+        for a in np.unique(a_idx):
+            img[a] = cv2.dilate(img[a], self._disc)
+        return img

@@ -1,0 +1,49 @@
+"""Bandwidth meter: bytes put on the air and bytes delivered, per step and per agent.
+
+V2V radio is a broadcast medium: a sender that at least one receiver listens to transmits
+its message once, whatever the number of receivers; that is the ``on_air`` count the
+paper's "MB per 0.1 s" compares. ``delivered`` counts each received copy (per link).
+MB are 10^6 bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class BandwidthMeter:
+    def __init__(self, dt: float = 0.1) -> None:
+        self.dt = dt
+        self.steps = 0
+        self.on_air = 0  # bytes transmitted
+        self.delivered = 0  # bytes received, summed over receivers
+        self.messages = 0  # messages transmitted
+        self.per_agent: dict[int, int] = {}  # receiver id -> bytes received
+        self._fields: dict[str, int] = {}
+
+    def record(
+        self, sizes: np.ndarray, heard: np.ndarray, delivered: np.ndarray, receivers: np.ndarray
+    ) -> None:
+        """One step: sizes (S,) bytes, heard (A, S) in range, delivered (A, S) after loss."""
+        sent = heard.any(axis=0)  # (S,)
+        self.steps += 1
+        self.on_air += int(sizes[sent].sum())
+        self.messages += int(sent.sum())
+        got = delivered.astype(np.int64) @ sizes.astype(np.int64)  # (A,)
+        self.delivered += int(got.sum())
+        for rid, b in zip(receivers.tolist(), got.tolist(), strict=True):
+            self.per_agent[rid] = self.per_agent.get(rid, 0) + b
+
+    def summary(self) -> dict:
+        steps = max(self.steps, 1)
+        agents = max(len(self.per_agent), 1)
+        return {
+            "steps": self.steps,
+            "bytes_per_step": self.on_air / steps,
+            "mb_per_step": self.on_air / steps / 1e6,
+            "mb_per_second": self.on_air / steps / 1e6 / self.dt,
+            "messages_per_step": self.messages / steps,
+            "message_bytes": self.on_air / max(self.messages, 1),
+            "delivered_bytes_per_step": self.delivered / steps,
+            "received_bytes_per_agent_step": self.delivered / steps / agents,
+        }
