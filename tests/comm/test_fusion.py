@@ -1,0 +1,104 @@
+import cv2
+import numpy as np
+import pytest
+
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
+from callwm.comm.fusion import Fusion
+from callwm.comm.message import quantise_waypoints
+
+FRAME = BevFrame(size=128, meters=32.0, ego_offset=12.0)
+SHARED, SEEN, INTENT = CHANNEL_INDEX["shared"], CHANNEL_INDEX["seen"], CHANNEL_INDEX["intentions"]
+
+
+def box(frame, centre, yaw, ego_pos, ego_yaw, length=4.6, width=2.0):
+    """A vehicle box rasterised in an ego's frame (the expected pixels)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    half = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
+    corners = centre + half @ np.array([[c, s], [-s, c]])
+    uv = frame.world_to_pixel(corners, np.asarray(ego_pos, float), np.asarray(ego_yaw, float))
+    img = np.zeros((frame.size, frame.size), np.uint8)
+    cv2.fillPoly(img, [np.round(uv * 16).astype(np.int32)], 255, shift=4)
+    return img
+
+
+def iou(a, b):
+    a, b = a > 0, b > 0
+    return (a & b).sum() / (a | b).sum()
+
+
+@pytest.mark.parametrize(
+    "sender,receiver",
+    [
+        ((10.0, 0.0, 0.0), (0.0, 0.0, 0.0)),  # straight ahead
+        ((-3.0, 6.0, 2.0), (1.0, -2.0, np.pi / 2)),  # rotated frames
+        ((105.0, 48.0, -0.7), (100.0, 50.0, 0.4)),
+    ],
+)
+def test_decoded_vehicle_lands_on_the_right_receiver_pixels(sender, receiver):
+    sp, rp = np.array([sender]), np.array([receiver])
+    other = np.array([sender[0] + 3.0 * np.cos(sender[2]), sender[1] + 3.0 * np.sin(sender[2])])
+    # the sender's layer: itself and a car 3 m ahead of it, in its own frame
+    layer = box(FRAME, sp[0, :2], sender[2], sp[0, :2], sender[2]) | box(
+        FRAME, other, sender[2] + 0.3, sp[0, :2], sender[2]
+    )
+    bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
+    out = Fusion(FRAME).fuse(bev, rp, np.array([[True]]), sp, layer[None])
+    expected = box(FRAME, sp[0, :2], sender[2], rp[0, :2], receiver[2]) | box(
+        FRAME, other, sender[2] + 0.3, rp[0, :2], receiver[2]
+    )
+    assert expected.sum() > 0
+    assert iou(out[0, SHARED], expected) > 0.85
+    others = [i for i in range(len(CHANNELS)) if i != SHARED]
+    assert not out[0, others].any()
+
+
+def test_shared_is_not_written_where_the_receiver_sees_directly():
+    sp, rp = np.array([[8.0, 0.0, 0.0]]), np.zeros((1, 3))
+    layer = box(FRAME, sp[0, :2], 0.0, sp[0, :2], 0.0)
+    bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
+    bev[0, SEEN, :, :64] = 255  # the receiver sees the left half
+    out = Fusion(FRAME).fuse(bev, rp, np.array([[True]]), sp, layer[None])
+    assert out[0, SHARED, :, 64:].any()
+    assert not out[0, SHARED, :, :64].any()
+    assert np.array_equal(out[0, SEEN], bev[0, SEEN])
+
+
+def test_only_accepted_messages_are_fused():
+    sp = np.array([[8.0, 0.0, 0.0], [0.0, 5.0, 0.0]])
+    layers = np.stack([box(FRAME, p[:2], 0.0, p[:2], 0.0) for p in sp])
+    bev = np.zeros((2, len(CHANNELS), 128, 128), np.uint8)
+    rp = np.zeros((2, 3))
+    out = Fusion(FRAME).fuse(bev, rp, np.array([[True, False], [False, False]]), sp, layers)
+    assert iou(out[0, SHARED], box(FRAME, sp[0, :2], 0.0, rp[0, :2], 0.0)) > 0.85
+    assert not out[1].any()
+
+
+def test_received_waypoints_drawn_into_intentions():
+    sender = np.array([[20.0, 3.0, 0.2]])
+    route = sender[0, :2] + np.arange(1, 6)[:, None] * np.array([np.cos(0.2), np.sin(0.2)]) * 3.0
+    cells, n = quantise_waypoints(FRAME, route[None], np.ones((1, 5), bool), sender)
+    assert n.tolist() == [5]
+    receiver = np.array([[18.0, 0.0, 0.1]])
+    bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
+    out = Fusion(FRAME, waypoint_radius_m=0.5).fuse(
+        bev, receiver, np.array([[True]]), sender, None, cells, n
+    )
+    img = out[0, INTENT]
+    uv = FRAME.world_to_pixel(route, receiver[0, :2], receiver[0, 2])
+    assert ((uv >= 0) & (uv < 128)).all()
+    for u, v in uv:
+        assert img[int(v), int(u)] == 255
+    # nothing far from any waypoint (grid cells are 0.25 m, the discs 0.5 m)
+    rows, cols = np.nonzero(img)
+    d = np.hypot(cols[:, None] + 0.5 - uv[None, :, 0], rows[:, None] + 0.5 - uv[None, :, 1])
+    assert d.min(axis=1).max() < 0.5 * FRAME.ppm + 1.5
+    assert not out[0, SHARED].any()
+
+
+def test_waypoints_outside_the_window_are_left_out():
+    sender = np.array([[0.0, 0.0, 0.0]])
+    pts = np.array([[[5.0, 0.0], [30.0, 0.0], [-20.0, 0.0], [10.0, 1.0]]])  # 30 m ahead is out
+    cells, n = quantise_waypoints(FRAME, pts, np.array([[True, True, True, False]]), sender)
+    assert n.tolist() == [1]
+    assert cells[0, 0].tolist() == [64, 128 - 17 * 4]
+    assert not cells[0, 1:].any()
