@@ -75,14 +75,16 @@ class CommConfig:
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
-    c: float = 45.0  # prediction-error threshold
+    c: float = 45.0  # prediction-error threshold, in the unit of `error` (README "Communication")
+    error: Literal["latent", "bev"] = "latent"  # measure behind c: ||X_hat - X|| or BEV pixel MAE
     window: int = 5  # K: steps of prediction error kept
     eval_every: int = 20  # steps between range decisions
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
-    h_dtype: Literal["float16", "float32", "int8"] = "float16"
-    authenticate: bool = True
-    latency_steps: int = 0
-    drop_prob: float = 0.0
+    h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
+    authenticate: bool = True  # HMAC-SHA256 tags with per-vehicle keys
+    tag_bytes: int = 16  # truncated tag length (4-32)
+    latency_steps: int = 0  # whole steps between send and delivery
+    drop_prob: float = 0.0  # independent loss of each received copy
     max_age_steps: int = 5  # messages older than this are stale and dropped
 
 

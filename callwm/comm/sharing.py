@@ -1,0 +1,164 @@
+"""One step of V2V sharing for all agents: send, channel, check, decode, fuse.
+
+``Sharing`` is what the ``lss`` (states only) and ``lsi`` (states and intentions, CALL)
+settings run each step. Senders are the agents and the connected background vehicles;
+each sends the (z, h) its world model computed from its own local BEV and, under
+``lsi``, its planned waypoints. Every receiver decodes an accepted message's latents
+into a vehicle layer (once per sender: the weights are shared, so the image is the same
+for every receiver), warps it into its own frame and fuses it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+
+from callwm.bev.frame import BevFrame
+from callwm.comm.admission import Admission
+from callwm.comm.auth import Keyring
+from callwm.comm.channel import Channel
+from callwm.comm.codec import Codec
+from callwm.comm.fusion import Fusion
+from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
+from callwm.comm.meter import BandwidthMeter
+from callwm.config import CommConfig
+from callwm.sim.world_state import WorldState
+
+# (M, G) z indices, (M, D) h -> (M, H, W) uint8 vehicle layers in each sender's frame
+LayerDecoder = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def within_reach(state: WorldState, radius: float) -> np.ndarray:
+    """(N,) bool: vehicles that can send (agents, connected) within ``radius`` of an agent.
+
+    The cost notes' rule: only these need their world model run each step.
+    """
+    agents = state.pos[state.agent_rows]  # (A, 2)
+    if agents.shape[0] == 0:
+        return np.zeros(state.n, bool)
+    dist = np.linalg.norm(state.pos[:, None, :] - agents[None, :, :], axis=-1).min(axis=1)
+    return (state.is_agent | state.is_connected) & (dist <= radius)
+
+
+class Sharing:
+    def __init__(
+        self,
+        cfg: CommConfig,
+        frame: BevFrame,
+        fmt: LatentFormat,
+        rng: np.random.Generator,
+        intentions: bool,
+        secret: bytes | None = None,
+        dt: float = 0.1,
+    ) -> None:
+        self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
+        self.keyring = Keyring(secret, cfg.tag_bytes) if cfg.authenticate else None
+        self.codec = Codec(fmt, self.keyring)
+        self.meter = BandwidthMeter(dt)
+        self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
+        self.admission = Admission(max_age_ms=round(cfg.max_age_steps * dt * 1000))
+        self.fusion = Fusion(frame)
+        # dropped messages by reason, whole run: malformed or unauthentic payloads once
+        # each (they are decoded once per sender), range/stale/replay per receiving link
+        self.rejected: Counter = Counter()
+        self.accepted = 0  # (receiver, message) pairs fused, whole run
+        self._seq: dict[int, int] = {}
+
+    def reset(self) -> None:
+        self.channel.reset()
+        self.admission.reset()
+
+    def messages(
+        self, state: WorldState, rows: np.ndarray, z: np.ndarray, h: np.ndarray
+    ) -> Messages:
+        """The messages of the vehicles at ``rows`` (S,), with z (S, G) and h (S, D)."""
+        ids = state.ids[rows]
+        seq = np.empty(len(rows), np.int64)
+        for i, vid in enumerate(ids.tolist()):
+            seq[i] = self._seq[vid] = self._seq.get(vid, -1) + 1
+        pose = np.column_stack([state.pos[rows], state.yaw[rows]])  # (S, 3)
+        w = self.fmt.max_waypoints
+        if self.intentions:
+            cells, n = quantise_waypoints(
+                self.frame, state.waypoints[rows, :w], state.waypoints_valid[rows, :w], pose
+            )
+        else:
+            cells, n = np.zeros((len(rows), w, 2), np.int64), np.zeros(len(rows), np.int64)
+        return Messages(
+            sender=ids.astype(np.int64),
+            seq=seq,
+            time_ms=np.full(len(rows), round(state.time * 1000), np.int64),
+            pose=pose.astype(np.float32),
+            z=np.asarray(z, np.int64),
+            h=np.asarray(h, np.float32),
+            waypoints=cells,
+            n_waypoints=n,
+        )
+
+    def send(
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        z: np.ndarray,
+        h: np.ndarray,
+        ranges: np.ndarray,
+        extra: list[tuple[bytes, np.ndarray]] = (),
+    ) -> list[bytes]:
+        """Encode and transmit; ``ranges`` (A,) are the agents' current ranges.
+
+        ``extra`` are raw transmissions (payload, transmitter position (2,)) from radios
+        that are not vehicles of the world, e.g. an attacker's.
+        """
+        payloads = self.codec.encode(self.messages(state, rows, z, h))
+        ids, pos = state.ids[rows], state.pos[rows]
+        if extra:
+            payloads = payloads + [p for p, _ in extra]
+            ids = np.concatenate([ids, np.full(len(extra), -1)])
+            pos = np.concatenate([pos, np.array([xy for _, xy in extra]).reshape(-1, 2)])
+        agents = state.agent_rows
+        self.channel.send(
+            state.step, payloads, ids, pos, state.ids[agents], state.pos[agents], ranges
+        )
+        return payloads
+
+    def receive(self, state: WorldState) -> tuple[Messages, np.ndarray]:
+        """Messages due now that pass every check, and accepted (A, M) per current agent."""
+        agents = state.ids[state.agent_rows]
+        row_of = {vid: a for a, vid in enumerate(agents.tolist())}
+        parts, masks = [], []
+        now = round(state.time * 1000)
+        for d in self.channel.receive(state.step):
+            got = np.flatnonzero(d.mask.any(axis=0))  # payloads someone received
+            msgs, idx, rejected = self.codec.decode([d.payloads[i] for i in got])
+            ok, refused = self.admission.admit(
+                now, d.receivers, d.receiver_pos, d.ranges, msgs, d.mask[:, got[idx]]
+            )
+            self.rejected.update(rejected)
+            self.rejected.update(refused)
+            here = np.zeros((len(agents), len(msgs)), bool)
+            for a, vid in enumerate(d.receivers.tolist()):
+                if vid in row_of:
+                    here[row_of[vid]] = ok[a]
+            parts.append(msgs)
+            masks.append(here)
+        msgs = Messages.concat(parts, self.fmt)
+        accepted = np.concatenate(masks, axis=1) if masks else np.zeros((len(agents), 0), bool)
+        used = accepted.any(axis=0)
+        self.accepted += int(accepted.sum())
+        return msgs.take(used), accepted[:, used]
+
+    def fuse(
+        self,
+        state: WorldState,
+        bev: np.ndarray,
+        decode_layers: LayerDecoder,
+    ) -> np.ndarray:
+        """Receive and fuse into the agents' local BEVs (A, C, H, W); returns the updated BEVs."""
+        msgs, accepted = self.receive(state)
+        agents = state.agent_rows
+        pose = np.column_stack([state.pos[agents], state.yaw[agents]])
+        layers = decode_layers(msgs.z, msgs.h) if len(msgs) else None
+        wp = (msgs.waypoints, msgs.n_waypoints) if self.intentions else (None, None)
+        return self.fusion.fuse(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)
