@@ -102,6 +102,16 @@ class ModelConfig:
     return_lambda: float = 0.95
     entropy: float = 3e-4
     device: str = "auto"  # "auto", "cpu", "cuda", "cuda:1", ...
+    unimix: float = 0.01  # uniform mix of the latent and actor categoricals
+    free_nats: float = 1.0  # free bits on the KL summed over the 32 latents
+    dyn_scale: float = 0.5  # KL(sg(post) || prior)
+    rep_scale: float = 0.1  # KL(post || sg(prior))
+    critic_ema: float = 0.98  # decay of the critic's EMA copy
+    critic_reg: float = 1.0  # weight of the pull towards the EMA critic
+    retnorm_decay: float = 0.99  # EMA decay of the return percentiles
+    retnorm_limit: float = 1.0  # floor of the return scale P95 - P5
+    precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast matmuls and convs
+    threads: int = 0  # torch CPU threads; 0 keeps torch's default (one per core)
 
 
 @dataclass

@@ -1,0 +1,171 @@
+"""Actor-critic learned in imagination (DreamerV3, 2023).
+
+Imagined trajectories start from every posterior state of a training batch. The world
+model is frozen and no gradient flows through sampled discrete actions: the actor learns
+by REINFORCE on percentile-normalised advantages of lambda-returns, plus an entropy
+bonus; the critic regresses the returns with two-hot targets and is pulled towards its
+own EMA copy.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from callwm.dreamer.dists import TwoHot, sample_onehot, unimix_logits
+from callwm.dreamer.nets import MLP
+from callwm.dreamer.rssm import State
+from callwm.dreamer.world_model import WorldModel
+
+
+def lambda_return(
+    reward: torch.Tensor, value: torch.Tensor, disc: torch.Tensor, lam: float
+) -> torch.Tensor:
+    """TD(lambda) returns of an imagined trajectory.
+
+    reward (H, N): reward of the step t -> t+1; disc (H, N): gamma * cont of state t+1;
+    value (H+1, N): critic at states 0..H. R_H = V_H and
+    R_t = r_t + disc_t * ((1 - lam) * V_{t+1} + lam * R_{t+1}); returns R_0..R_{H-1}.
+    """
+    ret = [value[-1]]
+    for t in reversed(range(reward.shape[0])):
+        ret.append(reward[t] + disc[t] * ((1.0 - lam) * value[t + 1] + lam * ret[-1]))
+    return torch.stack(ret[:0:-1])  # (H, N)
+
+
+class ReturnNorm(nn.Module):
+    """EMA of the 5th and 95th return percentiles; the scale is floored at ``limit``."""
+
+    def __init__(self, decay: float = 0.99, limit: float = 1.0, lo: float = 0.05, hi: float = 0.95):
+        super().__init__()
+        self.decay, self.limit, self.lo, self.hi = decay, limit, lo, hi
+        self.register_buffer("low", torch.zeros(()))
+        self.register_buffer("high", torch.zeros(()))
+
+    @torch.no_grad()
+    def forward(self, ret: torch.Tensor) -> torch.Tensor:
+        """Update with (H, N) returns; return the scale max(limit, P95 - P5)."""
+        q = torch.quantile(ret.float().flatten(), torch.tensor([self.lo, self.hi]))
+        self.low.mul_(self.decay).add_((1 - self.decay) * q[0])
+        self.high.mul_(self.decay).add_((1 - self.decay) * q[1])
+        return torch.clamp(self.high - self.low, min=self.limit)
+
+
+class Actor(nn.Module):
+    """Discrete policy: features (N, F) -> (N, A) unimix log-probabilities."""
+
+    def __init__(self, feat: int, actions: int, units: int, layers: int, unimix: float = 0.01):
+        super().__init__()
+        self.net = MLP(feat, actions, units, layers)
+        self.unimix = unimix
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        return unimix_logits(self.net(feat), self.unimix)
+
+
+class Behavior(nn.Module):
+    def __init__(
+        self,
+        wm: WorldModel,
+        units: int,
+        layers: int,
+        horizon: int = 15,
+        discount_horizon: float = 333.0,
+        lam: float = 0.95,
+        entropy: float = 3e-4,
+        critic_ema: float = 0.98,
+        critic_reg: float = 1.0,
+        retnorm_decay: float = 0.99,
+        retnorm_limit: float = 1.0,
+        unimix: float = 0.01,
+    ):
+        super().__init__()
+        feat = wm.rssm.feat_dim
+        self.actor = Actor(feat, wm.actions, units, layers, unimix)
+        self.critic = MLP(feat, 255, units, layers, zero_out=True)
+        self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.retnorm = ReturnNorm(retnorm_decay, retnorm_limit)
+        self.horizon, self.gamma, self.lam = horizon, 1.0 - 1.0 / discount_horizon, lam
+        self.entropy, self.critic_ema, self.critic_reg = entropy, critic_ema, critic_reg
+        self.twohot = TwoHot(255)
+
+    def imagine(
+        self, wm: WorldModel, start: State, generator: torch.Generator | None = None
+    ) -> tuple[State, torch.Tensor, torch.Tensor]:
+        """Roll the actor out in the frozen model for ``horizon`` steps from (N,) starts.
+
+        Returns the trajectory (h (H+1, N, D), z (H+1, N, S, K)), the actions taken at
+        states 0..H-1 as one-hot (H, N, A), and their log-probs with gradient (H, N, A).
+        """
+        state = start.detach()
+        hs, zs, actions, logps = [state.h], [state.z], [], []
+        for _ in range(self.horizon):
+            logp = self.actor(state.feat())  # grad flows into the actor only
+            with torch.no_grad():
+                action = sample_onehot(logp.detach(), generator)
+                state = wm.rssm.imagine_step(state, action, True, generator)
+            hs.append(state.h)
+            zs.append(state.z)
+            actions.append(action)
+            logps.append(logp)
+        traj = State(torch.stack(hs), torch.stack(zs))
+        return traj, torch.stack(actions), torch.stack(logps)
+
+    def loss(
+        self,
+        wm: WorldModel,
+        start: State,
+        start_cont: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+        """start: (N,) posterior states, start_cont (N,) 1 - is_terminal ->
+        (actor loss, critic loss, metrics)."""
+        traj, action, logp = self.imagine(wm, start, generator)
+        feat = traj.feat()  # (H+1, N, F), no gradient
+        with torch.no_grad():
+            reward = wm.twohot.mean(wm.reward(feat[1:]))  # (H, N)
+            cont = (wm.cont(feat[1:]).squeeze(-1) > 0).float()  # mode of the Bernoulli
+            cont = torch.cat([start_cont[None].float(), cont])  # (H+1, N)
+            weight = torch.cumprod(self.gamma * cont, 0) / self.gamma  # (H+1, N)
+        critic_logits = self.critic(feat)  # (H+1, N, 255)
+        value = self.twohot.mean(critic_logits.detach())  # (H+1, N)
+        ret = lambda_return(reward, value, self.gamma * cont[1:], self.lam)  # (H, N)
+        scale = self.retnorm(ret)
+        adv = (ret - value[:-1]) / scale  # (H, N)
+        logpi = (logp * action).sum(-1)  # (H, N): log-prob of the sampled action
+        ent = -(logp.exp() * logp).sum(-1)
+        w = weight[:-1]
+        actor_loss = (w * -(logpi * adv + self.entropy * ent)).mean()
+        with torch.no_grad():
+            slow = self.twohot.mean(self.slow_critic(feat[:-1]))
+        lp = critic_logits[:-1]
+        critic_loss = -self.twohot.log_prob(lp, ret) - self.critic_reg * self.twohot.log_prob(
+            lp, slow
+        )
+        critic_loss = (w * critic_loss).mean()
+        metrics = {
+            "ac/actor_loss": actor_loss.item(),
+            "ac/critic_loss": critic_loss.item(),
+            "ac/return": ret.mean().item(),
+            "ac/reward": reward.mean().item(),
+            "ac/entropy": ent.mean().item(),
+            "ac/scale": float(scale),
+        }
+        return actor_loss, critic_loss, metrics
+
+    @torch.no_grad()
+    def update_slow_critic(self) -> None:
+        mix = 1.0 - self.critic_ema
+        for slow, fast in zip(self.slow_critic.parameters(), self.critic.parameters(), strict=True):
+            slow.lerp_(fast, mix)
+
+    def act(
+        self, state: State, sample: bool = True, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """(N,) states -> (N,) int actions (a sample, or the mode)."""
+        logp = self.actor(state.feat())
+        if sample:
+            return sample_onehot(logp, generator).argmax(-1)
+        return logp.argmax(-1)

@@ -1,0 +1,98 @@
+"""The distributions DreamerV3 uses: symlog two-hot, unimix categoricals, their KL.
+
+Plain functions on logits instead of ``torch.distributions`` objects: fewer small
+kernels and no per-call validation on the hot path.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def symlog(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.log1p(torch.abs(x))
+
+
+def symexp(x: torch.Tensor) -> torch.Tensor:
+    return torch.sign(x) * torch.expm1(torch.abs(x))
+
+
+class TwoHot:
+    """Two-hot encoding over ``bins`` equally spaced symlog bins in [-20, 20].
+
+    A scalar head outputs ``bins`` logits; its mean is ``symexp(sum(p * bins))`` and its
+    loss the cross-entropy against the two-hot code of ``symlog(target)``.
+    """
+
+    def __init__(self, bins: int = 255, low: float = -20.0, high: float = 20.0):
+        self.bins = bins
+        self.low = low
+        self.high = high
+        self._values: dict[tuple, torch.Tensor] = {}
+
+    def values(self, like: torch.Tensor) -> torch.Tensor:
+        key = (like.device, like.dtype)
+        if key not in self._values:
+            self._values[key] = torch.linspace(
+                self.low, self.high, self.bins, device=like.device, dtype=like.dtype
+            )
+        return self._values[key]  # (bins,)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """(...,) raw targets -> (..., bins) two-hot weights of symlog(x)."""
+        y = symlog(x.float()).clamp(self.low, self.high)
+        pos = (y - self.low) / (self.high - self.low) * (self.bins - 1)  # fractional bin
+        lo = pos.floor().clamp(0, self.bins - 2)
+        w_hi = (pos - lo).unsqueeze(-1)  # (..., 1)
+        lo = lo.long().unsqueeze(-1)
+        code = torch.zeros(*x.shape, self.bins, device=x.device)
+        code.scatter_(-1, lo, 1.0 - w_hi)
+        code.scatter_add_(-1, lo + 1, w_hi)
+        return code
+
+    def decode(self, probs: torch.Tensor) -> torch.Tensor:
+        """(..., bins) weights or probabilities -> (...,) raw values."""
+        return symexp((probs * self.values(probs)).sum(-1))
+
+    def mean(self, logits: torch.Tensor) -> torch.Tensor:
+        """(..., bins) logits -> (...,) expected raw value."""
+        return self.decode(torch.softmax(logits.float(), -1))
+
+    def log_prob(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(..., bins) logits, (...,) raw targets -> (...,) two-hot log-likelihood."""
+        return (self.encode(target) * F.log_softmax(logits.float(), -1)).sum(-1)
+
+
+def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
+    """Log-probabilities of (1 - unimix) * softmax(logits) + unimix * uniform."""
+    if unimix <= 0.0:
+        return F.log_softmax(logits.float(), -1)
+    probs = torch.softmax(logits.float(), -1)
+    probs = (1.0 - unimix) * probs + unimix / logits.shape[-1]
+    return torch.log(probs)
+
+
+def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients."""
+    u = torch.rand(logp.shape, device=logp.device, generator=generator)
+    u = u.clamp_(1e-20, 1.0 - 1e-7)
+    index = (logp.detach() - torch.log(-torch.log(u))).argmax(-1)  # Gumbel-max
+    hard = F.one_hot(index, logp.shape[-1]).to(logp.dtype)
+    probs = logp.exp()
+    return hard + probs - probs.detach()
+
+
+def mode_onehot(logp: torch.Tensor) -> torch.Tensor:
+    """(..., K) log-probs -> (..., K) one-hot of the most likely class."""
+    return F.one_hot(logp.argmax(-1), logp.shape[-1]).to(logp.dtype)
+
+
+def categorical_kl(logp: torch.Tensor, logq: torch.Tensor) -> torch.Tensor:
+    """KL(p || q) for (..., L, K) log-probs, summed over the L latents -> (...,)."""
+    return (logp.exp() * (logp - logq)).sum((-1, -2))
+
+
+def free_bits(kl: torch.Tensor, free: float) -> torch.Tensor:
+    """max(free, kl): below ``free`` nats the loss is constant and has no gradient."""
+    return torch.clamp(kl, min=free)

@@ -1,0 +1,166 @@
+"""Recurrent state-space model: LayerNorm GRU + 32x32 categorical latents.
+
+A state is ``h`` (deterministic GRU state, (B, D)) and ``z`` (stochastic one-hot latents,
+(B, S, K)); its feature vector is ``concat(h, flatten(z))``. Every frame comes with the
+action that led to it (``prev_action``), and ``is_first`` frames restart from the
+learned initial state with a zero action.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from callwm.dreamer.dists import mode_onehot, sample_onehot, unimix_logits
+from callwm.dreamer.nets import dense, init_weights
+from callwm.dreamer.sizes import Size
+
+
+@dataclass
+class State:
+    """A batch of RSSM states."""
+
+    h: torch.Tensor  # (B, D) float
+    z: torch.Tensor  # (B, S, K) one-hot (straight-through in training)
+
+    @property
+    def z_indices(self) -> torch.Tensor:
+        """(B, S) int64 class index of each latent: what a vehicle sends."""
+        return self.z.argmax(-1)
+
+    def feat(self) -> torch.Tensor:
+        return torch.cat([self.h, self.z.flatten(-2)], -1)  # (B, D + S*K)
+
+    def detach(self) -> State:
+        return State(self.h.detach(), self.z.detach())
+
+    def index(self, idx) -> State:
+        return State(self.h[idx], self.z[idx])
+
+
+class RSSM(nn.Module):
+    def __init__(self, size: Size, embed: int, actions: int, unimix: float = 0.01):
+        super().__init__()
+        d, u, s, k = size.deter, size.units, size.stoch, size.classes
+        self.deter, self.stoch, self.classes, self.actions = d, s, k, actions
+        self.unimix = unimix
+        self.img_in = dense(s * k + actions, u)
+        self.gru = nn.Linear(u + d, 3 * d, bias=False)  # LayerNorm GRU: one matmul
+        self.gru_norm = nn.LayerNorm(3 * d, eps=1e-3)
+        self.img_out = dense(d, u)
+        self.img_logits = nn.Linear(u, s * k)
+        # obs_out(concat(h, embed)) split in two so the embed half runs batched over time
+        self.obs_h = nn.Linear(d, u, bias=False)
+        self.obs_e = nn.Linear(embed, u, bias=False)
+        self.obs_norm = nn.Sequential(nn.LayerNorm(u, eps=1e-3), nn.SiLU())
+        self.obs_logits = nn.Linear(u, s * k)
+        self.h0 = nn.Parameter(torch.zeros(d))  # learned initial state: h = tanh(h0)
+        init_weights(self)
+
+    @property
+    def feat_dim(self) -> int:
+        return self.deter + self.stoch * self.classes
+
+    # ------------------------------------------------------------------ pieces
+
+    def _logp(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., S*K) logits -> (..., S, K) unimix log-probabilities."""
+        return unimix_logits(x.unflatten(-1, (self.stoch, self.classes)), self.unimix)
+
+    def prior_logp(self, h: torch.Tensor) -> torch.Tensor:
+        """(..., D) -> (..., S, K) prior log-probs."""
+        return self._logp(self.img_logits(self.img_out(h)))
+
+    def initial(self, batch: int) -> State:
+        """The learned initial state: h = tanh(h0), z = mode of its prior."""
+        h = torch.tanh(self.h0).expand(batch, -1)
+        return State(h, mode_onehot(self.prior_logp(h)))
+
+    def recurrent(self, prev: State, prev_action: torch.Tensor) -> torch.Tensor:
+        """h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); prev_action (B, A) one-hot -> (B, D)."""
+        x = self.img_in(torch.cat([prev.z.flatten(-2), prev_action], -1))
+        parts = self.gru_norm(self.gru(torch.cat([x, prev.h], -1)))
+        reset, cand, update = parts.split(self.deter, -1)
+        cand = torch.tanh(torch.sigmoid(reset) * cand)
+        update = torch.sigmoid(update - 1.0)
+        return update * cand + (1.0 - update) * prev.h
+
+    def reset(
+        self,
+        prev: State,
+        prev_action: torch.Tensor,
+        is_first: torch.Tensor,
+        init: State | None = None,
+    ) -> tuple[State, torch.Tensor]:
+        """Swap in the initial state and a zero action where ``is_first`` (B,) is set."""
+        if not bool(is_first.any()):
+            return prev, prev_action
+        keep = (~is_first).to(prev.h.dtype)
+        init = init if init is not None else self.initial(prev.h.shape[0])
+        h = prev.h * keep[:, None] + init.h * (1 - keep[:, None])
+        z = prev.z * keep[:, None, None] + init.z * (1 - keep[:, None, None])
+        return State(h, z), prev_action * keep[:, None]
+
+    def imagine_step(
+        self, prev: State, action: torch.Tensor, sample: bool = True, generator=None
+    ) -> State:
+        """One prior step: (B,) state + (B, A) one-hot action -> next (B,) state."""
+        h = self.recurrent(prev, action)
+        logp = self.prior_logp(h)
+        z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
+        return State(h, z)
+
+    def obs_step(
+        self,
+        prev: State,
+        prev_action: torch.Tensor,
+        embed: torch.Tensor,
+        is_first: torch.Tensor,
+        sample: bool = True,
+        generator=None,
+    ) -> tuple[State, torch.Tensor]:
+        """One posterior step -> (state, (B, S, K) posterior log-probs)."""
+        prev, prev_action = self.reset(prev, prev_action, is_first)
+        h = self.recurrent(prev, prev_action)
+        logp = self._logp(self.obs_logits(self.obs_norm(self.obs_h(h) + self.obs_e(embed))))
+        z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
+        return State(h, z), logp
+
+    def observe(
+        self,
+        embed: torch.Tensor,
+        prev_action: torch.Tensor,
+        is_first: torch.Tensor,
+        start: State | None = None,
+        sample: bool = True,
+        generator=None,
+    ) -> tuple[State, torch.Tensor, torch.Tensor]:
+        """Posterior over a sequence.
+
+        embed (B, T, E), prev_action (B, T, A) one-hot, is_first (B, T) bool ->
+        states with h (B, T, D), z (B, T, S, K); posterior and prior log-probs (B, T, S, K).
+        """
+        b, t = embed.shape[:2]
+        init = self.initial(b)
+        state = start if start is not None else init
+        e = self.obs_e(embed)  # (B, T, U): the embed half of obs_out, batched over time
+        hs, zs, logps = [], [], []
+        for i in range(t):
+            state, a = self.reset(state, prev_action[:, i], is_first[:, i], init)
+            h = self.recurrent(state, a)
+            logp = self._logp(self.obs_logits(self.obs_norm(self.obs_h(h) + e[:, i])))
+            z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
+            state = State(h, z)
+            hs.append(h)
+            zs.append(z)
+            logps.append(logp)
+        h, z, post = torch.stack(hs, 1), torch.stack(zs, 1), torch.stack(logps, 1)
+        prior = self.prior_logp(h)  # (B, T, S, K): batched over time, after the loop
+        return State(h, z), post, prior
+
+    def one_hot(self, action: torch.Tensor) -> torch.Tensor:
+        """(...,) int actions -> (..., A) float one-hot."""
+        return F.one_hot(action.long(), self.actions).float()
