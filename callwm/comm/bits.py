@@ -15,7 +15,7 @@ def pack_uint(values: np.ndarray, bits: int) -> np.ndarray:
     v = np.asarray(values, dtype=np.uint32)
     shifts = np.arange(bits - 1, -1, -1, dtype=np.uint32)
     b = ((v[..., None] >> shifts) & 1).astype(np.uint8)  # (M, n, bits)
-    return np.packbits(b.reshape(v.shape[0], -1), axis=-1)
+    return np.packbits(b.reshape(v.shape[0], v.shape[1] * bits), axis=-1)
 
 
 def unpack_uint(data: np.ndarray, n: int, bits: int) -> np.ndarray:

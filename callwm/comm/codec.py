@@ -40,7 +40,7 @@ def _h_bytes(fmt: LatentFormat) -> int:
 def _be(values: np.ndarray, dtype: str) -> np.ndarray:
     """(M, k) values -> (M, k * itemsize) uint8 in big-endian ``dtype``."""
     a = np.ascontiguousarray(np.asarray(values).astype(dtype))
-    return a.view(np.uint8).reshape(a.shape[0], -1)
+    return a.view(np.uint8).reshape(a.shape[0], a.shape[1] * a.itemsize)
 
 
 def _from_be(data: np.ndarray, dtype: str) -> np.ndarray:

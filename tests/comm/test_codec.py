@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from callwm.comm.auth import Keyring
 from callwm.comm.bits import pack_uint, unpack_uint
 from callwm.comm.codec import Codec
-from callwm.comm.message import LatentFormat, Message
+from callwm.comm.message import LatentFormat, Message, Messages
 
 FMT = LatentFormat(deter=64, max_waypoints=10)
 
@@ -183,3 +183,10 @@ def test_encode_refuses_values_the_format_cannot_carry():
     )
     with pytest.raises(ValueError, match="z indices"):
         codec.encode_one(bad_z)
+
+
+def test_empty_batches_encode_and_decode():
+    codec = Codec(FMT, Keyring(b"run"))
+    assert codec.encode(Messages.of([], FMT)) == []
+    out, idx, rejected = codec.decode([])
+    assert len(out) == 0 and len(idx) == 0 and not rejected

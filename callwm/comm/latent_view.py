@@ -1,0 +1,37 @@
+"""Decoding received latents into vehicle layers with the shared world model's decoder."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from callwm.bev.frame import CHANNEL_INDEX, BevFrame
+from callwm.comm.sharing import LayerDecoder
+from callwm.dreamer.world_model import WorldModel
+
+# A sender's own box and the vehicles it sees; its "shared" channel is not relayed, so a
+# vehicle never comes back to the receiver it came from through another sender.
+VEHICLE_CHANNELS = ("ego", "seen")
+
+
+def layer_decoder(model: WorldModel, frame: BevFrame, batch: int = 256) -> LayerDecoder:
+    """A ``LayerDecoder`` that runs ``model.decode`` batched and resizes to ``frame``."""
+    channels = [CHANNEL_INDEX[c] for c in VEHICLE_CHANNELS]
+    param = next(model.parameters())
+
+    @torch.no_grad()
+    def decode(z: np.ndarray, h: np.ndarray) -> np.ndarray:
+        out = []
+        for start in range(0, len(z), batch):
+            zt = torch.as_tensor(z[start : start + batch], device=param.device)
+            ht = torch.as_tensor(h[start : start + batch], device=param.device, dtype=param.dtype)
+            probs = torch.sigmoid(model.decode(zt, ht).float())[:, channels].amax(1)  # (M, s, s)
+            if probs.shape[-1] != frame.size:
+                probs = F.interpolate(
+                    probs[:, None], size=(frame.size, frame.size), mode="bilinear"
+                )[:, 0]
+            out.append((probs * 255).round().to(torch.uint8).cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0, frame.size, frame.size), np.uint8)
+
+    return decode

@@ -1,0 +1,44 @@
+import numpy as np
+import pytest
+import torch
+
+from callwm.dreamer.sizes import get_size
+from callwm.dreamer.world_model import WorldModel
+from callwm.sim.world_state import RoadGeometry, WorldState
+
+ROAD = RoadGeometry("test", (), (), np.zeros(0), (), (0.0, 0.0, 0.0, 0.0))
+
+
+def make_state(pos, yaw=None, agents=(0,), connected=None, step=0, waypoints=4, ids=None):
+    """A WorldState with vehicles at ``pos`` (N, 2), each planning straight ahead."""
+    pos = np.asarray(pos, float)
+    n = len(pos)
+    yaw = np.zeros(n) if yaw is None else np.asarray(yaw, float)
+    is_agent = np.isin(np.arange(n), agents)
+    heading = np.stack([np.cos(yaw), np.sin(yaw)], 1)
+    wp = pos[:, None] + heading[:, None] * (3.0 * np.arange(1, waypoints + 1))[None, :, None]
+    return WorldState(
+        step=step,
+        time=step * 0.1,
+        ids=np.arange(10, 10 + n) if ids is None else np.asarray(ids),
+        pos=pos,
+        yaw=yaw,
+        speed=np.full(n, 10.0),
+        size=np.tile([4.6, 2.0], (n, 1)),
+        is_agent=is_agent,
+        is_connected=np.ones(n, bool) if connected is None else np.asarray(connected),
+        waypoints=wp,
+        waypoints_valid=np.ones((n, waypoints), bool),
+        road=ROAD,
+    )
+
+
+@pytest.fixture(scope="module")
+def world_model():
+    torch.manual_seed(0)
+    return WorldModel(get_size("XS"), 7, 32, 15).eval()
+
+
+@pytest.fixture
+def state_factory():
+    return make_state

@@ -1,0 +1,147 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
+from callwm.comm.auth import Keyring
+from callwm.comm.codec import Codec
+from callwm.comm.latent_view import layer_decoder
+from callwm.comm.message import LatentFormat
+from callwm.comm.sharing import Sharing, within_reach
+from callwm.config import CommConfig
+
+FRAME = BevFrame(size=64)
+FMT = LatentFormat(deter=256, max_waypoints=4)
+SHARED, INTENT = CHANNEL_INDEX["shared"], CHANNEL_INDEX["intentions"]
+
+
+@torch.no_grad()
+def latents(wm, n, seed):
+    """Real (z, h) of the world model after one posterior step on random BEVs."""
+    g = torch.Generator().manual_seed(seed)
+    obs = (torch.rand(n, 7, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
+    s = wm.step(
+        obs, wm.initial(n), torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.bool)
+    )
+    return s.z_indices.numpy(), s.h.numpy()
+
+
+def sharing(intentions=True, **cfg):
+    cfg = dataclasses.replace(CommConfig(), **cfg)
+    return Sharing(cfg, FRAME, FMT, np.random.default_rng(0), intentions, secret=b"run")
+
+
+def step(share, state, wm, ranges, extra=(), seed=0):
+    rows = np.flatnonzero(within_reach(state, 60.0))
+    z, h = latents(wm, len(rows), seed)
+    share.send(state, rows, z, h, np.asarray(ranges, float), list(extra))
+    bev = np.zeros((len(state.agent_rows), len(CHANNELS), 64, 64), np.uint8)
+    return share.fuse(state, bev, layer_decoder(wm, FRAME))
+
+
+def test_within_reach_selects_connected_vehicles_near_agents(state_factory):
+    s = state_factory([[0, 0], [10, 0], [50, 0], [12, 3]], agents=(0,), connected=[1, 1, 1, 0])
+    assert within_reach(s, 20.0).tolist() == [True, True, False, False]
+
+
+def test_lss_and_lsi_fuse_only_neighbours_in_range(state_factory, world_model):
+    s = state_factory([[0, 0], [8, 0], [40, 0], [100, 0]], agents=(0, 3))
+    for intentions in (False, True):
+        share = sharing(intentions)
+        out = step(share, s, world_model, [20.0, 20.0])
+        assert out[0, SHARED].any()  # agent 0 hears vehicle 1 (8 m)
+        assert not out[1].any()  # agent at x=100 hears no one within 20 m
+        assert out[0, INTENT].any() == intentions
+        # bytes on air: only vehicle 1 is heard by anyone; lsi carries its waypoints
+        n_wp = 4 if intentions else 0  # all 4 waypoints (3-12 m ahead) fit the 20 m ahead
+        assert share.meter.on_air == share.codec.length(n_wp)
+
+
+def test_bytes_on_air_match_the_codec_sizes(state_factory, world_model):
+    s = state_factory([[0, 0], [8, 0], [5, 3], [40, 0]], agents=(0,))
+    share = sharing(True)
+    step(share, s, world_model, [20.0])
+    # vehicles 1 and 2 are heard; each carries its waypoints inside its 20 m forward window
+    assert share.meter.messages == 2
+    assert share.meter.on_air == 2 * share.codec.length(4)
+
+
+def phantom(sender_id, ghost, wm, secret):
+    """A forged message: a vehicle that is not there, 6 m ahead of agent 0."""
+    z, h = latents(wm, 1, seed=99)
+    codec = Codec(FMT, Keyring(secret) if secret is not None else None)
+    fake = Sharing(
+        CommConfig(authenticate=secret is not None),
+        FRAME,
+        FMT,
+        np.random.default_rng(1),
+        True,
+        secret,
+    )
+    m = fake.messages(ghost, np.array([0]), z, h)
+    m = dataclasses.replace(m, sender=np.array([sender_id]), seq=np.array([10**6]))
+    return codec.encode(m)[0]
+
+
+@pytest.mark.parametrize("authenticate", [True, False])
+def test_forged_phantom_vehicle_changes_nothing_when_authenticated(
+    state_factory, world_model, authenticate
+):
+    s = state_factory([[0, 0], [30, 10]], agents=(0,))  # vehicle 1 is out of range
+    ghost_pose = state_factory([[6, -2]])  # where the phantom claims to be
+    clean = step(sharing(authenticate=authenticate), s, world_model, [15.0])
+    assert not clean[0, SHARED].any()
+    attacked = sharing(authenticate=authenticate)
+    forged = phantom(11, ghost_pose, world_model, secret=b"guess" if authenticate else None)
+    out = step(attacked, s, world_model, [15.0], extra=[(forged, np.array([6.0, -2.0]))])
+    if authenticate:
+        assert np.array_equal(out, clean)
+        assert attacked.rejected == {"tag": 1}
+    else:
+        assert out[0, SHARED].any() and out[0, INTENT].any()
+        assert attacked.accepted == 1
+
+
+def test_replayed_and_far_claims_are_dropped(state_factory, world_model):
+    share = sharing(True)
+    none = np.zeros(0, int), np.zeros((0, FMT.groups), int), np.zeros((0, FMT.deter), np.float32)
+    s0 = state_factory([[0, 0], [8, 0]], agents=(0,), step=0)
+    (sent,) = share.send(s0, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
+    assert share.receive(s0)[1].sum() == 1
+    # one step later an attacker near the agent re-broadcasts the captured bytes
+    s1 = state_factory([[1, 0], [9, 0]], agents=(0,), step=1)
+    share.send(s1, *none, np.array([15.0]), [(sent, np.array([3.0, 0.0]))])
+    assert not share.receive(s1)[1].any()
+    assert share.rejected == {"replay": 1}
+    # an authentic sender whose message claims a pose 40 m away over a 15 m link
+    liar = state_factory([[0, 0], [40, 0]], agents=(0,), step=2)
+    (lie,) = share.codec.encode(share.messages(liar, np.array([1]), *latents(world_model, 1, 0)))
+    share.send(liar, *none, np.array([15.0]), [(lie, np.array([8.0, 0.0]))])
+    assert not share.receive(liar)[1].any()
+    assert share.rejected == {"replay": 1, "range": 1}
+
+
+def test_thirty_percent_loss_keeps_running_and_degrades_in_proportion(state_factory, world_model):
+    rng = np.random.default_rng(5)
+    pos = np.column_stack([rng.uniform(-15, 15, 30), rng.uniform(-6, 6, 30)])
+    agents = tuple(range(5))
+
+    def run(drop):
+        share = sharing(True, drop_prob=drop, max_age_steps=100)
+        fused = []
+        for t in range(10):
+            s = state_factory(pos + [t * 1.0, 0.0], agents=agents, step=t)
+            fused.append(step(share, s, world_model, np.full(5, 12.0), seed=t))
+        links = share.meter.delivered / share.codec.length(4)
+        return share, np.array(fused), links
+
+    lossless, clean, _ = run(0.0)
+    lossy, degraded, _ = run(0.3)
+    ratio = lossy.accepted / lossless.accepted
+    assert 0.6 < ratio < 0.8  # about 70% of the links survive
+    assert not lossy.rejected  # lost messages are simply absent, nothing malformed
+    # the shared picture shrinks less than the link count: neighbours overlap
+    cover = (degraded[:, :, SHARED] > 0).sum() / (clean[:, :, SHARED] > 0).sum()
+    assert ratio <= cover <= 1.0
