@@ -59,8 +59,7 @@ class Channel:
         lost = self.rng.random(heard.shape) < self.drop_prob
         mask = heard & ~lost
         if self.meter is not None:
-            sizes = np.array([len(p) for p in payloads], np.int64)
-            self.meter.record(sizes, heard, mask, receivers)
+            self.meter.record(payloads, heard, mask, receivers)
         delivery = Delivery(step, payloads, receivers, receiver_pos, ranges, mask)
         self._queue.append((step + self.latency, delivery))
 

@@ -8,12 +8,17 @@ MB are 10^6 bytes.
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Callable
+
 import numpy as np
 
 
 class BandwidthMeter:
-    def __init__(self, dt: float = 0.1) -> None:
+    def __init__(self, dt: float = 0.1, split: Callable[[bytes], dict] | None = None) -> None:
         self.dt = dt
+        self.split = split  # payload -> {field: bytes}: per-field accounting when set
+        self.field_bytes: Counter = Counter()  # field -> bytes transmitted
         self.steps = 0
         self.on_air = 0  # bytes transmitted
         self.delivered = 0  # bytes received, summed over receivers
@@ -22,10 +27,14 @@ class BandwidthMeter:
         self._fields: dict[str, int] = {}
 
     def record(
-        self, sizes: np.ndarray, heard: np.ndarray, delivered: np.ndarray, receivers: np.ndarray
+        self, payloads: list[bytes], heard: np.ndarray, delivered: np.ndarray, receivers: np.ndarray
     ) -> None:
-        """One step: sizes (S,) bytes, heard (A, S) in range, delivered (A, S) after loss."""
+        """One step: payloads (S,), heard (A, S) in range, delivered (A, S) after loss."""
+        sizes = np.array([len(p) for p in payloads], np.int64)
         sent = heard.any(axis=0)  # (S,)
+        if self.split is not None:
+            for i in np.flatnonzero(sent):
+                self.field_bytes.update({k: len(v) for k, v in self.split(payloads[i]).items()})
         self.steps += 1
         self.on_air += int(sizes[sent].sum())
         self.messages += int(sent.sum())
@@ -46,4 +55,7 @@ class BandwidthMeter:
             "message_bytes": self.on_air / max(self.messages, 1),
             "delivered_bytes_per_step": self.delivered / steps,
             "received_bytes_per_agent_step": self.delivered / steps / agents,
+            "bytes_by_field": {
+                k: v / max(self.messages, 1) for k, v in self.field_bytes.items()
+            },  # mean per transmitted message
         }

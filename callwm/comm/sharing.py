@@ -56,7 +56,7 @@ class Sharing:
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = Keyring(secret, cfg.tag_bytes) if cfg.authenticate else None
         self.codec = Codec(fmt, self.keyring)
-        self.meter = BandwidthMeter(dt)
+        self.meter = BandwidthMeter(dt, split=self.codec.split)
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
         self.admission = Admission(max_age_ms=round(cfg.max_age_steps * dt * 1000))
         self.fusion = Fusion(frame)

@@ -67,6 +67,7 @@ def test_meter_counts_broadcast_once_and_each_delivered_copy():
     assert s["delivered_bytes_per_step"] == sizes[1] + sizes[2] + sizes[0] + sizes[1]
     assert meter.per_agent == {100: sizes[1] + sizes[2], 1: sizes[0] + sizes[1]}
     assert s["mb_per_step"] == s["bytes_per_step"] / 1e6
+    assert s["message_bytes"] == (sizes[0] + sizes[1] + sizes[2]) / 3
     assert np.isclose(s["mb_per_second"], s["mb_per_step"] * 10)
 
 
@@ -107,3 +108,12 @@ def test_replay_state_is_per_receiver():
     ok, _ = adm.admit(0, *both, m, np.array([[True], [False]]))
     ok, refused = adm.admit(0, *both, m, np.array([[True], [True]]))
     assert ok.tolist() == [[False], [True]] and refused == Counter(replay=1)
+
+
+def test_meter_splits_transmitted_payloads_by_field():
+    meter = BandwidthMeter(split=lambda p: {"head": p[:2], "rest": p[2:]})
+    ch = Channel(np.random.default_rng(0), meter=meter)
+    payloads = send(ch, 0, [25.0, 15.0])
+    fields = meter.summary()["bytes_by_field"]
+    assert fields["head"] == 2
+    assert fields["rest"] == np.mean([len(p) - 2 for p in payloads[:3]])

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from callwm.comm.auth import Keyring
+from callwm.comm.bev_message import BevCodec
 from callwm.comm.bits import pack_uint, unpack_uint
 from callwm.comm.codec import Codec
 from callwm.comm.message import LatentFormat, Message, Messages
@@ -190,3 +191,15 @@ def test_empty_batches_encode_and_decode():
     assert codec.encode(Messages.of([], FMT)) == []
     out, idx, rejected = codec.decode([])
     assert len(out) == 0 and len(idx) == 0 and not rejected
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_full_setting_bev_message_round_trip_and_size(packed):
+    rng = np.random.default_rng(3)
+    bev = (rng.random((2, 7, 16, 16)) > 0.5).astype(np.uint8) * 255
+    codec = BevCodec((7, 16, 16), Keyring(b"run", 16), packed=packed)
+    out = codec.encode(np.array([1, 2]), np.array([0, 0]), np.array([0, 0]), np.zeros((2, 3)), bev)
+    raster = 7 * 16 * 16 // 8 if packed else 7 * 16 * 16
+    assert [len(p) for p in out] == [1 + 12 + 12 + raster + 16] * 2
+    assert np.array_equal(codec.decode_bev(out[1]), bev[1])
+    assert len(codec.split(out[0])["bev"]) == raster
