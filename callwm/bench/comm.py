@@ -1,0 +1,191 @@
+"""callwm bench comm: message sizes, bandwidth per information setting, fusion time.
+
+Every byte is counted from encoded messages (``callwm.comm``). The scene is a straight
+multi-lane highway with vehicles at a given mean gap, some of them agents, driving at
+8-14 m/s; message contents are random (no compression is applied, so sizes do not
+depend on them) and so are the decoded vehicle layers (warping costs the same whatever
+the pixels). The world model's decoder is timed by ``callwm bench model``, not here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from callwm.bev.frame import CHANNELS, BevFrame
+from callwm.comm.auth import Keyring
+from callwm.comm.bev_message import BevCodec
+from callwm.comm.channel import Channel
+from callwm.comm.message import LatentFormat
+from callwm.comm.meter import BandwidthMeter
+from callwm.comm.sharing import Sharing, within_reach
+from callwm.config import CommConfig
+from callwm.dreamer.sizes import SIZES
+from callwm.errors import UserError
+from callwm.sim.world_state import RoadGeometry, WorldState
+
+PAPER_MB_PER_STEP = {"lsi": 0.106, "full": 5.417}  # 230 vehicles, per 0.1 s
+DT = 0.1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--vehicles", type=int, default=230, help="vehicles in the scene")
+    parser.add_argument("--agents", type=int, default=10, help="learning agents among them")
+    parser.add_argument("--steps", type=int, default=20, help="0.1 s steps to meter")
+    parser.add_argument(
+        "--range",
+        type=float,
+        default=CommConfig().fixed_range,
+        help="listening range in m (inf: all)",
+    )
+    parser.add_argument(
+        "--model-size", default="L", choices=sorted(SIZES), help="sets D, the size of h"
+    )
+    parser.add_argument("--h-dtype", default="float16", choices=["float16", "float32", "int8"])
+    parser.add_argument(
+        "--waypoints", type=int, default=10, help="W: planned waypoints per vehicle"
+    )
+    parser.add_argument("--bev-size", type=int, default=128, help="BEV pixels per side")
+    parser.add_argument(
+        "--gap", type=float, default=10.0, help="mean gap between vehicles in a lane (m)"
+    )
+    parser.add_argument("--lanes", type=int, default=4)
+    parser.add_argument("--drop", type=float, default=0.0, help="message loss probability")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def highway(args: argparse.Namespace, rng: np.random.Generator) -> WorldState:
+    """The scene at step 0: vehicles spread over ``lanes`` lanes, ``gap`` m apart on average."""
+    n, lanes = args.vehicles, args.lanes
+    per_lane = math.ceil(n / lanes)
+    x = (
+        np.arange(per_lane)[None, :] * args.gap
+        + rng.uniform(-0.3, 0.3, (lanes, per_lane)) * args.gap
+    )
+    y = np.broadcast_to(np.arange(lanes)[:, None] * 3.5, x.shape)
+    pos = np.stack([x.ravel(), y.ravel()], 1)[:n]
+    is_agent = np.zeros(n, bool)
+    is_agent[rng.choice(n, args.agents, replace=False)] = True
+    length = per_lane * args.gap
+    road = RoadGeometry(
+        "bench-highway", (), (), np.full(lanes, 3.5), (), (0.0, 0.0, length, lanes * 3.5)
+    )
+    return WorldState(
+        step=0,
+        time=0.0,
+        ids=np.arange(n, dtype=np.int64),
+        pos=pos,
+        yaw=np.zeros(n),
+        speed=rng.uniform(8.0, 14.0, n),
+        size=np.tile([4.6, 2.0], (n, 1)),
+        is_agent=is_agent,
+        is_connected=np.ones(n, bool),
+        waypoints=np.zeros((n, args.waypoints, 2)),
+        waypoints_valid=np.ones((n, args.waypoints), bool),
+        road=road,
+    )
+
+
+def advance(s0: WorldState, t: int, spacing: float = 3.0) -> WorldState:
+    pos = s0.pos + np.stack([s0.speed * DT * t, np.zeros(s0.n)], 1)
+    ahead = spacing * np.arange(1, s0.waypoints.shape[1] + 1)
+    wp = pos[:, None, :] + np.stack([ahead, np.zeros_like(ahead)], 1)[None]
+    return dataclasses.replace(s0, step=t, time=t * DT, pos=pos, waypoints=wp)
+
+
+def _latent_run(args, s0, fmt, rng, intentions):
+    cfg = CommConfig(drop_prob=args.drop)
+    frame = BevFrame(size=args.bev_size)
+    share = Sharing(cfg, frame, fmt, rng, intentions, secret=b"bench", dt=DT)
+    pool = (rng.random((args.vehicles, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
+    n_agents = int(s0.is_agent.sum())
+    ranges = np.full(n_agents, args.range)
+    encode_s = fuse_s = 0.0
+    for t in range(args.steps):
+        s = advance(s0, t)
+        rows = np.flatnonzero(within_reach(s, args.range))
+        z = rng.integers(0, fmt.classes, (len(rows), fmt.groups))
+        h = rng.normal(0, 1, (len(rows), fmt.deter)).astype(np.float32)
+        t0 = time.perf_counter()
+        share.send(s, rows, z, h, ranges)
+        t1 = time.perf_counter()
+        bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
+        share.fuse(s, bev, lambda z, h: pool[: len(z)])
+        fuse_s += time.perf_counter() - t1
+        encode_s += t1 - t0
+    out = _summary(share.meter)
+    out["links_fused_per_step"] = share.accepted / args.steps
+    out["dropped"] = dict(share.rejected)
+    return out, 1000 * encode_s / args.steps, 1000 * fuse_s / args.steps
+
+
+def _full_run(args, s0, rng, packed):
+    shape = (len(CHANNELS), args.bev_size, args.bev_size)
+    codec = BevCodec(shape, Keyring(b"bench"), packed=packed)
+    meter = BandwidthMeter(DT, split=codec.split)
+    channel = Channel(rng, 0, args.drop, meter)
+    agents = s0.agent_rows
+    bev = np.zeros((s0.n, *shape), np.uint8)  # raster content does not change the size
+    for t in range(args.steps):
+        s = advance(s0, t)
+        rows = np.flatnonzero(s.is_connected | s.is_agent)
+        pose = np.column_stack([s.pos[rows], s.yaw[rows]])
+        seq = np.full(len(rows), t)
+        payloads = codec.encode(s.ids[rows], seq, np.full(len(rows), t * 100), pose, bev[rows])
+        ranges = np.full(len(agents), np.inf)
+        channel.send(t, payloads, s.ids[rows], s.pos[rows], s.ids[agents], s.pos[agents], ranges)
+        channel.receive(t)
+    return _summary(meter)
+
+
+def _summary(meter: BandwidthMeter) -> dict:
+    s = meter.summary()
+    return {
+        "bytes_by_field": s["bytes_by_field"],
+        "message_bytes": s["message_bytes"],
+        "messages_per_step": s["messages_per_step"],
+        "mb_per_step": s["mb_per_step"],
+        "delivered_mb_per_step": s["delivered_bytes_per_step"] / 1e6,
+    }
+
+
+def run(args: argparse.Namespace) -> dict:
+    if args.vehicles < 1 or not 1 <= args.agents <= args.vehicles:
+        raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
+    if args.steps < 1 or not 0.0 <= args.drop <= 1.0:
+        raise UserError("bench comm needs --steps >= 1 and --drop in [0, 1]")
+    rng = np.random.default_rng(args.seed)
+    s0 = highway(args, rng)
+    fmt = LatentFormat(
+        deter=SIZES[args.model_size].deter, h_dtype=args.h_dtype, max_waypoints=args.waypoints
+    )
+    local = {"bytes_by_field": {}, "message_bytes": 0, "messages_per_step": 0, "mb_per_step": 0.0}
+    lss, _, _ = _latent_run(args, s0, fmt, np.random.default_rng(args.seed), intentions=False)
+    lsi, encode_ms, fuse_ms = _latent_run(
+        args, s0, fmt, np.random.default_rng(args.seed), intentions=True
+    )
+    full = _full_run(args, s0, np.random.default_rng(args.seed), packed=False)
+    full_packed = _full_run(args, s0, np.random.default_rng(args.seed), packed=True)
+    return {
+        "vehicles": args.vehicles,
+        "agents": args.agents,
+        "range_m": args.range,
+        "steps": args.steps,
+        "model_size": args.model_size,
+        "h_dim": fmt.deter,
+        "h_dtype": args.h_dtype,
+        "bev_size": args.bev_size,
+        "drop": args.drop,
+        "local": local,
+        "lss": lss,
+        "lsi": lsi,
+        "full": full,
+        "full_packed": full_packed,
+        "encode_ms_per_step": encode_ms,
+        "fuse_ms_per_step": fuse_ms,
+        "paper_mb_per_step": PAPER_MB_PER_STEP,
+    }

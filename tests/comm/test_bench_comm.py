@@ -1,0 +1,44 @@
+import argparse
+
+from callwm.bench import comm
+
+
+def bench(**kw):
+    parser = argparse.ArgumentParser()
+    comm.add_arguments(parser)
+    argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
+    return comm.run(parser.parse_args(argv))
+
+
+def test_bench_counts_bytes_per_setting_from_encoded_messages():
+    out = bench(vehicles=40, agents=4, steps=3, model_size="XS", range=25)
+    for setting in ("local", "lss", "lsi", "full"):
+        assert {"bytes_by_field", "message_bytes", "mb_per_step"} <= set(out[setting])
+    assert out["local"]["mb_per_step"] == 0
+    lss, lsi, full = out["lss"], out["lsi"], out["full"]
+    assert lss["bytes_by_field"]["h"] == 2 * 256 and lss["bytes_by_field"]["z"] == 20
+    assert lss["bytes_by_field"]["waypoints"] == 1  # states only: an empty waypoint list
+    assert lsi["bytes_by_field"]["waypoints"] > 1
+    for s in (lss, lsi, full):
+        assert abs(sum(s["bytes_by_field"].values()) - s["message_bytes"]) < 1e-6
+        assert abs(s["mb_per_step"] - s["message_bytes"] * s["messages_per_step"] / 1e6) < 1e-9
+    assert lss["messages_per_step"] == lsi["messages_per_step"] < 40
+    assert full["messages_per_step"] == 40
+    assert full["message_bytes"] > 20 * lsi["message_bytes"]
+    assert out["fuse_ms_per_step"] > 0
+
+
+def test_wider_range_and_h_precision_change_bandwidth():
+    narrow = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10)
+    wide = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=40)
+    assert narrow["lsi"]["mb_per_step"] < wide["lsi"]["mb_per_step"]
+    f32 = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10, h_dtype="float32")
+    assert f32["lsi"]["bytes_by_field"]["h"] == 4 * 256
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    from callwm.cli import main
+
+    assert main(["bench", "comm", "--vehicles", "5", "--agents", "9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--agents" in err[0]
