@@ -1,0 +1,157 @@
+"""BEV observers: the env's ``Observer`` for each information setting.
+
+Each step the observer decides, per agent, which vehicles go into the ``seen``,
+``shared`` and ``intentions`` channels, then draws every agent's raster in one call:
+
+- ``local``: what the agent's own sensor sees; no intentions.
+- ``full``: every vehicle and every intention in the BEV window (no range, FOV or occlusion).
+- ``oracle``: local, plus the connected vehicles within the agent's communication range
+  (its senders) and what they see, from ground truth; intentions are the senders'
+  planned waypoints. The upper bound of perfect decoding for ``lsi``.
+- ``lss`` / ``lsi``: local, then a ``Fusion`` supplied from outside (``callwm.comm``)
+  writes the ``shared`` and ``intentions`` channels from decoded latents.
+
+In every setting ``shared`` holds only what is not seen directly: pixels already in
+``seen`` are cleared from it after any fusion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+import gymnasium
+import numpy as np
+
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
+from callwm.bev.raster import Rasteriser
+from callwm.bev.road import RoadCanvas
+from callwm.bev.visibility import DEFAULT_SENSOR, Sensor, relayed, visible
+from callwm.config import SETTINGS, Config
+from callwm.errors import UserError
+from callwm.sim.world_state import RoadGeometry, WorldState
+
+
+class Fusion(Protocol):
+    def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
+        """Fill the ``shared`` and ``intentions`` channels of rasters (A, C, S, S) in place.
+
+        rows (A,) are the agents' rows in ``state``; the other channels already hold the
+        agents' local views.
+        """
+        ...
+
+
+@dataclass(frozen=True)
+class BevBatch:
+    """One step's rasters for all agents, with the masks they were drawn from."""
+
+    rows: np.ndarray  # (A,) agents' rows in the state
+    rasters: np.ndarray  # (A, C, S, S) uint8 0/255
+    seen: np.ndarray  # (A, N) bool: vehicles seen directly
+    shared: np.ndarray  # (A, N) bool: vehicles known only through sharing (ground truth)
+    intentions: np.ndarray  # (A, N) bool: vehicles whose waypoints are drawn
+
+
+class BevObserver:
+    def __init__(
+        self,
+        frame: BevFrame,
+        setting: str,
+        sensor: Sensor = DEFAULT_SENSOR,
+        comm_range: float = 30.0,
+        fusion: Fusion | None = None,
+    ):
+        if setting not in SETTINGS:
+            raise UserError(f"unknown setting '{setting}'; choose one of: {', '.join(SETTINGS)}")
+        if setting in ("lss", "lsi") and fusion is None:
+            raise UserError(
+                f"setting '{setting}' fuses decoded latents and needs a fusion from "
+                "callwm.comm; use local, full or oracle for BEVs without a world model"
+            )
+        self.frame = frame
+        self.setting = setting
+        self.sensor = sensor
+        self.comm_range = comm_range  # m, for agents without their own range
+        self.fusion = fusion
+        self._ranges: dict[int, float] = {}
+        self._road: RoadGeometry | None = None
+        self.rasteriser: Rasteriser | None = None
+
+    def observation_space(self) -> gymnasium.spaces.Box:
+        shape = (len(CHANNELS), self.frame.size, self.frame.size)
+        return gymnasium.spaces.Box(0, 255, shape, np.uint8)
+
+    def reset(self, state: WorldState) -> None:
+        """Draw the map's road layers, once per map."""
+        if self._road is not state.road:
+            self.rasteriser = Rasteriser(self.frame, RoadCanvas(state.road, self.frame.ppm))
+            self._road = state.road
+
+    def set_ranges(self, ranges: Mapping[int, float]) -> None:
+        """Communication ranges (m) by agent vehicle id; others keep ``comm_range``."""
+        self._ranges = {int(k): float(v) for k, v in ranges.items()}
+
+    def ranges(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
+        """(A,) communication range of each agent at ``rows``."""
+        return np.array([self._ranges.get(int(i), self.comm_range) for i in state.ids[rows]])
+
+    def links(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
+        """(A, N) bool: the connected vehicles each agent hears (within its range)."""
+        d = np.linalg.norm(state.pos[None, :, :] - state.pos[rows][:, None, :], axis=-1)
+        hear = (d <= self.ranges(state, rows)[:, None]) & state.is_connected[None, :]
+        hear &= state.is_connected[rows][:, None]
+        hear[np.arange(rows.shape[0]), rows] = False
+        return hear
+
+    def _masks(self, state: WorldState, rows: np.ndarray):
+        """(seen, shared, intentions), each (A, N) bool, for this setting."""
+        a, n = rows.shape[0], state.n
+        none = np.zeros((a, n), bool)
+        if self.setting == "full":
+            return ~none, none, ~none
+        seen = visible(state, rows, self.sensor)
+        if self.setting != "oracle":
+            return seen, none, none
+        hear = self.links(state, rows)
+        senders = np.flatnonzero(hear.any(axis=0))  # (M,)
+        known = relayed(hear[:, senders], senders, visible(state, senders, self.sensor))
+        return seen, known & ~seen, hear
+
+    def batch(self, state: WorldState) -> BevBatch:
+        """Every agent's raster of this step, drawn in one call."""
+        if self.rasteriser is None or self._road is not state.road:
+            self.reset(state)
+        rows = state.agent_rows
+        seen, shared, intentions = self._masks(state, rows)
+        rasters = self.rasteriser.render(state, rows, seen, shared, intentions)
+        if self.fusion is not None:
+            self.fusion(state, rows, rasters)
+        shared_px = rasters[:, CHANNEL_INDEX["shared"]]
+        shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
+        return BevBatch(rows, rasters, seen, shared, intentions)
+
+    def observe(self, state: WorldState) -> dict[int, np.ndarray]:
+        b = self.batch(state)
+        return {int(state.ids[r]): b.rasters[i] for i, r in enumerate(b.rows)}
+
+    def unobserved(self, state: WorldState, b: BevBatch) -> np.ndarray:
+        """(A, S, S) uint8: boxes of vehicles in the window the agents do not know (debug view)."""
+        unknown = ~(b.seen | b.shared)
+        unknown[np.arange(b.rows.shape[0]), b.rows] = False
+        out = np.zeros((b.rows.shape[0], self.frame.size, self.frame.size), np.uint8)
+        self.rasteriser.draw_boxes(self.rasteriser.project(state, b.rows), unknown, out)
+        return out
+
+
+def make_observer(cfg: Config, fusion: Fusion | None = None) -> BevObserver:
+    """The BEV observer a config describes."""
+    b = cfg.bev
+    return BevObserver(
+        BevFrame(size=b.size, meters=b.meters, ego_offset=b.ego_offset),
+        cfg.setting,
+        Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion),
+        comm_range=cfg.comm.fixed_range,
+        fusion=fusion,
+    )
