@@ -22,20 +22,25 @@ PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
 
 @dataclass(frozen=True)
 class Projection:
-    """Every vehicle of one step in every agent's pixel frame."""
+    """The vehicles near each agent in that agent's pixel frame, one row per (agent, vehicle)."""
 
-    rows: np.ndarray  # (A,) vehicle rows of the agents
-    boxes: np.ndarray  # (A, N, 4, 2) int32 fixed-point corners
-    boxes_in: np.ndarray  # (A, N) bool: the box overlaps the window
-    paths: np.ndarray  # (A, N, W+1, 2) int32 fixed-point centre + waypoints
-    paths_valid: np.ndarray  # (N, W+1) bool
-    paths_in: np.ndarray  # (A, N) bool: the path has a waypoint and overlaps the window
+    agent: np.ndarray  # (Q,) index of the agent, 0..A-1
+    vehicle: np.ndarray  # (Q,) row of the vehicle in the state
+    boxes: np.ndarray  # (Q, 4, 2) int32 fixed-point corners
+    boxes_in: np.ndarray  # (Q,) bool: the box overlaps the window
+    paths: np.ndarray  # (Q, W+1, 2) int32 fixed-point centre + waypoints
+    paths_valid: np.ndarray  # (Q, W+1) bool
+    paths_in: np.ndarray  # (Q,) bool: the path has a waypoint and overlaps the window
+
+    def select(self, mask: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Pair indices whose (agent, vehicle) is set in mask (A, N) and inside the window."""
+        return np.flatnonzero(mask[self.agent, self.vehicle] & inside)
 
 
 def _overlaps_window(uv: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
-    """uv (A, N, P, 2) with valid (N, P): whether each point set's bounding box meets the window."""
-    lo = np.where(valid[None, :, :, None], uv, np.inf).min(axis=2)  # (A, N, 2)
-    hi = np.where(valid[None, :, :, None], uv, -np.inf).max(axis=2)
+    """uv (Q, P, 2) with valid (Q, P): whether each point set's bounding box meets the window."""
+    lo = np.where(valid[..., None], uv, np.inf).min(axis=1)  # (Q, 2)
+    hi = np.where(valid[..., None], uv, -np.inf).max(axis=1)
     return ((lo < size) & (hi > 0)).all(axis=-1)
 
 
@@ -44,46 +49,49 @@ class Rasteriser:
         self.frame = frame
         self.canvas = canvas
         self.path_px = line_px(frame.ppm, PATH_WIDTH)
+        # distance from the ego to the window's farthest corner
+        m, off = frame.meters, frame.ego_offset
+        self.window_radius = float(np.hypot(max(off, m - off), m / 2))
 
     def project(self, state: WorldState, rows: np.ndarray) -> Projection:
-        f, n = self.frame, state.n
-        pos, yaw = state.pos[rows], state.yaw[rows]  # (A, 2), (A,)
+        f = self.frame
+        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)  # (N, W+1, 2)
+        valid = np.concatenate([np.ones((state.n, 1), bool), state.waypoints_valid], axis=1)
+        # only vehicles whose box or path can reach the window are projected
+        spread = np.where(valid, np.linalg.norm(path - state.pos[:, None, :], axis=-1), 0.0)
+        reach = np.maximum(0.5 * np.hypot(state.size[:, 0], state.size[:, 1]), spread.max(axis=1))
+        dist = np.linalg.norm(state.pos[None, :, :] - state.pos[rows][:, None, :], axis=-1)
+        agent, vehicle = np.nonzero(dist <= self.window_radius + reach[None, :])  # (Q,) each
+        ego_pos, ego_yaw = state.pos[rows][agent], state.yaw[rows][agent]  # (Q, 2), (Q,)
         # cv2 fills every pixel whose centre touches the outline; half a pixel less on
         # each side makes a box cover exactly the pixels whose centres lie inside it
-        drawn = np.maximum(state.size - 1.0 / f.ppm, 0.0)
-        corners = box_corners(state.pos, state.yaw, drawn).reshape(1, n * 4, 2)
-        box_uv = f.world_to_pixel(corners, pos, yaw).reshape(-1, n, 4, 2)  # (A, N, 4, 2)
-        w = state.waypoints.shape[1]
-        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)  # (N, W+1, 2)
-        valid = np.concatenate([np.ones((n, 1), bool), state.waypoints_valid], axis=1)
-        path_uv = f.world_to_pixel(path.reshape(1, -1, 2), pos, yaw).reshape(-1, n, w + 1, 2)
-        all_valid = np.ones((n, 4), bool)
+        drawn = np.maximum(state.size[vehicle] - 1.0 / f.ppm, 0.0)
+        corners = box_corners(state.pos[vehicle], state.yaw[vehicle], drawn)  # (Q, 4, 2)
+        box_uv = f.world_to_pixel(corners, ego_pos, ego_yaw)
+        path_uv = f.world_to_pixel(path[vehicle], ego_pos, ego_yaw)  # (Q, W+1, 2)
+        path_valid = valid[vehicle]
         return Projection(
-            rows=rows,
+            agent=agent,
+            vehicle=vehicle,
             boxes=to_fixed(box_uv),
-            boxes_in=_overlaps_window(box_uv, all_valid, f.size),
+            boxes_in=_overlaps_window(box_uv, np.ones((agent.size, 4), bool), f.size),
             paths=to_fixed(path_uv),
-            paths_valid=valid,
-            paths_in=_overlaps_window(path_uv, valid, f.size) & valid[:, 1:].any(axis=1),
+            paths_valid=path_valid,
+            paths_in=_overlaps_window(path_uv, path_valid, f.size) & path_valid[:, 1:].any(axis=1),
         )
 
     @staticmethod
     def draw_boxes(proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
         """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
-        for a in range(out.shape[0]):
-            for j in np.flatnonzero(mask[a] & proj.boxes_in[a]):
-                # one call per box: fillPoly with a list fills overlaps even-odd
-                cv2.fillConvexPoly(out[a], proj.boxes[a, j], 255, cv2.LINE_8, SHIFT)
+        for q in proj.select(mask, proj.boxes_in):
+            # one call per box: fillPoly with a list fills overlaps even-odd
+            cv2.fillConvexPoly(out[proj.agent[q]], proj.boxes[q], 255, cv2.LINE_8, SHIFT)
 
     def draw_paths(self, proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
         """Draw the waypoint paths of vehicles in mask (A, N) into out (A, S, S)."""
-        for a in range(out.shape[0]):
-            lines = [
-                proj.paths[a, j][proj.paths_valid[j]]
-                for j in np.flatnonzero(mask[a] & proj.paths_in[a])
-            ]
-            if lines:
-                cv2.polylines(out[a], lines, False, 255, self.path_px, cv2.LINE_8, SHIFT)
+        for q in proj.select(mask, proj.paths_in):
+            line = proj.paths[q][proj.paths_valid[q]]
+            cv2.polylines(out[proj.agent[q]], [line], False, 255, self.path_px, cv2.LINE_8, SHIFT)
 
     def render(
         self,
@@ -100,9 +108,13 @@ class Rasteriser:
         """
         a, s = rows.shape[0], self.frame.size
         out = np.zeros((a, len(CHANNELS), s, s), np.uint8)
-        road = self.canvas.crop(self.frame, state.pos[rows], state.yaw[rows])  # (A, 2, S, S)
-        out[:, CHANNEL_INDEX["drivable"]] = road[:, 0]
-        out[:, CHANNEL_INDEX["markings"]] = road[:, 1]
+        self.canvas.crop(
+            self.frame,
+            state.pos[rows],
+            state.yaw[rows],
+            out[:, CHANNEL_INDEX["drivable"]],
+            out[:, CHANNEL_INDEX["markings"]],
+        )
         proj = self.project(state, rows)
         ego = np.zeros((a, state.n), bool)
         ego[np.arange(a), rows] = True

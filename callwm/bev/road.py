@@ -1,9 +1,8 @@
 """Road layers drawn once per map in the world frame, then cropped per agent.
 
-The canvas holds both layers as one two-channel uint8 image, so one bilinear
-``cv2.warpAffine`` per agent crops, rotates and places both; thresholds turn the result
-back into masks. Markings are thin, so their threshold is low: a rotated one-pixel line
-stays unbroken instead of dropping pixels as a nearest-neighbour crop would.
+Each agent's crop is one ``cv2.warpAffine`` per layer: nearest-neighbour for the
+drivable area, bilinear plus a low threshold for the thin markings, so that a rotated
+one-pixel line stays unbroken instead of dropping pixels as a nearest-neighbour crop would.
 """
 
 from __future__ import annotations
@@ -17,10 +16,11 @@ from callwm.bev.frame import BevFrame
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry
 
-DRIVABLE_THRESHOLD = 128  # of 255, after bilinear resampling
-MARKING_THRESHOLD = 64
+MARKING_THRESHOLD = 64  # of 255, after bilinear resampling
 MARKING_WIDTH = 0.3  # m: painted width of a lane marking
 SHIFT = 4  # cv2 fixed-point bits: vertices placed to 1/16 px
+_NEAREST = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+_LINEAR = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 MAX_CANVAS_PIXELS = 400_000_000  # 400 MB: a map beyond this needs a coarser BEV
 
 
@@ -52,7 +52,7 @@ class RoadCanvas:
         markings = np.zeros_like(drivable)
         lines = [to_fixed(self.world_to_canvas(m)) for m in road.markings]
         cv2.polylines(markings, lines, False, 255, line_px(ppm, MARKING_WIDTH), cv2.LINE_8, SHIFT)
-        self.image = np.stack([drivable, markings], axis=-1)  # (H, W, 2) uint8
+        self.drivable, self.markings = drivable, markings  # (H, W) uint8 0/255
 
     def world_to_canvas(self, pts: np.ndarray) -> np.ndarray:
         """World metres (..., 2) -> continuous canvas pixels (u right, v down)."""
@@ -75,13 +75,19 @@ class RoadCanvas:
         mats[:, :, 2] = src[:, 0]
         return mats
 
-    def crop(self, frame: BevFrame, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """(A, 2, S, S) drivable and marking masks (0/255) around agents at pos (A, 2), yaw (A,)."""
-        s = frame.size
-        warped = np.empty((pos.shape[0], s, s, 2), np.uint8)
-        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    def crop(
+        self,
+        frame: BevFrame,
+        pos: np.ndarray,
+        yaw: np.ndarray,
+        drivable: np.ndarray,
+        markings: np.ndarray,
+    ) -> None:
+        """Write the road around agents at pos (A, 2) facing yaw (A,) into (A, S, S) masks."""
+        size = (frame.size, frame.size)
         for a, mat in enumerate(self.crop_matrices(frame, pos, yaw)):
-            cv2.warpAffine(self.image, mat, (s, s), dst=warped[a], flags=flags)
-        thresholds = np.array([DRIVABLE_THRESHOLD, MARKING_THRESHOLD], np.uint8)
-        masks = warped >= thresholds  # (A, S, S, 2)
-        return np.moveaxis(masks, -1, 1).astype(np.uint8) * np.uint8(255)
+            cv2.warpAffine(self.drivable, mat, size, dst=drivable[a], flags=_NEAREST)
+            cv2.warpAffine(self.markings, mat, size, dst=markings[a], flags=_LINEAR)
+            cv2.threshold(
+                markings[a], MARKING_THRESHOLD - 1, 255, cv2.THRESH_BINARY, dst=markings[a]
+            )
