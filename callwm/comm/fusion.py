@@ -13,6 +13,8 @@ import cv2
 import numpy as np
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
+from callwm.bev.raster import PATH_WIDTH
+from callwm.bev.road import SHIFT, line_px, to_fixed
 from callwm.comm.message import waypoints_to_world
 
 _BASIS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # pixel points spanning an affine map
@@ -35,10 +37,9 @@ def pixel_transforms(
 
 
 class Fusion:
-    def __init__(self, frame: BevFrame, waypoint_radius_m: float = 0.5) -> None:
+    def __init__(self, frame: BevFrame) -> None:
         self.frame = frame
-        r = max(0, round(waypoint_radius_m * frame.ppm))
-        self._disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        self.path_px = line_px(frame.ppm, PATH_WIDTH)  # the stroke bev draws paths with
 
     def fuse(
         self,
@@ -75,25 +76,27 @@ class Fusion:
                 new = (known >= 128) & ~own[a]
                 out[a, CHANNEL_INDEX["shared"]][new] = 255
         if waypoints is not None:
-            out[:, CHANNEL_INDEX["intentions"]] |= self._intentions(
-                receiver_pose, accepted, sender_pose, waypoints, n_waypoints
+            self._intentions(
+                out[:, CHANNEL_INDEX["intentions"]],
+                receiver_pose,
+                accepted,
+                sender_pose,
+                waypoints,
+                n_waypoints,
             )
         return out
 
-    def _intentions(self, receiver_pose, accepted, sender_pose, waypoints, n_waypoints):
-        """(A, H, W) uint8: every accepted sender's waypoints as discs."""
-        a_count, size = receiver_pose.shape[0], self.frame.size
+    def _intentions(
+        self, out, receiver_pose, accepted, sender_pose, waypoints, n_waypoints
+    ) -> None:
+        """Draw each accepted sender's path (its position, then its waypoints) into out (A, H, W)."""
         world = waypoints_to_world(self.frame, waypoints, sender_pose)  # (M, W, 2)
-        m_count, w_count = world.shape[:2]
-        pts = world.reshape(1, m_count * w_count, 2)
-        uv = self.frame.world_to_pixel(pts, receiver_pose[:, :2], receiver_pose[:, 2])  # (A, MW, 2)
-        cell = np.floor(uv).astype(np.int64)
-        slot_ok = np.arange(w_count)[None, :] < n_waypoints[:, None]  # (M, W)
-        use = (accepted[:, :, None] & slot_ok[None]).reshape(a_count, -1)
-        use &= np.all((cell >= 0) & (cell < size), axis=-1)
-        img = np.zeros((a_count, size, size), np.uint8)
-        a_idx, p_idx = np.nonzero(use)
-        img[a_idx, cell[a_idx, p_idx, 1], cell[a_idx, p_idx, 0]] = 255
-        for a in np.unique(a_idx):
-            img[a] = cv2.dilate(img[a], self._disc)
-        return img
+        path = np.concatenate([sender_pose[:, None, :2], world], axis=1)  # (M, W+1, 2)
+        m_count, p_count = path.shape[:2]
+        uv = self.frame.world_to_pixel(
+            path.reshape(1, m_count * p_count, 2), receiver_pose[:, :2], receiver_pose[:, 2]
+        )  # (A, M*(W+1), 2)
+        fixed = to_fixed(uv).reshape(receiver_pose.shape[0], m_count, p_count, 2)
+        for a, m in zip(*np.nonzero(accepted & (n_waypoints > 0)[None, :]), strict=True):
+            line = fixed[a, m, : n_waypoints[m] + 1]
+            cv2.polylines(out[a], [line], False, 255, self.path_px, cv2.LINE_8, SHIFT)

@@ -73,6 +73,12 @@ def test_only_accepted_messages_are_fused():
     assert not out[1].any()
 
 
+def seg_dist(p, a, b):
+    """Distance of points p (P, 2) to the segment a-b."""
+    t = np.clip(((p - a) @ (b - a)) / max((b - a) @ (b - a), 1e-12), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+
+
 def test_received_waypoints_drawn_into_intentions():
     sender = np.array([[20.0, 3.0, 0.2]])
     route = sender[0, :2] + np.arange(1, 6)[:, None] * np.array([np.cos(0.2), np.sin(0.2)]) * 3.0
@@ -80,18 +86,18 @@ def test_received_waypoints_drawn_into_intentions():
     assert n.tolist() == [5]
     receiver = np.array([[18.0, 0.0, 0.1]])
     bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
-    out = Fusion(FRAME, waypoint_radius_m=0.5).fuse(
-        bev, receiver, np.array([[True]]), sender, None, cells, n
-    )
+    out = Fusion(FRAME).fuse(bev, receiver, np.array([[True]]), sender, None, cells, n)
     img = out[0, INTENT]
-    uv = FRAME.world_to_pixel(route, receiver[0, :2], receiver[0, 2])
+    path = np.concatenate([sender[:, :2], route])
+    uv = FRAME.world_to_pixel(path, receiver[0, :2], receiver[0, 2])
     assert ((uv >= 0) & (uv < 128)).all()
-    for u, v in uv:
+    for u, v in uv:  # every waypoint is on the drawn path
         assert img[int(v), int(u)] == 255
-    # nothing far from any waypoint (grid cells are 0.25 m, the discs 0.5 m)
+    # and every drawn pixel lies on the path (0.5 m stroke = 2 px, 0.25 m grid cells)
     rows, cols = np.nonzero(img)
-    d = np.hypot(cols[:, None] + 0.5 - uv[None, :, 0], rows[:, None] + 0.5 - uv[None, :, 1])
-    assert d.min(axis=1).max() < 0.5 * FRAME.ppm + 1.5
+    px = np.column_stack([cols + 0.5, rows + 0.5])
+    d = np.min([seg_dist(px, uv[i], uv[i + 1]) for i in range(len(uv) - 1)], axis=0)
+    assert d.max() < 2.5
     assert not out[0, SHARED].any()
 
 

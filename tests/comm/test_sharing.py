@@ -17,15 +17,21 @@ FMT = LatentFormat(deter=256, max_waypoints=4)
 SHARED, INTENT = CHANNEL_INDEX["shared"], CHANNEL_INDEX["intentions"]
 
 
+_LATENTS: dict = {}
+
+
 @torch.no_grad()
 def latents(wm, n, seed):
     """Real (z, h) of the world model after one posterior step on random BEVs."""
+    if (id(wm), n, seed) in _LATENTS:
+        return _LATENTS[id(wm), n, seed]
     g = torch.Generator().manual_seed(seed)
     obs = (torch.rand(n, 7, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
     s = wm.step(
         obs, wm.initial(n), torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.bool)
     )
-    return s.z_indices.numpy(), s.h.numpy()
+    _LATENTS[id(wm), n, seed] = s.z_indices.numpy(), s.h.numpy()
+    return _LATENTS[id(wm), n, seed]
 
 
 def sharing(intentions=True, **cfg):
@@ -133,7 +139,7 @@ def test_thirty_percent_loss_keeps_running_and_degrades_in_proportion(state_fact
         fused = []
         for t in range(10):
             s = state_factory(pos + [t * 1.0, 0.0], agents=agents, step=t)
-            fused.append(step(share, s, world_model, np.full(5, 12.0), seed=t))
+            fused.append(step(share, s, world_model, np.full(5, 12.0)))
         links = share.meter.delivered / share.codec.length(4)
         return share, np.array(fused), links
 
