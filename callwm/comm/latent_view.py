@@ -15,6 +15,15 @@ from callwm.dreamer.world_model import WorldModel
 VEHICLE_CHANNELS = ("ego", "seen")
 
 
+def model_input(bev: np.ndarray, image: int) -> torch.Tensor:
+    """(M, C, S, S) uint8 masks -> (M, C, image, image) uint8 masks, area-averaged."""
+    x = torch.as_tensor(bev)
+    if x.shape[-1] == image:
+        return x
+    small = F.interpolate(x.float(), size=(image, image), mode="area")
+    return ((small >= 127.5) * 255).to(torch.uint8)
+
+
 def layer_decoder(model: WorldModel, frame: BevFrame, batch: int = 256) -> LayerDecoder:
     """A ``LayerDecoder`` that runs ``model.decode`` batched and resizes to ``frame``."""
     channels = [CHANNEL_INDEX[c] for c in VEHICLE_CHANNELS]

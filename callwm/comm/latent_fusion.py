@@ -1,0 +1,94 @@
+"""The ``lss`` / ``lsi`` settings as the BEV observer's ``Fusion``.
+
+Each step: the vehicles within reach of an agent render their local BEVs (agents' are
+the observer's local rasters), step their world-model state on them in one batch, and
+send (z, h) and, under ``lsi``, their waypoints; the agents receive, check, decode and
+fuse. The agents' ranges come from the range policy, which the training loop feeds with
+prediction errors (``observe_errors``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from callwm.bev.frame import BevFrame
+from callwm.bev.raster import Rasteriser
+from callwm.bev.road import RoadCanvas
+from callwm.bev.visibility import Sensor, visible
+from callwm.comm.latent_view import layer_decoder
+from callwm.comm.message import LatentFormat
+from callwm.comm.ranges import RangePolicy
+from callwm.comm.senders import SenderStates
+from callwm.comm.sharing import Sharing, within_reach
+from callwm.config import Config
+from callwm.dreamer.world_model import WorldModel
+from callwm.errors import UserError
+from callwm.sim.world_state import RoadGeometry, WorldState
+
+
+class LatentFusion:
+    def __init__(
+        self,
+        cfg: Config,
+        model: WorldModel,
+        rng: np.random.Generator,
+        secret: bytes | None = None,
+    ) -> None:
+        if cfg.setting not in ("lss", "lsi"):
+            raise UserError(f"latent fusion serves settings lss and lsi, not '{cfg.setting}'")
+        b, rssm = cfg.bev, model.rssm
+        self.frame = BevFrame(size=b.size, meters=b.meters, ego_offset=b.ego_offset)
+        self.sensor = Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion)
+        fmt = LatentFormat(
+            rssm.stoch, rssm.classes, rssm.deter, cfg.comm.h_dtype, cfg.sim.waypoints
+        )
+        self.sharing = Sharing(
+            cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", secret, cfg.sim.dt
+        )
+        self.policy = RangePolicy(cfg.comm, cfg.sim.agents)
+        self.senders = SenderStates(model)
+        self.decode = layer_decoder(model, self.frame)
+        self.reach = cfg.comm.range_max
+        self._road: RoadGeometry | None = None
+        self._raster: Rasteriser | None = None
+
+    def reset(self) -> None:
+        self.sharing.reset()
+        self.senders.reset()
+        self.policy.reset()
+
+    def observe_errors(self, errors: np.ndarray) -> np.ndarray:
+        """One step of the agents' prediction errors (A,); returns their ranges (A,)."""
+        return self.policy.observe(errors)
+
+    def _local_views(
+        self, state: WorldState, send: np.ndarray, rows: np.ndarray, rasters: np.ndarray
+    ):
+        """(S, C, H, W) local BEVs of the sender rows: the agents' from ``rasters``."""
+        if self._road is not state.road:
+            self._raster = Rasteriser(self.frame, RoadCanvas(state.road, self.frame.ppm))
+            self._road = state.road
+        out = np.empty((len(send), *rasters.shape[1:]), np.uint8)
+        agent_of = {r: a for a, r in enumerate(rows.tolist())}
+        is_agent = np.array([r in agent_of for r in send.tolist()], bool)
+        out[is_agent] = rasters[[agent_of[r] for r in send[is_agent].tolist()]]
+        others = send[~is_agent]
+        if len(others):
+            none = np.zeros((len(others), state.n), bool)
+            seen = visible(state, others, self.sensor)
+            out[~is_agent] = self._raster.render(state, others, seen, none, none)
+        return out
+
+    def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
+        """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
+        ranges = self.policy.ranges
+        if len(ranges) != len(rows):
+            raise UserError(f"the range policy has {len(ranges)} agents, the state {len(rows)}")
+        reach = max(self.reach, float(ranges.max(initial=-np.inf)))
+        send = np.flatnonzero(within_reach(state, reach))
+        if len(send):
+            z, h = self.senders.step(state.ids[send], self._local_views(state, send, rows, rasters))
+        else:
+            z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
+        self.sharing.send(state, send, z, h, ranges)
+        rasters[:] = self.sharing.fuse(state, rasters, self.decode)
