@@ -40,6 +40,8 @@ class Fusion:
     def __init__(self, frame: BevFrame) -> None:
         self.frame = frame
         self.path_px = line_px(frame.ppm, PATH_WIDTH)  # the stroke bev draws paths with
+        m, off = frame.meters, frame.ego_offset
+        self.window_radius = float(np.hypot(max(off, m - off), m / 2))  # ego to farthest corner
 
     def fuse(
         self,
@@ -60,6 +62,10 @@ class Fusion:
         """
         out = bev.copy()
         size = self.frame.size
+        # a sender's window (and its waypoints, which lie in it) can only reach a receiver's
+        # window when their poses are closer than two window radii
+        gap = np.linalg.norm(receiver_pose[:, None, :2] - sender_pose[None, :, :2], axis=-1)
+        accepted = accepted & (gap <= 2 * self.window_radius)  # (A, M)
         if layers is not None:
             mats = pixel_transforms(self.frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
             own = (bev[:, CHANNEL_INDEX["seen"]] > 0) | (bev[:, CHANNEL_INDEX["ego"]] > 0)

@@ -108,3 +108,17 @@ def test_waypoints_outside_the_window_are_left_out():
     assert n.tolist() == [1]
     assert cells[0, 0].tolist() == [64, 128 - 17 * 4]
     assert not cells[0, 1:].any()
+
+
+def test_senders_whose_window_cannot_reach_the_receiver_are_skipped():
+    # identical result whether or not a far sender (and its path) is accepted
+    sp = np.array([[8.0, 0.0, 0.0], [300.0, 0.0, np.pi]])
+    layers = np.full((2, 128, 128), 255, np.uint8)
+    cells = np.zeros((2, 10, 2), int)
+    cells[:, :3] = [[64, 40], [64, 30], [64, 20]]
+    n = np.array([3, 3])
+    bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
+    fusion = Fusion(FRAME)
+    near = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, False]]), sp, layers, cells, n)
+    both = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, True]]), sp, layers, cells, n)
+    assert np.array_equal(near, both) and near[0, SHARED].any()
