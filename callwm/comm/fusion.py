@@ -17,13 +17,16 @@ from callwm.bev.raster import PATH_WIDTH
 from callwm.bev.road import SHIFT, line_px, to_fixed
 from callwm.comm.message import waypoints_to_world
 
-_BASIS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])  # pixel points spanning an affine map
+# Pixel centres spanning an affine map: cv2 indexes pixel (r, c) at its centre, which the
+# BevFrame's continuous coordinates put at (c + 0.5, r + 0.5).
+_BASIS = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5]])
+_MARGIN = np.ones((3, 3), np.uint8)
 
 
 def pixel_transforms(
     frame: BevFrame, sender_pose: np.ndarray, receiver_pose: np.ndarray
 ) -> np.ndarray:
-    """Affine maps from sender pixels to receiver pixels.
+    """Affine maps from sender pixel indices to receiver pixel indices.
 
     sender_pose (M, 3), receiver_pose (A, 3) -> (A, M, 2, 3) as cv2.warpAffine takes them.
     """
@@ -31,9 +34,8 @@ def pixel_transforms(
     world = frame.ego_to_world(ego[None], sender_pose[:, :2], sender_pose[:, 2])  # (M, 3, 2)
     pos = receiver_pose[:, None, :2]  # (A, 1, 2)
     uv = frame.world_to_pixel(world[None], pos, receiver_pose[:, None, 2])  # (A, M, 3, 2)
-    origin = uv[..., 0, :]  # (A, M, 2)
-    cols = np.stack([uv[..., 1, :] - origin, uv[..., 2, :] - origin, origin], axis=-1)
-    return cols  # (A, M, 2, 3)
+    origin = uv[..., 0, :] - 0.5  # (A, M, 2): where sender index (0, 0) lands
+    return np.stack([uv[..., 1, :] - uv[..., 0, :], uv[..., 2, :] - uv[..., 0, :], origin], axis=-1)
 
 
 class Fusion:
@@ -68,7 +70,7 @@ class Fusion:
         accepted = accepted & (gap <= 2 * self.window_radius)  # (A, M)
         if layers is not None:
             mats = pixel_transforms(self.frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
-            own = (bev[:, CHANNEL_INDEX["seen"]] > 0) | (bev[:, CHANNEL_INDEX["ego"]] > 0)
+            own = np.maximum(bev[:, CHANNEL_INDEX["seen"]], bev[:, CHANNEL_INDEX["ego"]])
             for a in range(bev.shape[0]):
                 heard = np.flatnonzero(accepted[a])
                 if heard.size == 0:
@@ -79,7 +81,8 @@ class Fusion:
                         layers[m], mats[a, m], (size, size), flags=cv2.INTER_LINEAR
                     )
                     np.maximum(known, warped, out=known)
-                new = (known >= 128) & ~own[a]
+                # one pixel of margin: a resampled box seen directly leaves no sliver
+                new = (known >= 128) & (cv2.dilate(own[a], _MARGIN) == 0)
                 out[a, CHANNEL_INDEX["shared"]][new] = 255
         if waypoints is not None:
             self._intentions(
