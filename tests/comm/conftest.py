@@ -33,6 +33,24 @@ def make_state(pos, yaw=None, agents=(0,), connected=None, step=0, waypoints=4, 
     )
 
 
+def straight_road(length=300.0, lanes=3, width=3.5):
+    ys = (np.arange(lanes + 1) - 0.5) * width
+    lanes_ = tuple(
+        np.array([[0, a], [length, a], [length, b], [0, b]])
+        for a, b in zip(ys[:-1], ys[1:], strict=True)
+    )
+    centres = tuple(np.array([[0, y], [length, y]]) for y in np.arange(lanes) * width)
+    marks = tuple(np.array([[0, y], [length, y]]) for y in ys)
+    return RoadGeometry(
+        "straight", lanes_, centres, np.full(lanes, width), marks, (0, ys[0], length, ys[-1])
+    )
+
+
+@pytest.fixture(scope="session")
+def road():
+    return straight_road()
+
+
 @pytest.fixture(scope="module")
 def world_model():
     torch.manual_seed(0)

@@ -10,33 +10,16 @@ from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.senders import SenderStates
 from callwm.config import load_config
 from callwm.errors import UserError
-from callwm.sim.world_state import RoadGeometry
 
 SHARED, SEEN, INTENT = (CHANNEL_INDEX[c] for c in ("shared", "seen", "intentions"))
 
 
-def road(length=300.0, lanes=3, width=3.5):
-    ys = (np.arange(lanes + 1) - 0.5) * width
-    lanes_ = tuple(
-        np.array([[0, a], [length, a], [length, b], [0, b]])
-        for a, b in zip(ys[:-1], ys[1:], strict=True)
-    )
-    centres = tuple(np.array([[0, y], [length, y]]) for y in np.arange(lanes) * width)
-    marks = tuple(np.array([[0, y], [length, y]]) for y in ys)
-    return RoadGeometry(
-        "straight", lanes_, centres, np.full(lanes, width), marks, (0, ys[0], length, ys[-1])
-    )
-
-
-ROAD = road()
-
-
-def scene(state_factory, step=0):
+def scene(state_factory, road, step=0):
     # agents 0 and 5; a truck-free line of cars in three lanes
     pos = [[50, 0], [58, 0], [66, 3.5], [45, 7], [120, 0], [150, 3.5], [158, 3.5]]
     s = state_factory(pos, agents=(0, 5), step=step, waypoints=10)
     return dataclasses.replace(
-        s, road=ROAD, pos=s.pos + [step * 1.0, 0], waypoints=s.waypoints + [step * 1.0, 0]
+        s, road=road, pos=s.pos + [step * 1.0, 0], waypoints=s.waypoints + [step * 1.0, 0]
     )
 
 
@@ -48,11 +31,11 @@ def fusion_for(setting, world_model, **comm):
 
 
 @pytest.mark.parametrize("setting", ["lss", "lsi"])
-def test_observer_with_latent_fusion_shares_within_range(state_factory, world_model, setting):
+def test_observer_with_latent_fusion_shares_within_range(state_factory, road, world_model, setting):
     cfg, fusion = fusion_for(setting, world_model)
     observer = make_observer(cfg, fusion=fusion)
     local = make_observer(load_config("smoke", overrides=["setting=local"]))
-    s = scene(state_factory)
+    s = scene(state_factory, road)
     fused, alone = observer.batch(s).rasters, local.batch(s).rasters
     # agent 0 hears vehicles 1, 2, 3 (8, 9, 8.6 m); agent 5 hears vehicle 6 (8 m) only
     assert fusion.sharing.meter.messages == 4
@@ -85,12 +68,12 @@ def test_sender_states_carry_h_across_steps(state_factory, world_model):
     assert np.allclose(h1[0], again.h.numpy()[0], atol=1e-5)
 
 
-def test_thirty_percent_loss_through_the_observer(state_factory, world_model):
+def test_thirty_percent_loss_through_the_observer(state_factory, road, world_model):
     def run(drop):
         cfg, fusion = fusion_for("lsi", world_model, drop_prob=drop)
         observer = make_observer(cfg, fusion=fusion)
         for t in range(12):
-            observer.batch(scene(state_factory, t))
+            observer.batch(scene(state_factory, road, t))
         return fusion.sharing
 
     clean, lossy = run(0.0), run(0.3)

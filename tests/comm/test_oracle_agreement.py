@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from test_latent_fusion import ROAD
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.bev.observer import make_observer
@@ -17,13 +16,13 @@ SHARED, INTENT, EGO, SEEN = (CHANNEL_INDEX[c] for c in ("shared", "intentions", 
 FMT = LatentFormat(deter=8, max_waypoints=10)
 
 
-def traffic(state_factory, seed, t=0):
+def traffic(state_factory, road, seed, t=0):
     rng = np.random.default_rng(seed)
     n = 40
     x = np.sort(rng.uniform(20, 260, n))
     lane = rng.integers(0, 3, n) * 3.5
     s = state_factory(np.column_stack([x + t, lane]), agents=(5, 15, 25, 35), step=t, waypoints=10)
-    return s.__class__(**{**s.__dict__, "road": ROAD})
+    return s.__class__(**{**s.__dict__, "road": road})
 
 
 def oracle_layers(state, frame):
@@ -35,7 +34,7 @@ def oracle_layers(state, frame):
     return np.maximum(views[:, EGO], views[:, SEEN])
 
 
-def run(state_factory, drop, steps=6, seed=0):
+def run(state_factory, road, drop, steps=6, seed=0):
     cfg = load_config(
         "smoke", overrides=["setting=oracle", "comm.policy=fixed", "comm.fixed_range=20"]
     )
@@ -46,7 +45,7 @@ def run(state_factory, drop, steps=6, seed=0):
     share = Sharing(cfg.comm, frame, FMT, np.random.default_rng(seed), True, secret=b"run")
     hits = truth = drawn = 0
     for t in range(steps):
-        s = traffic(state_factory, seed, t)
+        s = traffic(state_factory, road, seed, t)
         layers = oracle_layers(s, frame)
         rows = np.flatnonzero(s.is_connected)
         z = np.zeros((len(rows), FMT.groups), np.int64)
@@ -61,14 +60,14 @@ def run(state_factory, drop, steps=6, seed=0):
     return hits / truth, hits / drawn
 
 
-def test_perfect_decoding_reproduces_the_oracle_shared_channel(state_factory):
-    recall, precision = run(state_factory, drop=0.0)
+def test_perfect_decoding_reproduces_the_oracle_shared_channel(state_factory, road):
+    recall, precision = run(state_factory, road, drop=0.0)
     assert recall > 0.9 and precision > 0.9
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_thirty_percent_loss_loses_part_of_the_shared_picture(state_factory, seed):
-    full, _ = run(state_factory, drop=0.0, seed=seed)
-    recall, precision = run(state_factory, drop=0.3, seed=seed)
+def test_thirty_percent_loss_loses_part_of_the_shared_picture(state_factory, road, seed):
+    full, _ = run(state_factory, road, drop=0.0, seed=seed)
+    recall, precision = run(state_factory, road, drop=0.3, seed=seed)
     assert precision > 0.9  # what arrives is still right
     assert 0.4 * full < recall < full  # and most of it arrives
