@@ -125,11 +125,12 @@ class Decoder(nn.Module):
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         x = self.inp(feat).view(-1, self.top, MIN_RES, MIN_RES)
-        return self.net(x)  # (N, C, H, W) logits
+        return self.net(x.contiguous(memory_format=torch.channels_last))  # (N, C, H, W) logits
 
 
 def bce_sum(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """(N, C, H, W) logits, uint8 0/255 targets -> (N,) summed per-pixel BCE."""
-    return F.binary_cross_entropy_with_logits(
-        logits.float(), (target > 127).float(), reduction="none"
-    ).sum((1, 2, 3))
+    logits = logits.float()
+    y = torch.empty_like(logits)  # same memory layout as the logits: a fast elementwise op
+    y.copy_(target > 127)
+    return F.binary_cross_entropy_with_logits(logits, y, reduction="none").sum((1, 2, 3))
