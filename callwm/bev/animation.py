@@ -1,4 +1,8 @@
-"""Animations for people: agents' BEVs side by side over a top-down overview."""
+"""Animations for people: agents' BEVs side by side over a top-down overview.
+
+The overview camera follows the agents' centre with one fixed span for the whole film,
+wide enough for every frame's agents plus their communication ranges.
+"""
 
 from __future__ import annotations
 
@@ -10,23 +14,32 @@ import cv2
 import imageio.v3 as iio
 import numpy as np
 
+from callwm.bev.observer import BevObserver
+from callwm.bev.overview import overview
+from callwm.bev.rgb import to_rgb
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes
+from callwm.sim.world_state import WorldState
 
 SUFFIXES = (".gif", ".mp4")
 MIN_TILE = 128  # px: small BEVs are enlarged to at least this for viewing
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def views_row(views: np.ndarray) -> np.ndarray:
-    """Agents' RGB views (A, S, S, 3) in one labelled row, enlarged to at least MIN_TILE."""
+def views_row(views: np.ndarray, labels: list[str], slots: int) -> np.ndarray:
+    """Agents' RGB views (A, S, S, 3) in one labelled row of ``slots`` tiles.
+
+    Views are enlarged to at least MIN_TILE; empty slots stay black, so frames keep one
+    size while agents leave and join.
+    """
     a, s = views.shape[:2]
     k = max(1, -(-MIN_TILE // s))  # whole-number enlargement
-    tiles = views.repeat(k, axis=1).repeat(k, axis=2)  # (A, kS, kS, 3)
-    row = np.concatenate(list(tiles), axis=1)  # (kS, A kS, 3)
-    row[:, k * s :: k * s] = 255  # a white line between views
-    for i in range(a):
-        cv2.putText(row, str(i), (i * k * s + 3, 14), _FONT, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    t = k * s
+    row = np.zeros((t, slots * t, 3), np.uint8)
+    for i in range(min(a, slots)):
+        row[:, i * t : (i + 1) * t] = views[i].repeat(k, axis=0).repeat(k, axis=1)
+        cv2.putText(row, labels[i], (i * t + 3, 14), _FONT, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    row[:, t::t] = 255  # a white line between views
     return row
 
 
@@ -35,6 +48,35 @@ def stack(row: np.ndarray, top_down: np.ndarray) -> np.ndarray:
     frame = np.concatenate([row, top_down], axis=0)
     h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
     return np.ascontiguousarray(frame[:h, :w])
+
+
+def film(observer: BevObserver, states: list[WorldState]) -> list[np.ndarray]:
+    """RGB frames of ``states``: each agent's debug view, then the overview below."""
+    slots = max(max(s.agent_rows.size for s in states), 1)
+    extent, margin = np.zeros(2), observer.frame.meters
+    for s in states:
+        if s.agent_rows.size:
+            pos = s.pos[s.agent_rows]
+            extent = np.maximum(extent, pos.max(axis=0) - pos.min(axis=0))
+            margin = max(margin, observer.ranges(s, s.agent_rows).max())
+    span = extent + 2 * (margin + 5.0)  # (2,) metres the overview shows
+    xmin, ymin, xmax, ymax = states[0].road.bounds
+    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+    frames = []
+    for s in states:
+        rows = s.agent_rows
+        b = observer.batch(s)
+        views = to_rgb(b.rasters, observer.unobserved(s, b))
+        row = views_row(views, [f"agent {i}" for i in s.ids[rows]], slots)
+        if rows.size:  # follow the agents; keep the last centre while none is present
+            pos = s.pos[rows]
+            centre = (pos.min(axis=0) + pos.max(axis=0)) / 2
+        width = row.shape[1]
+        height = int(np.clip(width * span[1] / span[0], MIN_TILE, 3 * MIN_TILE))
+        canvas = observer.rasteriser.canvas
+        top = overview(s, b, observer.ranges(s, rows), canvas, centre, tuple(span), width, height)
+        frames.append(stack(row, top))
+    return frames
 
 
 def check_suffix(path: str | os.PathLike) -> Path:

@@ -116,7 +116,9 @@ class BevObserver:
             return seen, none, none
         hear = self.links(state, rows)
         senders = np.flatnonzero(hear.any(axis=0))  # (M,)
-        known = relayed(hear[:, senders], senders, visible(state, senders, self.sensor))
+        near = self.rasteriser.near(state, rows).any(axis=0)  # only these can be drawn
+        sender_vis = visible(state, senders, self.sensor, targets=near)
+        known = relayed(hear[:, senders], senders, sender_vis)
         return seen, known & ~seen, hear
 
     def batch(self, state: WorldState) -> BevBatch:

@@ -53,15 +53,25 @@ class Rasteriser:
         m, off = frame.meters, frame.ego_offset
         self.window_radius = float(np.hypot(max(off, m - off), m / 2))
 
-    def project(self, state: WorldState, rows: np.ndarray) -> Projection:
-        f = self.frame
-        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)  # (N, W+1, 2)
+    @staticmethod
+    def _paths(state: WorldState) -> tuple[np.ndarray, np.ndarray]:
+        """(N, W+1, 2) each vehicle's centre then its waypoints, and (N, W+1) validity."""
+        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)
         valid = np.concatenate([np.ones((state.n, 1), bool), state.waypoints_valid], axis=1)
-        # only vehicles whose box or path can reach the window are projected
+        return path, valid
+
+    def near(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
+        """(A, N) bool: vehicles whose box or path may reach each agent's window."""
+        path, valid = self._paths(state)
         spread = np.where(valid, np.linalg.norm(path - state.pos[:, None, :], axis=-1), 0.0)
         reach = np.maximum(0.5 * np.hypot(state.size[:, 0], state.size[:, 1]), spread.max(axis=1))
         dist = np.linalg.norm(state.pos[None, :, :] - state.pos[rows][:, None, :], axis=-1)
-        agent, vehicle = np.nonzero(dist <= self.window_radius + reach[None, :])  # (Q,) each
+        return dist <= self.window_radius + reach[None, :]
+
+    def project(self, state: WorldState, rows: np.ndarray) -> Projection:
+        f = self.frame
+        path, valid = self._paths(state)
+        agent, vehicle = np.nonzero(self.near(state, rows))  # (Q,) each
         ego_pos, ego_yaw = state.pos[rows][agent], state.yaw[rows][agent]  # (Q, 2), (Q,)
         # cv2 fills every pixel whose centre touches the outline; half a pixel less on
         # each side makes a box cover exactly the pixels whose centres lie inside it

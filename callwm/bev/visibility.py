@@ -66,8 +66,16 @@ def _segment_enters_box(
     return (t_in <= t_out) & (t_in > 0.0) & (t_in < 1.0)
 
 
-def visible(state: WorldState, sensors: np.ndarray, sensor: Sensor = DEFAULT_SENSOR) -> np.ndarray:
-    """(M, N) bool: which vehicles each sensor row in ``sensors`` (M,) sees; never itself."""
+def visible(
+    state: WorldState,
+    sensors: np.ndarray,
+    sensor: Sensor = DEFAULT_SENSOR,
+    targets: np.ndarray | None = None,
+) -> np.ndarray:
+    """(M, N) bool: which vehicles each sensor row in ``sensors`` (M,) sees; never itself.
+
+    targets (N,) bool: test only these vehicles (the rest still occlude); default all.
+    """
     m = sensors.shape[0]
     out = np.zeros((m, state.n), dtype=bool)
     if m == 0 or state.n == 0:
@@ -85,7 +93,8 @@ def visible(state: WorldState, sensors: np.ndarray, sensor: Sensor = DEFAULT_SEN
     r = np.hypot(pts[..., 0], pts[..., 1])  # (M, K, P)
     heading = np.stack([np.cos(yaw[sensors]), np.sin(yaw[sensors])], axis=-1)  # (M, 2)
     ahead = np.einsum("mkpd,md->mkp", pts, heading)
-    in_view = (r <= sensor.range) & (ahead >= r * np.cos(sensor.fov / 2)) & valid[..., None]
+    wanted = valid if targets is None else valid & targets[order]
+    in_view = (r <= sensor.range) & (ahead >= r * np.cos(sensor.fov / 2)) & wanted[..., None]
     if sensor.occlusion:
         in_view &= ~_occluded(state, sensors, samples, order, valid, in_view, dist, radius, rel)
     rows = np.broadcast_to(np.arange(m)[:, None], order.shape)

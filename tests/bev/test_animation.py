@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scenes import world
 
-from callwm.bev.animation import stack, views_row, write_animation
+from callwm.bev.animation import film, stack, views_row, write_animation
 from callwm.bev.frame import BevFrame
 from callwm.bev.observer import BevObserver
 from callwm.bev.overview import overview
@@ -43,8 +43,9 @@ def test_frame_has_views_side_by_side_over_the_overview():
     state = world([[50.0, 0.0], [70.0, 3.5], [58.0, 0.0], [30.0, 7.0]], agents=(0, 1))
     obs = BevObserver(BevFrame(size=64), "local")
     b = obs.batch(state)
-    row = views_row(to_rgb(b.rasters, obs.unobserved(state, b)))
-    assert row.shape == (128, 256, 3)  # 64 px views enlarged to 128, side by side
+    row = views_row(to_rgb(b.rasters, obs.unobserved(state, b)), ["a", "b"], slots=3)
+    assert row.shape == (128, 384, 3)  # 64 px views enlarged to 128, side by side
+    assert not row[:, 257:].any()  # the third slot is empty
     ranges = np.array([10.0, 5.0])
     top = overview(
         state, b, ranges, obs.rasteriser.canvas, np.array([75.0, 3.5]), (100.0, 50.0), 256, 128
@@ -65,5 +66,16 @@ def test_frame_has_views_side_by_side_over_the_overview():
     c, r = px(50, 0)
     ring = top[r, c + round(10 * scale) - 1 : c + round(10 * scale) + 2]
     assert (ring[:, 0] > ring[:, 1] + 50).any()  # agent 0's 10 m range circle, in red
-    frame = stack(row, top)
+    frame = stack(row[:, :256], top)
     assert frame.shape == (256, 256, 3)
+
+
+def test_film_keeps_one_frame_size_while_agents_leave():
+    two = world([[50.0, 0.0], [70.0, 3.5], [58.0, 0.0]], agents=(0, 1))
+    one = world([[52.0, 0.0], [70.0, 3.5], [60.0, 0.0]], agents=(0,))
+    none = world([[54.0, 0.0], [72.0, 3.5]], agents=())
+    frames = film(BevObserver(BevFrame(size=64), "oracle"), [two, one, none])
+    assert len(frames) == 3 and len({f.shape for f in frames}) == 1
+    assert frames[0].shape[1] == 256  # two slots of 128 px
+    views = frames[1][:128]
+    assert views[:, :128].any() and not views[:, 129:].any()  # the second slot emptied
