@@ -42,6 +42,10 @@ class RewardConfig:
     collision: float = 10.0  # one-off penalty when an episode ends in a collision
     ttc_threshold: float = 3.0  # s: TTC below this is penalised
     close_leader_distance: float = 10.0  # m: "leader too close" for the velocity term
+    offroad: float = 10.0  # one-off penalty when an episode ends off the road
+    speed_limit: float = 5.0  # m/s: the velocity term penalises speed above this
+    target_speed: float = 8.0  # m/s: progress at this speed earns target term 1 per step
+    ttc_max: float = 10.0  # s: TTC cap (no vehicle closing in)
 
 
 @dataclass
@@ -55,6 +59,13 @@ class SimConfig:
     section_length: float = 150.0  # m: the task section agents drive
     waypoints: int = 10  # W: planned waypoints per vehicle (its intention)
     waypoint_spacing: float = 3.0  # m between planned waypoints
+    waypoint_radius: float = 2.0  # m: an agent within this of a waypoint has reached it
+    lane_changes: int = 2  # at most this many random lane changes on an agent's route
+    lane_change_length: float = 25.0  # m over which a planned lane change blends
+    agent_speed: float = 5.0  # m/s when an agent joins
+    agent_max_speed: float = 15.0  # m/s, the bicycle model's speed cap
+    warmup_steps: int = 50  # SUMO steps of background traffic before agents join
+    backend: Literal["auto", "libsumo", "traci"] = "auto"  # auto: libsumo, traci if it is busy
     reward: RewardConfig = field(default_factory=RewardConfig)
 
 

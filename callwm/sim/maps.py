@@ -1,0 +1,178 @@
+"""Road networks by name: built-in generators, imported OpenDRIVE maps, a content-hashed cache.
+
+The cache lives in ``$CALLWM_CACHE/maps`` (default ``~/.cache/callwm/maps``):
+``builtin/NAME-HASH.net.xml`` for generated roads and ``imported/NAME.net.xml`` (with
+``NAME.json``: source file and hash) for imports. The hash covers the input (plain XML or
+xodr bytes), the netconvert options and SUMO's version, so a change in any rebuilds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+from callwm.errors import UserError
+from callwm.io import atomic_write_json
+from callwm.log import get_logger
+from callwm.sim.netgen import GENERATORS, Section
+from callwm.sim.sumo_tools import sumo_binary, sumo_home
+
+log = get_logger(__name__)
+
+_PLAIN_OPTIONS = ["--no-turnarounds", "true", "--offset.disable-normalization", "true"]
+_XODR_OPTIONS = ["--no-turnarounds", "true", "--opendrive.internal-shapes", "true"]
+
+
+@dataclass(frozen=True)
+class MapInfo:
+    name: str
+    net_path: Path
+    section: Section | None  # the agents' task section, None for imported maps
+    source: str  # "builtin" or the imported file
+
+
+def cache_root() -> Path:
+    base = os.environ.get("CALLWM_CACHE") or Path.home() / ".cache" / "callwm"
+    return Path(base) / "maps"
+
+
+def _sumo_version() -> str:
+    import sumo
+
+    return getattr(sumo, "__version__", "unknown")
+
+
+def _digest(*parts: bytes) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(hashlib.sha256(p).digest())
+    return h.hexdigest()[:16]
+
+
+def _netconvert(args: list[str], out: Path, what: str) -> None:
+    """Run netconvert into a temporary file, then move it to ``out`` atomically."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".net.xml")
+    os.close(fd)
+    env = dict(os.environ, SUMO_HOME=str(sumo_home()))
+    cmd = [str(sumo_binary("netconvert")), *args, "--no-warnings", "true", "-o", tmp]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+        if proc.returncode != 0:
+            lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+            reason = lines[-1] if lines else f"exit code {proc.returncode}"
+            raise UserError(f"netconvert could not convert {what}: {reason}")
+        os.replace(tmp, out)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def builtin(name: str) -> MapInfo:
+    """Generate (or reuse from the cache) a built-in road network."""
+    plain = GENERATORS[name]()
+    key = _digest(
+        plain.nodes.encode(),
+        plain.edges.encode(),
+        " ".join(_PLAIN_OPTIONS).encode(),
+        _sumo_version().encode(),
+    )
+    out = cache_root() / "builtin" / f"{name}-{key}.net.xml"
+    if not out.is_file():
+        with tempfile.TemporaryDirectory() as tmp:
+            nod, edg = Path(tmp) / "net.nod.xml", Path(tmp) / "net.edg.xml"
+            nod.write_text(plain.nodes)
+            edg.write_text(plain.edges)
+            _netconvert(
+                ["--node-files", str(nod), "--edge-files", str(edg), *_PLAIN_OPTIONS], out, name
+            )
+        log.debug("built %s -> %s", name, out)
+    return MapInfo(name=name, net_path=out, section=plain.section, source="builtin")
+
+
+def _check_xodr(path: Path) -> bytes:
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"cannot read OpenDRIVE file '{path}': {exc.strerror}") from None
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as exc:
+        raise UserError(
+            f"'{path}' is not valid XML ({exc}); expected an OpenDRIVE .xodr map"
+        ) from None
+    if root.tag != "OpenDRIVE" or root.find("road") is None:
+        raise UserError(
+            f"'{path}' is not an OpenDRIVE map (no <OpenDRIVE> root with <road> elements)"
+        )
+    return data
+
+
+def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
+    """Convert an OpenDRIVE map with netconvert and store it under ``name`` (default: stem)."""
+    path = Path(file)
+    data = _check_xodr(path)
+    name = name or path.stem
+    if name in GENERATORS:
+        raise UserError(
+            f"'{name}' is a built-in map name; pass --name to store the import under another"
+        )
+    key = _digest(data, " ".join(_XODR_OPTIONS).encode(), _sumo_version().encode())
+    folder = cache_root() / "imported"
+    out, meta = folder / f"{name}.net.xml", folder / f"{name}.json"
+    if not (out.is_file() and meta.is_file() and json.loads(meta.read_text()).get("hash") == key):
+        with tempfile.TemporaryDirectory() as tmp:
+            src = Path(tmp) / "map.xodr"
+            src.write_bytes(data)
+            _netconvert(["--opendrive-files", str(src), *_XODR_OPTIONS], out, f"'{path}'")
+        from callwm.sim.network import read_network
+
+        read_network(out, name)  # fails here, not at first use, if nothing drivable came out
+        atomic_write_json(meta, {"name": name, "source": str(path.resolve()), "hash": key})
+        log.info("imported %s as map '%s'", path, name)
+    return MapInfo(name=name, net_path=out, section=None, source=str(path))
+
+
+def imported_names() -> list[str]:
+    folder = cache_root() / "imported"
+    if not folder.is_dir():
+        return []
+    return sorted(
+        p.name[: -len(".json")]
+        for p in folder.glob("*.json")
+        if (folder / f"{p.name[:-5]}.net.xml").is_file()
+    )
+
+
+def list_maps() -> list[tuple[str, str]]:
+    """(name, source) of every map ``resolve`` accepts by name."""
+    rows = [(n, "builtin") for n in GENERATORS]
+    for n in imported_names():
+        meta = json.loads((cache_root() / "imported" / f"{n}.json").read_text())
+        rows.append((n, meta.get("source", "?")))
+    return rows
+
+
+def resolve(spec: str) -> MapInfo:
+    """A built-in name, an imported map's name, or a path to an ``.xodr`` file."""
+    if spec in GENERATORS:
+        return builtin(spec)
+    if spec.endswith(".xodr"):
+        if not Path(spec).is_file():
+            raise UserError(f"OpenDRIVE file '{spec}' not found")
+        return import_xodr(spec)
+    if spec in imported_names():
+        folder = cache_root() / "imported"
+        meta = json.loads((folder / f"{spec}.json").read_text())
+        return MapInfo(
+            name=spec, net_path=folder / f"{spec}.net.xml", section=None, source=meta["source"]
+        )
+    known = ", ".join(n for n, _ in list_maps())
+    raise UserError(
+        f"unknown map '{spec}'; choose one of: {known}, or pass a path to an .xodr file (callwm maps import FILE.xodr)"
+    )

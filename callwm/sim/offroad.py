@@ -1,0 +1,32 @@
+"""Off-road test: is a point inside the drivable area (the union of all lane outlines,
+junction-internal lanes included, i.e. what the BEV paints as drivable)?"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from callwm.sim.world_state import RoadGeometry
+
+
+class DrivableMask:
+    def __init__(self, road: RoadGeometry, resolution: float = 0.2, margin: float = 5.0):
+        self.res = resolution
+        xmin, ymin, xmax, ymax = road.bounds
+        self.origin = np.array([xmin - margin, ymin - margin])
+        w = int(np.ceil((xmax - xmin + 2 * margin) / resolution)) + 1
+        h = int(np.ceil((ymax - ymin + 2 * margin) / resolution)) + 1
+        self.mask = np.zeros((h, w), np.uint8)  # row = y, column = x
+        polys = [
+            np.round((p - self.origin) / resolution).astype(np.int32) for p in road.lane_polygons
+        ]
+        cv2.fillPoly(self.mask, polys, 1)
+
+    def contains(self, pts: np.ndarray) -> np.ndarray:
+        """(N, 2) world points -> (N,) bool, False outside the raster."""
+        ij = np.floor((pts - self.origin) / self.res + 0.5).astype(np.int64)
+        h, w = self.mask.shape
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+        out = np.zeros(len(pts), bool)
+        out[inside] = self.mask[ij[inside, 1], ij[inside, 0]] > 0
+        return out

@@ -1,0 +1,86 @@
+"""One SUMO simulation, through libsumo (in-process) or traci (a ``sumo`` subprocess).
+
+Libsumo is several times faster but holds one simulation per process; ``backend="auto"``
+takes libsumo unless this process already runs a libsumo simulation, and then traci, so
+that two envs can live side by side (PettingZoo's seed test builds two at once). Both
+expose the same domain API (``vehicle``, ``simulation``, ``route``).
+"""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import Literal
+
+from callwm.errors import UserError
+from callwm.sim.sumo_tools import sumo_binary
+
+Backend = Literal["auto", "libsumo", "traci"]
+
+_libsumo_busy = False
+_labels = itertools.count()
+
+
+def sumo_command(net_path: Path, seed: int, dt: float) -> list[str]:
+    """SUMO's options: no teleports, no SUMO collision handling (``sim`` detects collisions
+    itself, exactly, for agents), lane changes that take 3 s of lateral motion."""
+    return [
+        str(sumo_binary("sumo")),
+        "--net-file", str(net_path),
+        "--step-length", f"{dt}",
+        "--seed", str(seed),
+        "--time-to-teleport", "-1",
+        "--collision.action", "none",
+        "--lanechange.duration", "3",
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--duration-log.disable", "true",
+    ]  # fmt: skip
+
+
+class SumoSession:
+    def __init__(self, net_path: Path, seed: int, dt: float, backend: Backend = "auto"):
+        global _libsumo_busy
+        if backend == "auto":
+            backend = "traci" if _libsumo_busy else "libsumo"
+        if backend == "libsumo" and _libsumo_busy:
+            raise UserError(
+                "libsumo already runs a simulation in this process; use sim.backend=traci"
+            )
+        cmd = sumo_command(net_path, seed, dt)
+        self.backend = backend
+        try:
+            if backend == "libsumo":
+                import libsumo
+
+                libsumo.start(cmd)
+                _libsumo_busy = True
+                self.api = libsumo
+            else:
+                import traci
+
+                label = f"callwm-{next(_labels)}"
+                traci.start(cmd, label=label)
+                self.api = traci.getConnection(label)
+        except Exception as exc:  # libsumo and traci raise their own types
+            raise UserError(
+                f"SUMO failed to start on '{net_path}': {str(exc).strip() or type(exc).__name__}"
+            ) from None
+        self.vehicle = self.api.vehicle
+        self.simulation = self.api.simulation
+        self.route = self.api.route
+        self.closed = False
+
+    def step(self) -> None:
+        self.api.simulationStep()
+
+    def close(self) -> None:
+        global _libsumo_busy
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.api.close()
+        finally:
+            if self.backend == "libsumo":
+                _libsumo_busy = False

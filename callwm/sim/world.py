@@ -1,0 +1,326 @@
+"""The multi-agent traffic world: SUMO background traffic plus bicycle-model agents.
+
+Each 0.1 s step: agents apply their actions (bicycle model), are placed into SUMO with
+``moveToXY`` (so background traffic sees and reacts to them), SUMO steps, then the world
+checks collisions (agents against every vehicle, exact box overlap), time-to-collision,
+off-road, waypoint events and episode ends, computes rewards, lets finished agents leave
+and new agents join (new ids) at free points of the task section.
+
+Ids: agents are numbered 0, 1, 2, ... in the order they join a run; background vehicles
+from ``BACKGROUND_ID0`` up. SUMO ids are the same numbers as strings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import count
+
+import numpy as np
+
+from callwm.config import SimConfig
+from callwm.errors import UserError
+from callwm.sim import dynamics, maps, polyline
+from callwm.sim.agents import Fleet
+from callwm.sim.collision import boxes_overlap
+from callwm.sim.network import read_network
+from callwm.sim.offroad import DrivableMask
+from callwm.sim.reward import reward_terms
+from callwm.sim.routes import Route, plan_route
+from callwm.sim.session import SumoSession
+from callwm.sim.traffic import SIZE, Traffic
+from callwm.sim.ttc import time_to_collision
+from callwm.sim.world_state import WorldState
+
+BACKGROUND_ID0 = 1 << 31
+SLOT = 8.0  # m of lane per agent start slot (a 5 m car and a 3 m gap)
+FREE_AHEAD, FREE_BEHIND = 3.0, 10.0  # m of free lane a joining agent needs
+
+
+@dataclass
+class StepResult:
+    """Per agent that acted this step (rows in the order of ``ids``)."""
+
+    ids: np.ndarray  # (A,)
+    reward: np.ndarray  # (A,)
+    terminated: np.ndarray  # (A,) bool: collision, off road or arrived
+    ends: list[str | None]  # "collision", "offroad", "destination" or None
+    info: list[dict] = field(default_factory=list)
+
+
+class World:
+    def __init__(self, cfg: SimConfig, seed: int = 0):
+        self.cfg = cfg
+        self.map = maps.resolve(cfg.map)
+        self.net = read_network(self.map.net_path, self.map.name)
+        self.road = self.net.geometry()
+        self.drivable = DrivableMask(self.road)
+        self.car = dynamics.Bicycle(max_speed=cfg.agent_max_speed)
+        self._starts = self._start_region()
+        self._cand = _candidates(self.net, self._starts)
+        self.session: SumoSession | None = None
+        self.seed = seed
+
+    # ------------------------------------------------------------ set-up
+
+    def _start_region(self) -> list[tuple[str, float, float]]:
+        """(lane, s_min, s_max) where agents may start, after checking capacity."""
+        cfg, sec = self.cfg, self.map.section
+        if sec is not None:
+            lanes = self.net.edges[sec.edge]
+            length = min(self.net.lanes[ln].shape_length for ln in lanes)
+            if sec.start + cfg.section_length > length - 10.0:
+                raise UserError(
+                    f"sim.section_length={cfg.section_length:g} m does not fit map '{self.map.name}' "
+                    f"(at most {length - 10.0 - sec.start:g} m)"
+                )
+            region = [(ln, sec.start, sec.start + cfg.section_length / 2) for ln in lanes]
+            slots = len(lanes) * int(cfg.section_length / 2 // SLOT)
+            where = f"the {cfg.section_length:g} m task section of '{self.map.name}'"
+        else:
+            region = [
+                (ln, 0.0, max(self.net.lanes[ln].shape_length - 5.0, 0.0))
+                for lanes in self.net.edges.values()
+                for ln in lanes
+            ]
+            slots = int(sum(b - a for _, a, b in region) // SLOT)
+            where = f"map '{self.map.name}'"
+        region = [(ln, a, b) for ln, a, b in region if b - a >= 1.0] or region
+        if cfg.agents > slots:
+            raise UserError(
+                f"sim.agents={cfg.agents} is more than {where} holds ({slots} start slots of {SLOT:g} m); "
+                "lower sim.agents or lengthen sim.section_length"
+            )
+        return region
+
+    def reset(self, seed: int) -> WorldState:
+        self.close()
+        cfg = self.cfg
+        self.rng = np.random.default_rng(seed)
+        self.session = SumoSession(self.map.net_path, seed, cfg.dt, cfg.backend)
+        self.session.api.vehicletype.copy("DEFAULT_VEHTYPE", "agent")
+        self._agent_ids = count()
+        self.traffic = Traffic(
+            self.session, self.net, self.rng, count(BACKGROUND_ID0), cfg.vehicles,
+            cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing,
+        )  # fmt: skip
+        self.fleet = Fleet(cfg.waypoint_spacing, cfg.waypoint_radius, cfg.waypoints, self.car)
+        self.steps = 0
+        self.teleports = 0
+        self.collisions = 0
+        self.traffic.populate()
+        for _ in range(cfg.warmup_steps):
+            self._sumo_step()
+        self.bg = self.traffic.read()
+        self._join()
+        self._snapshot()
+        return self.state
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    # ------------------------------------------------------------ stepping
+
+    def _sumo_step(self) -> None:
+        self.session.step()
+        self.traffic.after_step()
+        self.teleports += self.session.simulation.getStartingTeleportNumber()
+
+    def _sync(self) -> None:
+        """Place every agent in SUMO at our pose (SUMO positions are front bumpers)."""
+        f = self.fleet
+        fx = f.x + np.cos(f.yaw) * SIZE[0] / 2
+        fy = f.y + np.sin(f.yaw) * SIZE[0] / 2
+        angle = 90.0 - np.degrees(f.yaw)
+        move = self.session.vehicle.moveToXY
+        for vid, x, y, a in zip(
+            f.ids.tolist(), fx.tolist(), fy.tolist(), angle.tolist(), strict=True
+        ):
+            move(str(vid), "", -1, x, y, a, 2)
+
+    def step(self, actions: np.ndarray, join: bool = True) -> StepResult:
+        """``actions`` (A,) action-table indices for the live agents (``fleet.ids`` order).
+
+        The new ``state`` holds the agents that acted, those whose episode just ended
+        included (at their final pose; they are gone from SUMO and from the next state),
+        and the agents that joined (``join``)."""
+        cfg, f = self.cfg, self.fleet
+        actions = np.asarray(actions, np.int64).reshape(len(f))
+        prev_accel = f.accel.copy()
+        a = dynamics.ACTIONS[actions]  # (A, 2)
+        f.drive(a[:, 0], a[:, 1], cfg.dt)
+        self._sync()
+        self._sumo_step()
+        self.steps += 1
+        self.bg = self.traffic.read()
+        ev = f.track()
+        pos = np.concatenate([f.pos, self.bg.pos])  # (A + N, 2)
+        yaw = np.concatenate([f.yaw, self.bg.yaw])
+        speed = np.concatenate([f.v, self.bg.speed])
+        size = np.broadcast_to(np.array(SIZE), (len(pos), 2))
+        own = np.arange(len(f))
+        hit = boxes_overlap(f.pos, f.yaw, size[: len(f)], pos, yaw, size)  # (A, A + N)
+        hit[own, own] = False
+        collided = hit.any(axis=1)
+        ttc, leader_gap = time_to_collision(
+            f.pos, f.yaw, f.v, size[: len(f)], pos, yaw, speed, size, own, cfg.reward.ttc_max
+        )
+        offroad = ~self.drivable.contains(f.pos)
+        terms = reward_terms(
+            cfg.reward, cfg.dt, ttc=ttc, accel=a[:, 0], prev_accel=prev_accel, speed=f.v,
+            leader_gap=leader_gap, heading_error=ev.heading_error, progress=ev.progress,
+            route_distance=ev.route_distance, collided=collided, offroad=offroad,
+        )  # fmt: skip
+        reward = sum(terms.values())
+        ends = [
+            "collision" if c else "offroad" if o else "destination" if d else None
+            for c, o, d in zip(collided, offroad, ev.arrived, strict=True)
+        ]
+        done = collided | offroad | ev.arrived
+        self.collisions += int(collided.sum())
+        info = [
+            {
+                "vehicle_id": int(f.ids[i]),
+                "reward_terms": {k: float(v[i]) for k, v in terms.items()},
+                "ttc": float(ttc[i]),
+                "speed": float(f.v[i]),
+                "collision": bool(collided[i]),
+                "offroad": bool(offroad[i]),
+                "waypoints_reached": int(ev.reached[i]),
+                "waypoints_missed": int(ev.missed[i]),
+                "waypoints_total": int(f.n_wp[i]),
+                "success_rate": float(f.reached[i] / f.n_wp[i]),
+                "end": ends[i],
+            }
+            for i in range(len(f))
+        ]
+        result = StepResult(f.ids.copy(), reward, done, ends, info)
+        wp, valid = f.planned_waypoints()
+        gone = (f.ids[done], f.pos[done], f.yaw[done], f.v[done], wp[done], valid[done])
+        self._leave(done)
+        if join:
+            self._join()
+        self._snapshot(gone)
+        return result
+
+    # ------------------------------------------------------------ agents in and out
+
+    def _leave(self, done: np.ndarray) -> None:
+        if not done.any():
+            return
+        for vid in self.fleet.ids[done].tolist():
+            self.session.vehicle.remove(str(vid))
+        self.fleet.remove(~done)
+
+    def _join(self, tries: int = 16) -> None:
+        """Fill the fleet up to ``sim.agents`` at free start points; an agent that finds
+        none among ``tries`` random candidates tries again next step."""
+        cfg, c = self.cfg, self._cand
+        while len(self.fleet) < cfg.agents:
+            k = self.rng.integers(len(c.lane), size=tries)
+            free = np.flatnonzero(self._free(c.pos[k], c.yaw[k]))
+            if len(free) == 0:
+                return
+            k = k[free[0]]
+            s = float(c.s[k])
+            length = cfg.section_length
+            if self.map.section is not None:
+                length = self.map.section.start + cfg.section_length - s
+            changes = int(self.rng.integers(cfg.lane_changes + 1))
+            lane = self._starts[c.lane[k]][0]
+            route = plan_route(self.net, self.rng, lane, s, length, changes, cfg.lane_change_length)
+            self._insert(route)
+
+    def _free(self, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(K,) bool: a car placed at (K, 2) ``pos`` has FREE_AHEAD / FREE_BEHIND metres of
+        free lane before / after it (traffic from behind has room to brake)."""
+        all_pos = np.concatenate([self.fleet.pos, self.bg.pos])
+        if len(all_pos) == 0:
+            return np.ones(len(pos), bool)
+        all_yaw = np.concatenate([self.fleet.yaw, self.bg.yaw])
+        size = np.broadcast_to(np.array(SIZE), (len(all_pos), 2))
+        big = np.broadcast_to(
+            np.array([SIZE[0] + FREE_AHEAD + FREE_BEHIND, SIZE[1] + 1.0]), (len(pos), 2)
+        )
+        shift = (FREE_AHEAD - FREE_BEHIND) / 2
+        centre = pos + shift * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        return ~boxes_overlap(centre, yaw, big, all_pos, all_yaw, size).any(axis=1)
+
+    def _insert(self, route: Route) -> None:
+        vid = next(self._agent_ids)
+        sid = str(vid)
+        v = self.session.vehicle
+        self.session.route.add(f"agent{vid}", list(route.edges))
+        v.add(sid, f"agent{vid}", typeID="agent", departSpeed=f"{self.cfg.agent_speed}")
+        v.setSpeedMode(sid, 0)
+        v.setLaneChangeMode(sid, 0)
+        self.fleet.add(vid, route, self.cfg.agent_speed)
+        f = self.fleet
+        x, y, yaw = f.x[-1], f.y[-1], f.yaw[-1]
+        v.moveToXY(
+            sid,
+            "",
+            -1,
+            x + np.cos(yaw) * SIZE[0] / 2,
+            y + np.sin(yaw) * SIZE[0] / 2,
+            90.0 - np.degrees(yaw),
+            2,
+        )
+
+    # ------------------------------------------------------------ snapshot
+
+    def _snapshot(self, gone: tuple[np.ndarray, ...] | None = None) -> None:
+        """``self.state``: agents (live, then ``gone``: those that just left), then background."""
+        f, bg = self.fleet, self.bg
+        wp_a, valid_a = f.planned_waypoints()
+        ids, pos, yaw, v = f.ids, f.pos, f.yaw, f.v
+        if gone is not None and len(gone[0]):
+            g_ids, g_pos, g_yaw, g_v, g_wp, g_valid = gone
+            ids, pos = np.concatenate([ids, g_ids]), np.concatenate([pos, g_pos])
+            yaw, v = np.concatenate([yaw, g_yaw]), np.concatenate([v, g_v])
+            wp_a, valid_a = np.concatenate([wp_a, g_wp]), np.concatenate([valid_a, g_valid])
+        a = len(ids)
+        n = a + len(bg.ids)
+        self.state = WorldState(
+            step=self.steps,
+            time=self.steps * self.cfg.dt,
+            ids=np.concatenate([ids, bg.ids]),
+            pos=np.concatenate([pos, bg.pos]),
+            yaw=np.concatenate([yaw, bg.yaw]),
+            speed=np.concatenate([v, bg.speed]),
+            size=np.broadcast_to(np.array(SIZE), (n, 2)).copy(),
+            is_agent=np.arange(n) < a,
+            is_connected=np.concatenate([np.ones(a, bool), bg.connected]),
+            waypoints=np.concatenate([wp_a, bg.waypoints]),
+            waypoints_valid=np.concatenate([valid_a, bg.waypoints_valid]),
+            road=self.road,
+        )
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """Start points every metre of the start region."""
+
+    lane: np.ndarray  # (K,) index into the start region
+    s: np.ndarray  # (K,) metres along the lane
+    pos: np.ndarray  # (K, 2)
+    yaw: np.ndarray  # (K,)
+
+
+def _candidates(net, starts: list[tuple[str, float, float]]) -> _Candidates:
+    lane, ss, pos, yaw = [], [], [], []
+    for i, (ln, lo, hi) in enumerate(starts):
+        shape = net.lanes[ln].shape
+        s = np.arange(lo, max(hi, lo + 1e-3), 1.0)
+        p = polyline.interpolate(shape, s)
+        ahead = polyline.interpolate(shape, s + 0.5)
+        behind = polyline.interpolate(shape, s - 0.5)
+        d = ahead - behind
+        lane.append(np.full(len(s), i))
+        ss.append(s)
+        pos.append(p)
+        yaw.append(np.arctan2(d[:, 1], d[:, 0]))
+    return _Candidates(
+        np.concatenate(lane), np.concatenate(ss), np.concatenate(pos), np.concatenate(yaw)
+    )
