@@ -14,7 +14,7 @@ import numpy as np
 
 from callwm.bev.boxes import box_corners
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
-from callwm.bev.road import SHIFT, RoadCanvas, line_px, to_fixed
+from callwm.bev.road import DRIVABLE_BIT, MARKING_BIT, SHIFT, RoadCanvas, line_px, to_fixed
 from callwm.sim.world_state import WorldState
 
 PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
@@ -30,18 +30,16 @@ class Projection:
     boxes_in: np.ndarray  # (Q,) bool: the box overlaps the window
     paths: np.ndarray  # (Q, W+1, 2) int32 fixed-point centre + waypoints
     paths_valid: np.ndarray  # (Q, W+1) bool
-    paths_in: np.ndarray  # (Q,) bool: the path has a waypoint and overlaps the window
+    paths_in: np.ndarray  # (Q,) bool: the path has a waypoint (it is near the window)
 
     def select(self, mask: np.ndarray, inside: np.ndarray) -> np.ndarray:
         """Pair indices whose (agent, vehicle) is set in mask (A, N) and inside the window."""
         return np.flatnonzero(mask[self.agent, self.vehicle] & inside)
 
 
-def _overlaps_window(uv: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
-    """uv (Q, P, 2) with valid (Q, P): whether each point set's bounding box meets the window."""
-    lo = np.where(valid[..., None], uv, np.inf).min(axis=1)  # (Q, 2)
-    hi = np.where(valid[..., None], uv, -np.inf).max(axis=1)
-    return ((lo < size) & (hi > 0)).all(axis=-1)
+def _overlaps_window(uv: np.ndarray, size: int) -> np.ndarray:
+    """uv (Q, P, 2): whether each point set's bounding box meets the window."""
+    return ((uv.min(axis=1) < size) & (uv.max(axis=1) > 0)).all(axis=-1)
 
 
 class Rasteriser:
@@ -84,10 +82,10 @@ class Rasteriser:
             agent=agent,
             vehicle=vehicle,
             boxes=to_fixed(box_uv),
-            boxes_in=_overlaps_window(box_uv, np.ones((agent.size, 4), bool), f.size),
+            boxes_in=_overlaps_window(box_uv, f.size),
             paths=to_fixed(path_uv),
             paths_valid=path_valid,
-            paths_in=_overlaps_window(path_uv, path_valid, f.size) & path_valid[:, 1:].any(axis=1),
+            paths_in=path_valid[:, 1:].any(axis=1),
         )
 
     @staticmethod
@@ -118,13 +116,12 @@ class Rasteriser:
         """
         a, s = rows.shape[0], self.frame.size
         out = np.zeros((a, len(CHANNELS), s, s), np.uint8)
-        self.canvas.crop(
-            self.frame,
-            state.pos[rows],
-            state.yaw[rows],
-            out[:, CHANNEL_INDEX["drivable"]],
-            out[:, CHANNEL_INDEX["markings"]],
-        )
+        road = self.canvas.crop(self.frame, state.pos[rows], state.yaw[rows])  # (A, S, S)
+        for name, bit in (("drivable", DRIVABLE_BIT), ("markings", MARKING_BIT)):
+            layer = out[:, CHANNEL_INDEX[name]]
+            np.bitwise_and(road, bit, out=layer)
+            np.not_equal(layer, 0, out=layer.view(bool))
+            layer *= 255
         proj = self.project(state, rows)
         ego = np.zeros((a, state.n), bool)
         ego[np.arange(a), rows] = True

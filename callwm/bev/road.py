@@ -1,8 +1,9 @@
 """Road layers drawn once per map in the world frame, then cropped per agent.
 
-Each agent's crop is one ``cv2.warpAffine`` per layer: nearest-neighbour for the
-drivable area, bilinear plus a low threshold for the thin markings, so that a rotated
-one-pixel line stays unbroken instead of dropping pixels as a nearest-neighbour crop would.
+Both layers share one uint8 canvas as bit flags (1: drivable, 2: marking), so each agent's
+crop is a single nearest-neighbour ``cv2.warpAffine``. Markings are painted as one-pixel
+wide quads per segment (about two pixels once cv2 includes their outline): thin, and
+never broken by a rotated nearest-neighbour crop, which a one-pixel cv2 line would be.
 """
 
 from __future__ import annotations
@@ -16,11 +17,9 @@ from callwm.bev.frame import BevFrame
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry
 
-MARKING_THRESHOLD = 64  # of 255, after bilinear resampling
-MARKING_WIDTH = 0.3  # m: painted width of a lane marking
+DRIVABLE_BIT, MARKING_BIT = 1, 2
+MARKING_PX = 1.0  # width of a lane marking's quads, in pixels
 SHIFT = 4  # cv2 fixed-point bits: vertices placed to 1/16 px
-_NEAREST = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
-_LINEAR = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 MAX_CANVAS_PIXELS = 400_000_000  # 400 MB: a map beyond this needs a coarser BEV
 
 
@@ -32,6 +31,17 @@ def to_fixed(uv: np.ndarray) -> np.ndarray:
 def line_px(ppm: float, metres: float) -> int:
     """A stroke of ``metres`` in whole pixels, at least one."""
     return max(1, round(metres * ppm))
+
+
+def _segment_quads(line: np.ndarray, width: float) -> np.ndarray:
+    """(S, 4, 2) rectangles ``width`` wide around the S non-empty segments of line (P, 2)."""
+    a, b = line[:-1], line[1:]
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 0
+    a, b, d, length = a[keep], b[keep], d[keep], length[keep]
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1) * (width / 2 / length)[:, None]
+    return np.stack([a + n, b + n, b - n, a - n], axis=1)
 
 
 class RoadCanvas:
@@ -50,9 +60,11 @@ class RoadCanvas:
         for poly in road.lane_polygons:  # one call each: fillPoly with a list is even-odd
             cv2.fillPoly(drivable, [to_fixed(self.world_to_canvas(poly))], 255, cv2.LINE_8, SHIFT)
         markings = np.zeros_like(drivable)
-        lines = [to_fixed(self.world_to_canvas(m)) for m in road.markings]
-        cv2.polylines(markings, lines, False, 255, line_px(ppm, MARKING_WIDTH), cv2.LINE_8, SHIFT)
+        for line in road.markings:
+            for quad in _segment_quads(self.world_to_canvas(line), MARKING_PX):
+                cv2.fillConvexPoly(markings, to_fixed(quad), 255, cv2.LINE_8, SHIFT)
         self.drivable, self.markings = drivable, markings  # (H, W) uint8 0/255
+        self.flags = (drivable & DRIVABLE_BIT) | (markings & MARKING_BIT)  # (H, W) bit flags
 
     def world_to_canvas(self, pts: np.ndarray) -> np.ndarray:
         """World metres (..., 2) -> continuous canvas pixels (u right, v down)."""
@@ -75,19 +87,10 @@ class RoadCanvas:
         mats[:, :, 2] = src[:, 0]
         return mats
 
-    def crop(
-        self,
-        frame: BevFrame,
-        pos: np.ndarray,
-        yaw: np.ndarray,
-        drivable: np.ndarray,
-        markings: np.ndarray,
-    ) -> None:
-        """Write the road around agents at pos (A, 2) facing yaw (A,) into (A, S, S) masks."""
-        size = (frame.size, frame.size)
+    def crop(self, frame: BevFrame, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """(A, S, S) bit flags of the road around agents at pos (A, 2) facing yaw (A,)."""
+        out = np.empty((pos.shape[0], frame.size, frame.size), np.uint8)
+        flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
         for a, mat in enumerate(self.crop_matrices(frame, pos, yaw)):
-            cv2.warpAffine(self.drivable, mat, size, dst=drivable[a], flags=_NEAREST)
-            cv2.warpAffine(self.markings, mat, size, dst=markings[a], flags=_LINEAR)
-            cv2.threshold(
-                markings[a], MARKING_THRESHOLD - 1, 255, cv2.THRESH_BINARY, dst=markings[a]
-            )
+            cv2.warpAffine(self.flags, mat, (frame.size, frame.size), dst=out[a], flags=flags)
+        return out

@@ -64,7 +64,7 @@ def _marking_lines_unbroken(markings, centres):
     for u in centres:
         c = int(np.floor(u))
         assert markings[:, c - 2 : c + 3].any(axis=1).all(), f"marking near u={u:.1f} broken"
-    assert (markings > 0).sum() <= len(centres) * 128 * 2
+    assert (markings > 0).sum() <= len(centres) * 128 * 2.5  # about 2 px wide
 
 
 def test_road_is_heading_up_whatever_the_map_orientation():
