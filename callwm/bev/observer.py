@@ -130,8 +130,9 @@ class BevObserver:
         rasters = self.rasteriser.render(state, rows, seen, shared, intentions)
         if self.fusion is not None:
             self.fusion(state, rows, rasters)
-        shared_px = rasters[:, CHANNEL_INDEX["shared"]]
-        shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
+        if self.setting in ("oracle", "lss", "lsi"):  # the others share nothing
+            shared_px = rasters[:, CHANNEL_INDEX["shared"]]
+            shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
         return BevBatch(rows, rasters, seen, shared, intentions)
 
     def observe(self, state: WorldState) -> dict[int, np.ndarray]:
@@ -143,7 +144,8 @@ class BevObserver:
         unknown = ~(b.seen | b.shared)
         unknown[np.arange(b.rows.shape[0]), b.rows] = False
         out = np.zeros((b.rows.shape[0], self.frame.size, self.frame.size), np.uint8)
-        self.rasteriser.draw_boxes(self.rasteriser.project(state, b.rows), unknown, out)
+        r = self.rasteriser
+        r.draw_boxes(state, b.rows, r.project(state, b.rows), unknown, out)
         return out
 
 

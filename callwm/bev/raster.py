@@ -22,24 +22,16 @@ PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
 
 @dataclass(frozen=True)
 class Projection:
-    """The vehicles near each agent in that agent's pixel frame, one row per (agent, vehicle)."""
+    """The vehicles near each agent, one row per (agent, vehicle) pair."""
 
     agent: np.ndarray  # (Q,) index of the agent, 0..A-1
     vehicle: np.ndarray  # (Q,) row of the vehicle in the state
-    boxes: np.ndarray  # (Q, 4, 2) int32 fixed-point corners
-    boxes_in: np.ndarray  # (Q,) bool: the box overlaps the window
-    paths: np.ndarray  # (Q, W+1, 2) int32 fixed-point centre + waypoints
-    paths_valid: np.ndarray  # (Q, W+1) bool
-    paths_in: np.ndarray  # (Q,) bool: the path has a waypoint (it is near the window)
+    inside: np.ndarray  # (Q,) bool: the vehicle's box may overlap the agent's window
 
-    def select(self, mask: np.ndarray, inside: np.ndarray) -> np.ndarray:
-        """Pair indices whose (agent, vehicle) is set in mask (A, N) and inside the window."""
-        return np.flatnonzero(mask[self.agent, self.vehicle] & inside)
-
-
-def _overlaps_window(uv: np.ndarray, size: int) -> np.ndarray:
-    """uv (Q, P, 2): whether each point set's bounding box meets the window."""
-    return ((uv.min(axis=1) < size) & (uv.max(axis=1) > 0)).all(axis=-1)
+    def select(self, mask: np.ndarray, inside: bool = True) -> np.ndarray:
+        """Pair indices whose (agent, vehicle) is set in mask (A, N) (and inside the window)."""
+        hit = mask[self.agent, self.vehicle]
+        return np.flatnonzero(hit & self.inside if inside else hit)
 
 
 class Rasteriser:
@@ -68,38 +60,50 @@ class Rasteriser:
 
     def project(self, state: WorldState, rows: np.ndarray) -> Projection:
         f = self.frame
-        path, valid = self._paths(state)
         agent, vehicle = np.nonzero(self.near(state, rows))  # (Q,) each
-        ego_pos, ego_yaw = state.pos[rows][agent], state.yaw[rows][agent]  # (Q, 2), (Q,)
+        centre = f.world_to_pixel(
+            state.pos[vehicle][:, None], state.pos[rows][agent], state.yaw[rows][agent]
+        )[:, 0]
+        radius = 0.5 * np.hypot(state.size[vehicle, 0], state.size[vehicle, 1]) * f.ppm  # (Q,) px
+        inside = (np.abs(centre - f.size / 2) <= f.size / 2 + radius[:, None]).all(axis=1)
+        return Projection(agent=agent, vehicle=vehicle, inside=inside)
+
+    def draw_boxes(
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        proj: Projection,
+        mask: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
+        q = proj.select(mask)
+        a, v = proj.agent[q], proj.vehicle[q]
         # cv2 fills every pixel whose centre touches the outline; half a pixel less on
         # each side makes a box cover exactly the pixels whose centres lie inside it
-        drawn = np.maximum(state.size[vehicle] - 1.0 / f.ppm, 0.0)
-        corners = box_corners(state.pos[vehicle], state.yaw[vehicle], drawn)  # (Q, 4, 2)
-        box_uv = f.world_to_pixel(corners, ego_pos, ego_yaw)
-        path_uv = f.world_to_pixel(path[vehicle], ego_pos, ego_yaw)  # (Q, W+1, 2)
-        path_valid = valid[vehicle]
-        return Projection(
-            agent=agent,
-            vehicle=vehicle,
-            boxes=to_fixed(box_uv),
-            boxes_in=_overlaps_window(box_uv, f.size),
-            paths=to_fixed(path_uv),
-            paths_valid=path_valid,
-            paths_in=path_valid[:, 1:].any(axis=1),
-        )
-
-    @staticmethod
-    def draw_boxes(proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
-        """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
-        for q in proj.select(mask, proj.boxes_in):
+        drawn = np.maximum(state.size[v] - 1.0 / self.frame.ppm, 0.0)
+        corners = box_corners(state.pos[v], state.yaw[v], drawn)  # (q, 4, 2)
+        boxes = to_fixed(self.frame.world_to_pixel(corners, state.pos[rows][a], state.yaw[rows][a]))
+        for i, box in zip(a.tolist(), boxes, strict=True):
             # one call per box: fillPoly with a list fills overlaps even-odd
-            cv2.fillConvexPoly(out[proj.agent[q]], proj.boxes[q], 255, cv2.LINE_8, SHIFT)
+            cv2.fillConvexPoly(out[i], box, 255, cv2.LINE_8, SHIFT)
 
-    def draw_paths(self, proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
-        """Draw the waypoint paths of vehicles in mask (A, N) into out (A, S, S)."""
-        for q in proj.select(mask, proj.paths_in):
-            line = proj.paths[q][proj.paths_valid[q]]
-            cv2.polylines(out[proj.agent[q]], [line], False, 255, self.path_px, cv2.LINE_8, SHIFT)
+    def draw_paths(
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        proj: Projection,
+        mask: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Draw the waypoint paths (centre, then valid waypoints) of vehicles in mask (A, N)."""
+        q = proj.select(mask, inside=False)  # a path may enter the window from outside
+        a, v = proj.agent[q], proj.vehicle[q]
+        path, valid = self._paths(state)
+        pts = to_fixed(self.frame.world_to_pixel(path[v], state.pos[rows][a], state.yaw[rows][a]))
+        for i, line, ok in zip(a.tolist(), pts, valid[v], strict=True):
+            if ok[1:].any():
+                cv2.polylines(out[i], [line[ok]], False, 255, self.path_px, cv2.LINE_8, SHIFT)
 
     def render(
         self,
@@ -125,9 +129,8 @@ class Rasteriser:
         proj = self.project(state, rows)
         ego = np.zeros((a, state.n), bool)
         ego[np.arange(a), rows] = True
-        self.draw_boxes(proj, ego, out[:, CHANNEL_INDEX["ego"]])
-        self.draw_paths(proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
-        self.draw_boxes(proj, seen & ~ego, out[:, CHANNEL_INDEX["seen"]])
-        self.draw_boxes(proj, shared & ~ego, out[:, CHANNEL_INDEX["shared"]])
-        self.draw_paths(proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
+        for name, mask in (("ego", ego), ("seen", seen & ~ego), ("shared", shared & ~ego)):
+            self.draw_boxes(state, rows, proj, mask, out[:, CHANNEL_INDEX[name]])
+        self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
+        self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out

@@ -91,8 +91,8 @@ def visible(
     samples = sight_points(pos, yaw, size)  # (N, P, 2)
     pts = samples[order] - origin[:, None, None, :]  # (M, K, P, 2)
     r = np.hypot(pts[..., 0], pts[..., 1])  # (M, K, P)
-    heading = np.stack([np.cos(yaw[sensors]), np.sin(yaw[sensors])], axis=-1)  # (M, 2)
-    ahead = np.einsum("mkpd,md->mkp", pts, heading)
+    hx, hy = np.cos(yaw[sensors])[:, None, None], np.sin(yaw[sensors])[:, None, None]
+    ahead = pts[..., 0] * hx + pts[..., 1] * hy  # (M, K, P) distance along the heading
     wanted = valid if targets is None else valid & targets[order]
     in_view = (r <= sensor.range) & (ahead >= r * np.cos(sensor.fov / 2)) & wanted[..., None]
     if sensor.occlusion:
