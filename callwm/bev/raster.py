@@ -98,12 +98,19 @@ class Rasteriser:
     ) -> None:
         """Draw the waypoint paths (centre, then valid waypoints) of vehicles in mask (A, N)."""
         q = proj.select(mask, inside=False)  # a path may enter the window from outside
-        a, v = proj.agent[q], proj.vehicle[q]
         path, valid = self._paths(state)
+        q = q[valid[proj.vehicle[q], 1:].any(axis=1)]  # vehicles with a waypoint
+        a, v = proj.agent[q], proj.vehicle[q]  # pairs come sorted by agent
+        if a.size == 0:
+            return
         pts = to_fixed(self.frame.world_to_pixel(path[v], state.pos[rows][a], state.yaw[rows][a]))
-        for i, line, ok in zip(a.tolist(), pts, valid[v], strict=True):
-            if ok[1:].any():
-                cv2.polylines(out[i], [line[ok]], False, 255, self.path_px, cv2.LINE_8, SHIFT)
+        lines = [line[ok] for line, ok in zip(pts, valid[v], strict=True)]
+        starts = np.flatnonzero(np.diff(a, prepend=-1))  # first pair of each agent
+        for start, end in zip(starts, [*starts[1:], a.size], strict=True):
+            # one call per agent: polylines draws each line on its own
+            cv2.polylines(
+                out[a[start]], lines[start:end], False, 255, self.path_px, cv2.LINE_8, SHIFT
+            )
 
     def render(
         self,
