@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scenes import CAR, straight_road, world
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
@@ -130,3 +132,30 @@ def test_all_agents_render_in_one_call_in_agent_order():
         assert np.array_equal(obs[100 + i], one[100 + i])
     # each ego sits at the same place in its own view
     assert all(np.array_equal(obs[100][EGO], o[EGO]) for o in obs.values())
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(-3.2, 3.2),  # ego yaw
+    st.floats(-10.0, 18.0),  # the other car's offset ahead (m)
+    st.floats(-14.0, 14.0),  # and to the left
+    st.floats(-3.2, 3.2),  # its heading relative to the ego
+    st.sampled_from([64, 128]),
+)
+def test_boxes_cover_the_pixels_whose_centres_they_contain(yaw, fwd, left, rel, size):
+    f = BevFrame(size=size)
+    ego = np.array([60.0, 5.0])
+    other = f.ego_to_world(np.array([[fwd, left]]), ego, np.array(yaw))[0]
+    state = world([ego, other], yaw=[yaw, yaw + rel], size=[CAR, (4.6, 1.9)])
+    drawn = _full(state, size=size)[0][SEEN] > 0
+    # every pixel centre in the other car's frame (forward, left), in pixels
+    r, c = np.mgrid[0:size, 0:size]
+    centres = f.ego_to_world(f.pixel_to_ego(np.stack([c + 0.5, r + 0.5], -1)), ego, np.array(yaw))
+    d = centres - other
+    along = (d[..., 0] * np.cos(yaw + rel) + d[..., 1] * np.sin(yaw + rel)) * f.ppm
+    across = (-d[..., 0] * np.sin(yaw + rel) + d[..., 1] * np.cos(yaw + rel)) * f.ppm
+    half_l, half_w = 2.3 * f.ppm, 0.95 * f.ppm
+    margin = 0.6  # px: centres closer than this to the outline may go either way
+    inside = (np.abs(along) < half_l - margin) & (np.abs(across) < half_w - margin)
+    outside = (np.abs(along) > half_l + margin) | (np.abs(across) > half_w + margin)
+    assert drawn[inside].all() and not drawn[outside].any()
