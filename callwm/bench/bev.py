@@ -1,6 +1,8 @@
 """callwm bench bev: BEV rasters per second, and env steps per second with BEV observations.
 
-``env_steps_per_s``: the full env loop (SUMO, agents, every agent's BEV) with idle actions.
+``env_steps_per_s``: the full env loop (SUMO, agents, every agent's BEV) with idle actions;
+``env_steps_per_s_vector`` is the same loop with the sim's small vector observer, the
+ceiling that SUMO and the agents leave for the BEV.
 ``bev_per_s``: rasters per second (all channels, visibility included) over the world
 states that loop recorded, timed apart from SUMO, for the chosen setting; the
 ``bev_per_s_<setting>`` keys give every ground-truth setting on the same states.
@@ -18,6 +20,7 @@ from callwm.cli import config_arguments
 from callwm.commands import config_from_args
 from callwm.errors import UserError
 from callwm.sim.env import make_env
+from callwm.sim.vector_observer import VectorObserver
 from callwm.sim.world_state import WorldState
 
 GROUND_TRUTH = ("local", "oracle", "full")
@@ -80,8 +83,10 @@ def run(args: argparse.Namespace) -> dict:
     ]
     cfg = config_from_args(args)
     env_rate, states = _env_rounds(cfg, make_observer(cfg), args.steps, args.repeats)
+    vector_rate, _ = _env_rounds(cfg, VectorObserver(), args.steps, args.repeats)
     result = {
         "env_steps_per_s": round(env_rate, 1),
+        "env_steps_per_s_vector": round(vector_rate, 1),
         "agents_per_step": round(sum(s.agent_rows.size for s in states) / len(states), 2),
         "vehicles_per_step": round(sum(s.n for s in states) / len(states), 1),
         "size": cfg.bev.size,
