@@ -14,7 +14,7 @@ import numpy as np
 
 from callwm.bev.boxes import box_corners
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
-from callwm.bev.road import SHIFT, RoadCanvas, line_px, to_fixed
+from callwm.bev.road import DRIVABLE_BIT, MARKING_BIT, SHIFT, RoadCanvas, line_px, to_fixed
 from callwm.sim.world_state import WorldState
 
 PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
@@ -22,26 +22,16 @@ PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
 
 @dataclass(frozen=True)
 class Projection:
-    """The vehicles near each agent in that agent's pixel frame, one row per (agent, vehicle)."""
+    """The vehicles near each agent, one row per (agent, vehicle) pair."""
 
     agent: np.ndarray  # (Q,) index of the agent, 0..A-1
     vehicle: np.ndarray  # (Q,) row of the vehicle in the state
-    boxes: np.ndarray  # (Q, 4, 2) int32 fixed-point corners
-    boxes_in: np.ndarray  # (Q,) bool: the box overlaps the window
-    paths: np.ndarray  # (Q, W+1, 2) int32 fixed-point centre + waypoints
-    paths_valid: np.ndarray  # (Q, W+1) bool
-    paths_in: np.ndarray  # (Q,) bool: the path has a waypoint and overlaps the window
+    inside: np.ndarray  # (Q,) bool: the vehicle's box may overlap the agent's window
 
-    def select(self, mask: np.ndarray, inside: np.ndarray) -> np.ndarray:
-        """Pair indices whose (agent, vehicle) is set in mask (A, N) and inside the window."""
-        return np.flatnonzero(mask[self.agent, self.vehicle] & inside)
-
-
-def _overlaps_window(uv: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
-    """uv (Q, P, 2) with valid (Q, P): whether each point set's bounding box meets the window."""
-    lo = np.where(valid[..., None], uv, np.inf).min(axis=1)  # (Q, 2)
-    hi = np.where(valid[..., None], uv, -np.inf).max(axis=1)
-    return ((lo < size) & (hi > 0)).all(axis=-1)
+    def select(self, mask: np.ndarray, inside: bool = True) -> np.ndarray:
+        """Pair indices whose (agent, vehicle) is set in mask (A, N) (and inside the window)."""
+        hit = mask[self.agent, self.vehicle]
+        return np.flatnonzero(hit & self.inside if inside else hit)
 
 
 class Rasteriser:
@@ -53,45 +43,74 @@ class Rasteriser:
         m, off = frame.meters, frame.ego_offset
         self.window_radius = float(np.hypot(max(off, m - off), m / 2))
 
-    def project(self, state: WorldState, rows: np.ndarray) -> Projection:
-        f = self.frame
-        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)  # (N, W+1, 2)
+    @staticmethod
+    def _paths(state: WorldState) -> tuple[np.ndarray, np.ndarray]:
+        """(N, W+1, 2) each vehicle's centre then its waypoints, and (N, W+1) validity."""
+        path = np.concatenate([state.pos[:, None, :], state.waypoints], axis=1)
         valid = np.concatenate([np.ones((state.n, 1), bool), state.waypoints_valid], axis=1)
-        # only vehicles whose box or path can reach the window are projected
+        return path, valid
+
+    def near(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
+        """(A, N) bool: vehicles whose box or path may reach each agent's window."""
+        path, valid = self._paths(state)
         spread = np.where(valid, np.linalg.norm(path - state.pos[:, None, :], axis=-1), 0.0)
         reach = np.maximum(0.5 * np.hypot(state.size[:, 0], state.size[:, 1]), spread.max(axis=1))
         dist = np.linalg.norm(state.pos[None, :, :] - state.pos[rows][:, None, :], axis=-1)
-        agent, vehicle = np.nonzero(dist <= self.window_radius + reach[None, :])  # (Q,) each
-        ego_pos, ego_yaw = state.pos[rows][agent], state.yaw[rows][agent]  # (Q, 2), (Q,)
+        return dist <= self.window_radius + reach[None, :]
+
+    def project(self, state: WorldState, rows: np.ndarray) -> Projection:
+        f = self.frame
+        agent, vehicle = np.nonzero(self.near(state, rows))  # (Q,) each
+        centre = f.world_to_pixel(
+            state.pos[vehicle][:, None], state.pos[rows][agent], state.yaw[rows][agent]
+        )[:, 0]
+        radius = 0.5 * np.hypot(state.size[vehicle, 0], state.size[vehicle, 1]) * f.ppm  # (Q,) px
+        inside = (np.abs(centre - f.size / 2) <= f.size / 2 + radius[:, None]).all(axis=1)
+        return Projection(agent=agent, vehicle=vehicle, inside=inside)
+
+    def draw_boxes(
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        proj: Projection,
+        mask: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
+        q = proj.select(mask)
+        a, v = proj.agent[q], proj.vehicle[q]
         # cv2 fills every pixel whose centre touches the outline; half a pixel less on
         # each side makes a box cover exactly the pixels whose centres lie inside it
-        drawn = np.maximum(state.size[vehicle] - 1.0 / f.ppm, 0.0)
-        corners = box_corners(state.pos[vehicle], state.yaw[vehicle], drawn)  # (Q, 4, 2)
-        box_uv = f.world_to_pixel(corners, ego_pos, ego_yaw)
-        path_uv = f.world_to_pixel(path[vehicle], ego_pos, ego_yaw)  # (Q, W+1, 2)
-        path_valid = valid[vehicle]
-        return Projection(
-            agent=agent,
-            vehicle=vehicle,
-            boxes=to_fixed(box_uv),
-            boxes_in=_overlaps_window(box_uv, np.ones((agent.size, 4), bool), f.size),
-            paths=to_fixed(path_uv),
-            paths_valid=path_valid,
-            paths_in=_overlaps_window(path_uv, path_valid, f.size) & path_valid[:, 1:].any(axis=1),
-        )
-
-    @staticmethod
-    def draw_boxes(proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
-        """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
-        for q in proj.select(mask, proj.boxes_in):
+        drawn = np.maximum(state.size[v] - 1.0 / self.frame.ppm, 0.0)
+        corners = box_corners(state.pos[v], state.yaw[v], drawn)  # (q, 4, 2)
+        boxes = to_fixed(self.frame.world_to_pixel(corners, state.pos[rows][a], state.yaw[rows][a]))
+        for i, box in zip(a.tolist(), boxes, strict=True):
             # one call per box: fillPoly with a list fills overlaps even-odd
-            cv2.fillConvexPoly(out[proj.agent[q]], proj.boxes[q], 255, cv2.LINE_8, SHIFT)
+            cv2.fillConvexPoly(out[i], box, 255, cv2.LINE_8, SHIFT)
 
-    def draw_paths(self, proj: Projection, mask: np.ndarray, out: np.ndarray) -> None:
-        """Draw the waypoint paths of vehicles in mask (A, N) into out (A, S, S)."""
-        for q in proj.select(mask, proj.paths_in):
-            line = proj.paths[q][proj.paths_valid[q]]
-            cv2.polylines(out[proj.agent[q]], [line], False, 255, self.path_px, cv2.LINE_8, SHIFT)
+    def draw_paths(
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        proj: Projection,
+        mask: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Draw the waypoint paths (centre, then valid waypoints) of vehicles in mask (A, N)."""
+        q = proj.select(mask, inside=False)  # a path may enter the window from outside
+        path, valid = self._paths(state)
+        q = q[valid[proj.vehicle[q], 1:].any(axis=1)]  # vehicles with a waypoint
+        a, v = proj.agent[q], proj.vehicle[q]  # pairs come sorted by agent
+        if a.size == 0:
+            return
+        pts = to_fixed(self.frame.world_to_pixel(path[v], state.pos[rows][a], state.yaw[rows][a]))
+        lines = [line[ok] for line, ok in zip(pts, valid[v], strict=True)]
+        starts = np.flatnonzero(np.diff(a, prepend=-1))  # first pair of each agent
+        for start, end in zip(starts, [*starts[1:], a.size], strict=True):
+            # one call per agent: polylines draws each line on its own
+            cv2.polylines(
+                out[a[start]], lines[start:end], False, 255, self.path_px, cv2.LINE_8, SHIFT
+            )
 
     def render(
         self,
@@ -108,19 +127,17 @@ class Rasteriser:
         """
         a, s = rows.shape[0], self.frame.size
         out = np.zeros((a, len(CHANNELS), s, s), np.uint8)
-        self.canvas.crop(
-            self.frame,
-            state.pos[rows],
-            state.yaw[rows],
-            out[:, CHANNEL_INDEX["drivable"]],
-            out[:, CHANNEL_INDEX["markings"]],
-        )
+        road = self.canvas.crop(self.frame, state.pos[rows], state.yaw[rows])  # (A, S, S)
+        for name, bit in (("drivable", DRIVABLE_BIT), ("markings", MARKING_BIT)):
+            layer = out[:, CHANNEL_INDEX[name]]
+            np.bitwise_and(road, bit, out=layer)
+            np.not_equal(layer, 0, out=layer.view(bool))
+            layer *= 255
         proj = self.project(state, rows)
         ego = np.zeros((a, state.n), bool)
         ego[np.arange(a), rows] = True
-        self.draw_boxes(proj, ego, out[:, CHANNEL_INDEX["ego"]])
-        self.draw_paths(proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
-        self.draw_boxes(proj, seen & ~ego, out[:, CHANNEL_INDEX["seen"]])
-        self.draw_boxes(proj, shared & ~ego, out[:, CHANNEL_INDEX["shared"]])
-        self.draw_paths(proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
+        for name, mask in (("ego", ego), ("seen", seen & ~ego), ("shared", shared & ~ego)):
+            self.draw_boxes(state, rows, proj, mask, out[:, CHANNEL_INDEX[name]])
+        self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
+        self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out
