@@ -1,10 +1,12 @@
 """callwm bench comm: message sizes, bandwidth per information setting, fusion time.
 
-Every byte is counted from encoded messages (``callwm.comm``). The scene is a straight
-multi-lane highway with vehicles at a given mean gap, some of them agents, driving at
-8-14 m/s; message contents are random (no compression is applied, so sizes do not
-depend on them) and so are the decoded vehicle layers (warping costs the same whatever
-the pixels). The world model's decoder is timed by ``callwm bench model``, not here.
+Every byte is counted from encoded messages (``callwm.comm``). The scene (``--scene``)
+is SUMO traffic on the built-in four-lane map (``sumo``, the default: agents take the
+idle action, states are recorded after 10 settling steps) or a synthetic straight
+highway with vehicles at a mean gap (``highway``, no SUMO). Message contents are random
+(no compression is applied, so sizes do not depend on them) and so are the decoded
+vehicle layers (warping costs the same whatever the pixels): the world model's decoder is
+timed by ``callwm bench model``, not here.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from callwm.comm.channel import Channel
 from callwm.comm.message import LatentFormat
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.sharing import Sharing, within_reach
-from callwm.config import CommConfig
+from callwm.config import CommConfig, load_config
 from callwm.dreamer.sizes import SIZES
 from callwm.errors import UserError
+from callwm.sim.env import make_env
 from callwm.sim.world_state import RoadGeometry, WorldState
 
 PAPER_MB_PER_STEP = {"lsi": 0.106, "full": 5.417}  # 230 vehicles, per 0.1 s
@@ -55,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--lanes", type=int, default=4)
     parser.add_argument("--drop", type=float, default=0.0, help="message loss probability")
+    parser.add_argument("--scene", default="sumo", choices=["sumo", "highway"])
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -97,16 +101,45 @@ def advance(s0: WorldState, t: int, spacing: float = 3.0) -> WorldState:
     return dataclasses.replace(s0, step=t, time=t * DT, pos=pos, waypoints=wp)
 
 
-def _latent_run(args, s0, fmt, rng, intentions):
+def sumo_states(args: argparse.Namespace) -> list[WorldState]:
+    """``steps`` recorded states of SUMO traffic with ``vehicles`` vehicles in all."""
+    overrides = [
+        f"sim.vehicles={args.vehicles - args.agents}",
+        f"sim.agents={args.agents}",
+        f"sim.waypoints={args.waypoints}",
+        f"seed={args.seed}",
+    ]
+    env = make_env(load_config("quick", overrides=overrides))
+    try:
+        env.reset(seed=args.seed)
+        for _ in range(10):
+            env.step({})
+        states = []
+        for _ in range(args.steps):
+            env.step({})
+            states.append(env.world_state)
+        return states
+    finally:
+        env.close()
+
+
+def scene(args: argparse.Namespace) -> list[WorldState]:
+    if args.scene == "sumo":
+        return sumo_states(args)
+    s0 = highway(args, np.random.default_rng(args.seed))
+    return [advance(s0, t) for t in range(args.steps)]
+
+
+def _latent_run(args, states, fmt, rng, intentions):
     cfg = CommConfig(drop_prob=args.drop)
     frame = BevFrame(size=args.bev_size)
     share = Sharing(cfg, frame, fmt, rng, intentions, secret=b"bench", dt=DT)
-    pool = (rng.random((args.vehicles, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
-    n_agents = int(s0.is_agent.sum())
-    ranges = np.full(n_agents, args.range)
+    most = max(s.n for s in states)
+    pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
     encode_s = fuse_s = 0.0
-    for t in range(args.steps):
-        s = advance(s0, t)
+    for s in states:
+        n_agents = len(s.agent_rows)
+        ranges = np.full(n_agents, args.range)
         rows = np.flatnonzero(within_reach(s, args.range))
         z = rng.integers(0, fmt.classes, (len(rows), fmt.groups))
         h = rng.normal(0, 1, (len(rows), fmt.deter)).astype(np.float32)
@@ -123,15 +156,14 @@ def _latent_run(args, s0, fmt, rng, intentions):
     return out, 1000 * encode_s / args.steps, 1000 * fuse_s / args.steps
 
 
-def _full_run(args, s0, rng, packed):
+def _full_run(args, states, rng, packed):
     shape = (len(CHANNELS), args.bev_size, args.bev_size)
     codec = BevCodec(shape, Keyring(b"bench"), packed=packed)
     meter = BandwidthMeter(DT, split=codec.split)
     channel = Channel(rng, 0, args.drop, meter)
-    agents = s0.agent_rows
-    bev = np.zeros((s0.n, *shape), np.uint8)  # raster content does not change the size
-    for t in range(args.steps):
-        s = advance(s0, t)
+    bev = np.zeros((max(s.n for s in states), *shape), np.uint8)  # content: no effect on size
+    for s in states:
+        t, agents = s.step, s.agent_rows
         rows = np.flatnonzero(s.is_connected | s.is_agent)
         pose = np.column_stack([s.pos[rows], s.yaw[rows]])
         seq = np.full(len(rows), t)
@@ -158,20 +190,23 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
     if args.steps < 1 or not 0.0 <= args.drop <= 1.0:
         raise UserError("bench comm needs --steps >= 1 and --drop in [0, 1]")
-    rng = np.random.default_rng(args.seed)
-    s0 = highway(args, rng)
+    if args.scene == "sumo" and args.agents > 32:
+        raise UserError("bench comm --scene sumo takes at most 32 agents (sim.agents)")
+    states = scene(args)
     fmt = LatentFormat(
         deter=SIZES[args.model_size].deter, h_dtype=args.h_dtype, max_waypoints=args.waypoints
     )
     local = {"bytes_by_field": {}, "message_bytes": 0, "messages_per_step": 0, "mb_per_step": 0.0}
-    lss, _, _ = _latent_run(args, s0, fmt, np.random.default_rng(args.seed), intentions=False)
+    lss, _, _ = _latent_run(args, states, fmt, np.random.default_rng(args.seed), intentions=False)
     lsi, encode_ms, fuse_ms = _latent_run(
-        args, s0, fmt, np.random.default_rng(args.seed), intentions=True
+        args, states, fmt, np.random.default_rng(args.seed), intentions=True
     )
-    full = _full_run(args, s0, np.random.default_rng(args.seed), packed=False)
-    full_packed = _full_run(args, s0, np.random.default_rng(args.seed), packed=True)
+    full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
+    full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
     return {
+        "scene": args.scene,
         "vehicles": args.vehicles,
+        "vehicles_present": float(np.mean([s.n for s in states])),
         "agents": args.agents,
         "range_m": args.range,
         "steps": args.steps,

@@ -3,7 +3,8 @@ import argparse
 from callwm.bench import comm
 
 
-def bench(**kw):
+def bench(scene="highway", **kw):
+    kw["scene"] = scene
     parser = argparse.ArgumentParser()
     comm.add_arguments(parser)
     argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
@@ -34,6 +35,14 @@ def test_wider_range_and_h_precision_change_bandwidth():
     assert narrow["lsi"]["mb_per_step"] < wide["lsi"]["mb_per_step"]
     f32 = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10, h_dtype="float32")
     assert f32["lsi"]["bytes_by_field"]["h"] == 4 * 256
+
+
+def test_bench_on_sumo_traffic():
+    out = bench(scene="sumo", vehicles=30, agents=3, steps=3, model_size="XS", range=40)
+    assert 0 < out["vehicles_present"] <= 30
+    assert out["full"]["messages_per_step"] == out["vehicles_present"]
+    assert 0 < out["lsi"]["messages_per_step"] <= out["vehicles_present"]
+    assert out["lsi"]["bytes_by_field"]["z"] == 20
 
 
 def test_bad_arguments_are_one_line_errors(capsys):
