@@ -15,10 +15,17 @@ from __future__ import annotations
 import numpy as np
 
 from callwm.config import CommConfig
+from callwm.errors import UserError
 
 
 class RangePolicy:
     def __init__(self, cfg: CommConfig, n_agents: int) -> None:
+        if cfg.window < 1 or cfg.eval_every < 1:
+            raise UserError("comm.window and comm.eval_every must be at least 1")
+        if not 0 <= cfg.range_init <= cfg.range_max or cfg.range_step <= 0:
+            raise UserError(
+                "comm ranges need 0 <= comm.range_init <= comm.range_max and comm.range_step > 0"
+            )
         self.cfg = cfg
         self.n = n_agents
         self.reset()

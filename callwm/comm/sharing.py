@@ -24,6 +24,7 @@ from callwm.comm.fusion import Fusion
 from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
 from callwm.config import CommConfig
+from callwm.errors import UserError
 from callwm.sim.world_state import WorldState
 
 # (M, G) z indices, (M, D) h -> (M, H, W) uint8 vehicle layers in each sender's frame
@@ -53,6 +54,8 @@ class Sharing:
         secret: bytes | None = None,
         dt: float = 0.1,
     ) -> None:
+        if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
+            raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = Keyring(secret, cfg.tag_bytes) if cfg.authenticate else None
         self.codec = Codec(fmt, self.keyring)

@@ -4,6 +4,7 @@ import pytest
 from callwm.comm.error import bev_error, latent_error
 from callwm.comm.ranges import RangePolicy
 from callwm.config import CommConfig
+from callwm.errors import UserError
 
 
 def run(cfg, errors):
@@ -65,3 +66,11 @@ def test_bev_error_is_mean_abs_on_0_255():
     b = a.copy()
     b[1, 0, :4] = 255  # half of one channel
     assert np.allclose(bev_error(a, b), [0, 255 / 2 / 7])
+
+
+@pytest.mark.parametrize(
+    "bad", [dict(window=0), dict(eval_every=0), dict(range_init=70.0), dict(range_step=0.0)]
+)
+def test_bad_range_settings_are_user_errors(bad):
+    with pytest.raises(UserError, match="comm"):
+        RangePolicy(CommConfig(**bad), 2)
