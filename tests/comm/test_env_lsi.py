@@ -1,0 +1,41 @@
+"""lss / lsi inside the real SUMO env: senders, channel and fusion every step."""
+
+import numpy as np
+import pytest
+
+from callwm.bev.frame import CHANNEL_INDEX
+from callwm.bev.observer import make_observer
+from callwm.comm.latent_fusion import LatentFusion
+from callwm.config import load_config
+from callwm.sim.env import make_env
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("setting", ["lss", "lsi"])
+def test_env_runs_with_latent_sharing(world_model, setting):
+    cfg = load_config(
+        "smoke",
+        overrides=[
+            f"setting={setting}",
+            "sim.vehicles=60",
+            "comm.policy=fixed",
+            "comm.fixed_range=40",
+        ],
+    )
+    fusion = LatentFusion(cfg, world_model, np.random.default_rng(0), secret=b"run")
+    env = make_env(cfg, observer=make_observer(cfg, fusion=fusion))
+    intentions = 0
+    try:
+        env.reset(seed=0)
+        for _ in range(8):
+            obs, *_ = env.step({})
+            intentions += sum(int(o[CHANNEL_INDEX["intentions"]].any()) for o in obs.values())
+    finally:
+        env.close()
+    meter = fusion.sharing.meter
+    assert meter.steps >= 8 and meter.messages > 0
+    assert fusion.sharing.accepted > 0 and not fusion.sharing.rejected
+    assert (intentions > 0) == (setting == "lsi")
+    per_msg = meter.summary()["message_bytes"]
+    fixed = fusion.sharing.codec.length(0)
+    assert per_msg == fixed if setting == "lss" else per_msg > fixed
