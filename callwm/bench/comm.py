@@ -17,16 +17,19 @@ import math
 import time
 
 import numpy as np
+import torch
 
 from callwm.bev.frame import CHANNELS, BevFrame
 from callwm.comm.auth import Keyring
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
+from callwm.comm.latent_view import layer_decoder
 from callwm.comm.message import LatentFormat
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.sharing import Sharing, within_reach
 from callwm.config import CommConfig, load_config
 from callwm.dreamer.sizes import SIZES
+from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
 from callwm.sim.env import make_env
 from callwm.sim.world_state import RoadGeometry, WorldState
@@ -59,6 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lanes", type=int, default=4)
     parser.add_argument("--drop", type=float, default=0.0, help="message loss probability")
     parser.add_argument("--scene", default="sumo", choices=["sumo", "highway"])
+    parser.add_argument(
+        "--time-decoder",
+        action="store_true",
+        help="also time the world model's decoder (--model-size, --image) per message",
+    )
+    parser.add_argument("--image", type=int, default=64, help="model resolution for --time-decoder")
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -174,6 +183,23 @@ def _full_run(args, states, rng, packed):
     return _summary(meter)
 
 
+def _decode_ms_per_message(args, fmt: LatentFormat, batch: int = 16) -> float:
+    """Best of three: a batch of messages through the world model's decoder, per message."""
+    torch.manual_seed(args.seed)
+    model = WorldModel(SIZES[args.model_size], len(CHANNELS), args.image, 15).eval()
+    decode = layer_decoder(model, BevFrame(size=args.bev_size))
+    rng = np.random.default_rng(args.seed)
+    z = rng.integers(0, fmt.classes, (batch, fmt.groups))
+    h = rng.normal(0, 1, (batch, fmt.deter)).astype(np.float32)
+    decode(z[:1], h[:1])  # warm-up
+    best = np.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        decode(z, h)
+        best = min(best, time.perf_counter() - start)
+    return 1000 * best / batch
+
+
 def _summary(meter: BandwidthMeter) -> dict:
     s = meter.summary()
     return {
@@ -203,7 +229,7 @@ def run(args: argparse.Namespace) -> dict:
     )
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
-    return {
+    out = {
         "scene": args.scene,
         "vehicles": args.vehicles,
         "vehicles_present": float(np.mean([s.n for s in states])),
@@ -222,5 +248,16 @@ def run(args: argparse.Namespace) -> dict:
         "full_packed": full_packed,
         "encode_ms_per_step": encode_ms,
         "fuse_ms_per_step": fuse_ms,
+        # what one receiving vehicle pays per step without the shared decode: its own
+        # fusion share and one decode per message it accepted
+        "fuse_ms_per_agent_step": fuse_ms / args.agents,
+        "decodes_per_agent_step": lsi["links_fused_per_step"] / args.agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
+    if args.time_decoder:
+        ms = _decode_ms_per_message(args, fmt)
+        out["decode_ms_per_message"] = ms
+        out["receiver_ms_per_agent_step"] = (
+            out["fuse_ms_per_agent_step"] + out["decodes_per_agent_step"] * ms
+        )
+    return out

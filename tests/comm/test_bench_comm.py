@@ -3,12 +3,16 @@ import argparse
 from callwm.bench import comm
 
 
-def bench(scene="highway", **kw):
+def _args(scene="highway", time_decoder=True, **kw):
     kw["scene"] = scene
     parser = argparse.ArgumentParser()
     comm.add_arguments(parser)
     argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
-    return comm.run(parser.parse_args(argv))
+    return parser.parse_args(argv + (["--time-decoder"] if time_decoder else []))
+
+
+def bench(scene="highway", **kw):
+    return comm.run(_args(scene, time_decoder=False, **kw))
 
 
 def test_bench_counts_bytes_per_setting_from_encoded_messages():
@@ -27,6 +31,8 @@ def test_bench_counts_bytes_per_setting_from_encoded_messages():
     assert full["messages_per_step"] == 40
     assert full["message_bytes"] > 20 * lsi["message_bytes"]
     assert out["fuse_ms_per_step"] > 0
+    assert out["decodes_per_agent_step"] == out["lsi"]["links_fused_per_step"] / 4
+    assert "decode_ms_per_message" not in out
 
 
 def test_wider_range_and_h_precision_change_bandwidth():
@@ -35,6 +41,17 @@ def test_wider_range_and_h_precision_change_bandwidth():
     assert narrow["lsi"]["mb_per_step"] < wide["lsi"]["mb_per_step"]
     f32 = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10, h_dtype="float32")
     assert f32["lsi"]["bytes_by_field"]["h"] == 4 * 256
+
+
+def test_decoder_timing_adds_the_receivers_own_decodes():
+    out = bench(vehicles=20, agents=2, steps=2, model_size="XS", range=25, bev_size=64, image=32)
+    timed = comm.run(
+        _args(vehicles=20, agents=2, steps=2, model_size="XS", range=25, bev_size=64, image=32)
+    )
+    assert out["lsi"]["mb_per_step"] == timed["lsi"]["mb_per_step"]
+    assert timed["decode_ms_per_message"] > 0
+    extra = timed["receiver_ms_per_agent_step"] - timed["fuse_ms_per_agent_step"]
+    assert abs(extra - timed["decodes_per_agent_step"] * timed["decode_ms_per_message"]) < 1e-9
 
 
 def test_bench_on_sumo_traffic():
