@@ -25,6 +25,10 @@ from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry, WorldState
 
+# (acceleration 0, steering 0) in the paper's 3 x 5 action table (DESIGN.md): the previous
+# action assumed for a sender whose action is unknown (background vehicles SUMO drives)
+IDLE_ACTION = 7
+
 
 class LatentFusion:
     def __init__(
@@ -51,8 +55,14 @@ class LatentFusion:
         self.reach = cfg.comm.range_max
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
+        self._actions: dict[int, int] = {}  # vehicle id -> the action it took last step
+
+    def set_actions(self, actions: dict[int, int]) -> None:
+        """The agents' actions of the last step, by vehicle id (others: ``IDLE_ACTION``)."""
+        self._actions = {int(k): int(v) for k, v in actions.items()}
 
     def reset(self) -> None:
+        self._actions = {}
         self.sharing.reset()
         self.senders.reset()
         self.policy.reset()
@@ -87,7 +97,9 @@ class LatentFusion:
         reach = max(self.reach, float(ranges.max(initial=-np.inf)))
         send = np.flatnonzero(within_reach(state, reach))
         if len(send):
-            z, h = self.senders.step(state.ids[send], self._local_views(state, send, rows, rasters))
+            ids = state.ids[send]
+            acts = np.array([self._actions.get(i, IDLE_ACTION) for i in ids.tolist()], np.int64)
+            z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
             z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
         self.sharing.send(state, send, z, h, ranges)

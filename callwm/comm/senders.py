@@ -30,7 +30,8 @@ class SenderStates:
     def step(
         self, ids: np.ndarray, bev: np.ndarray, prev_action: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """ids (S,), bev (S, C, H, W) uint8 local views, prev_action (S,) (None: action 0).
+        """ids (S,), bev (S, C, H, W) uint8 local views, prev_action (S,) the actions that
+        led to them (None: action 0).
 
         Returns z (S, G) int64 indices and h (S, D) float32, the posterior modes.
         """

@@ -86,3 +86,15 @@ def test_latent_fusion_refuses_other_settings(world_model):
     cfg = load_config("smoke", overrides=["setting=full"])
     with pytest.raises(UserError, match="lss and lsi"):
         LatentFusion(cfg, world_model, np.random.default_rng(0))
+
+
+def test_sender_states_use_the_previous_action(world_model):
+    bev = np.zeros((2, 7, 64, 64), np.uint8)
+    ids = np.array([1, 2])
+    runs = []
+    for second in ([7, 7], [0, 7]):
+        senders = SenderStates(world_model)
+        senders.step(ids, bev, np.array([7, 7]))
+        runs.append(senders.step(ids, bev, np.array(second))[1])
+    assert not np.allclose(runs[0][0], runs[1][0])  # vehicle 1 braked hard-left instead
+    assert np.allclose(runs[0][1], runs[1][1])
