@@ -203,3 +203,15 @@ def test_full_setting_bev_message_round_trip_and_size(packed):
     assert [len(p) for p in out] == [1 + 12 + 12 + raster + 16] * 2
     assert np.array_equal(codec.decode_bev(out[1]), bev[1])
     assert len(codec.split(out[0])["bev"]) == raster
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.binary(min_size=0, max_size=300), messages())
+def test_arbitrary_bytes_never_crash_and_never_pass_authentication(junk, m):
+    codec = Codec(FMT, Keyring(b"run"))
+    good = codec.encode_one(m)
+    # random bytes, and random bytes cut to a valid length with a valid header
+    spliced = bytes([good[0]]) + (junk * (len(good) // max(len(junk), 1) + 1))[: len(good) - 1]
+    out, idx, rejected = codec.decode([junk, spliced, good])
+    assert idx.tolist() == [2]
+    assert sum(rejected.values()) == 2
