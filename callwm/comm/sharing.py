@@ -83,12 +83,10 @@ class Sharing:
             seq[i] = self._seq[vid] = self._seq.get(vid, -1) + 1
         pose = np.column_stack([state.pos[rows], state.yaw[rows]])  # (S, 3)
         w = self.fmt.max_waypoints
+        cells, n = np.zeros((len(rows), w, 2), np.int64), np.zeros(len(rows), np.int64)
         if self.intentions:
-            cells, n = quantise_waypoints(
-                self.frame, state.waypoints[rows, :w], state.waypoints_valid[rows, :w], pose
-            )
-        else:
-            cells, n = np.zeros((len(rows), w, 2), np.int64), np.zeros(len(rows), np.int64)
+            pts, valid = state.waypoints[rows, :w], state.waypoints_valid[rows, :w]
+            cells[:, : pts.shape[1]], n = quantise_waypoints(self.frame, pts, valid, pose)
         return Messages(
             sender=ids.astype(np.int64),
             seq=seq,

@@ -151,3 +151,11 @@ def test_thirty_percent_loss_keeps_running_and_degrades_in_proportion(state_fact
     # the shared picture shrinks less than the link count: neighbours overlap
     cover = (degraded[:, :, SHARED] > 0).sum() / (clean[:, :, SHARED] > 0).sum()
     assert ratio <= cover <= 1.0
+
+
+def test_states_with_fewer_or_more_waypoints_than_the_format(state_factory, world_model):
+    for planned in (2, 7):  # the format carries at most 4
+        s = state_factory([[0, 0], [8, 0]], agents=(0,), waypoints=planned)
+        share = sharing(True)
+        step(share, s, world_model, [20.0])
+        assert share.meter.on_air == share.codec.length(min(planned, FMT.max_waypoints))
