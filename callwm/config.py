@@ -77,6 +77,7 @@ class BevConfig:
     sensor_range: float = 32.0  # m
     fov_deg: float = 150.0  # sensor field of view
     occlusion: bool = True
+    oracle_hops: int = 1  # relays the oracle setting follows; 1: neighbours' own views
 
 
 @dataclass

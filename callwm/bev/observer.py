@@ -7,7 +7,9 @@ Each step the observer decides, per agent, which vehicles go into the ``seen``,
 - ``full``: every vehicle and every intention in the BEV window (no range, FOV or occlusion).
 - ``oracle``: local, plus the connected vehicles within the agent's communication range
   (its senders) and what they see, from ground truth; intentions are the senders'
-  planned waypoints. The upper bound of perfect decoding for ``lsi``.
+  planned waypoints. The upper bound of perfect decoding for ``lsi``. With ``hops`` > 1
+  visibility is recursive: the senders' own senders (within ``comm_range`` of them)
+  and what those see are added too, as if messages were relayed.
 - ``lss`` / ``lsi``: local, then a ``Fusion`` supplied from outside (``callwm.comm``)
   writes the ``shared`` and ``intentions`` channels from decoded latents.
 
@@ -62,6 +64,7 @@ class BevObserver:
         sensor: Sensor = DEFAULT_SENSOR,
         comm_range: float = 30.0,
         fusion: Fusion | None = None,
+        hops: int = 1,
     ):
         if setting not in SETTINGS:
             raise UserError(f"unknown setting '{setting}'; choose one of: {', '.join(SETTINGS)}")
@@ -70,8 +73,11 @@ class BevObserver:
                 f"setting '{setting}' fuses decoded latents and needs a fusion from "
                 "callwm.comm; use local, full or oracle for BEVs without a world model"
             )
+        if hops < 1:
+            raise UserError(f"bev.oracle_hops must be at least 1, got {hops}")
         self.frame = frame
         self.setting = setting
+        self.hops = hops
         self.sensor = sensor
         self.comm_range = comm_range  # m, for agents without their own range
         self.fusion = fusion
@@ -114,12 +120,19 @@ class BevObserver:
         seen = visible(state, rows, self.sensor)
         if self.setting != "oracle":
             return seen, none, none
-        hear = self.links(state, rows)
-        senders = np.flatnonzero(hear.any(axis=0))  # (M,)
+        ego = np.zeros((a, n), bool)
+        ego[np.arange(a), rows] = True
         near = self.rasteriser.near(state, rows).any(axis=0)  # only these can be drawn
-        sender_vis = visible(state, senders, self.sensor, targets=near)
-        known = relayed(hear[:, senders], senders, sender_vis)
-        return seen, known & ~seen, hear
+        known, frontier = seen.copy(), self.links(state, rows)  # frontier: new senders
+        reached = frontier.copy()
+        for hop in range(self.hops):
+            senders = np.flatnonzero(frontier.any(axis=0))  # (M,)
+            links = frontier[:, senders]  # (A, M)
+            known |= relayed(links, senders, visible(state, senders, self.sensor, targets=near))
+            if hop + 1 < self.hops:  # the senders' own senders, not heard before
+                frontier = relayed(links, senders, self.links(state, senders)) & ~reached & ~ego
+                reached |= frontier
+        return seen, known & ~seen & ~ego, reached
 
     def batch(self, state: WorldState) -> BevBatch:
         """Every agent's raster of this step, drawn in one call."""
@@ -158,4 +171,5 @@ def make_observer(cfg: Config, fusion: Fusion | None = None) -> BevObserver:
         Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion),
         comm_range=cfg.comm.fixed_range,
         fusion=fusion,
+        hops=b.oracle_hops,
     )

@@ -5,6 +5,7 @@ from test_visibility import _random_traffic
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.bev.observer import BevObserver, make_observer
+from callwm.bev.visibility import Sensor
 from callwm.config import load_config
 from callwm.errors import UserError
 
@@ -93,3 +94,24 @@ def test_observer_from_config_fits_its_space():
     assert out[100].shape == (7, 64, 64)
     assert set(np.unique(out[100]).tolist()) == {0, 255}
     assert obs.batch(state).seen[0, 1]  # 360 degrees: the car behind is seen
+
+
+def test_recursive_visibility_follows_relays():
+    # sensors and radios reach 10 m: ego E hears A, A hears B, only B sees car C
+    state = world(
+        [[50.0, 0.0], [57.0, 0.0], [66.0, 0.0], [66.0, 9.0]],
+        connected=[True, True, True, False],
+    )
+    near_only = Sensor(range=10.0, fov=2 * np.pi, occlusion=False)
+    one = BevObserver(BevFrame(), "oracle", near_only, comm_range=10.0).batch(state)
+    two = BevObserver(BevFrame(), "oracle", near_only, comm_range=10.0, hops=2).batch(state)
+    assert one.seen[0].tolist() == [False, True, False, False]
+    assert one.shared[0].tolist() == [False, False, True, False]  # what A sees: B
+    assert two.shared[0].tolist() == [False, False, True, True]  # and what B sees: C
+    assert one.intentions[0].tolist() == [False, True, False, False]
+    assert two.intentions[0].tolist() == [False, True, True, False]
+    drawn = two.rasters[0, SHARED] & ~one.rasters[0, SHARED]
+    rows, cols = np.nonzero(drawn)  # C, 16 m ahead and 9 m left: centre (u, v) = (28, 16)
+    assert abs(rows.mean() - 15.5) < 1 and abs(cols.mean() - 27.5) < 1
+    with pytest.raises(UserError, match="oracle_hops"):
+        BevObserver(BevFrame(), "oracle", hops=0)
