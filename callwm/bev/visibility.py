@@ -37,10 +37,6 @@ def _candidates(dist: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.nda
     return order, np.take_along_axis(cand, order, axis=1)
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
 def _segment_enters_box(
     start: np.ndarray, end: np.ndarray, centre: np.ndarray, yaw: np.ndarray, half: np.ndarray
 ) -> np.ndarray:
@@ -51,18 +47,21 @@ def _segment_enters_box(
     sensor after a collision does not blind it.
     """
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]  # (Q, 1)
-    d0 = start - centre
-    s_local = np.stack(
-        [c[:, 0] * d0[:, 0] + s[:, 0] * d0[:, 1], -s[:, 0] * d0[:, 0] + c[:, 0] * d0[:, 1]], axis=-1
-    )  # (Q, 2)
-    d1 = end - centre[:, None, :]  # (Q, P, 2)
-    e_local = np.stack([c * d1[..., 0] + s * d1[..., 1], -s * d1[..., 0] + c * d1[..., 1]], axis=-1)
-    delta = e_local - s_local[:, None, :]  # (Q, P, 2)
-    delta = np.where(np.abs(delta) < 1e-9, 1e-9, delta)
-    t1 = (-half[:, None, :] - s_local[:, None, :]) / delta
-    t2 = (half[:, None, :] - s_local[:, None, :]) / delta
-    t_in = np.minimum(t1, t2).max(axis=-1)  # (Q, P)
-    t_out = np.maximum(t1, t2).min(axis=-1)
+    d0 = start - centre  # (Q, 2)
+    sx = c * d0[:, :1] + s * d0[:, 1:]  # (Q, 1): the start in the box frame
+    sy = c * d0[:, 1:] - s * d0[:, :1]
+    ex = end[..., 0] - centre[:, :1]  # (Q, P)
+    ey = end[..., 1] - centre[:, 1:]
+    slabs = []
+    for h, s0, delta in (
+        (half[:, :1], sx, c * ex + s * ey - sx),  # along the box
+        (half[:, 1:], sy, c * ey - s * ex - sy),  # across it
+    ):
+        delta = np.where(np.abs(delta) < 1e-9, 1e-9, delta)  # (Q, P)
+        t1, t2 = (-h - s0) / delta, (h - s0) / delta
+        slabs.append((np.minimum(t1, t2), np.maximum(t1, t2)))
+    t_in = np.maximum(slabs[0][0], slabs[1][0])  # (Q, P)
+    t_out = np.minimum(slabs[0][1], slabs[1][1])
     return (t_in <= t_out) & (t_in > 0.0) & (t_in < 1.0)
 
 
@@ -108,12 +107,16 @@ def _occluded(state, sensors, samples, order, valid, in_view, dist, radius, rel)
     d = np.take_along_axis(dist, order, axis=1)  # (M, K)
     rad = radius[order]
     rel_k = np.take_along_axis(rel, order[..., None], axis=1)  # (M, K, 2)
-    bearing = np.arctan2(rel_k[..., 1], rel_k[..., 0])
-    spread = np.where(d > rad, np.arcsin(np.minimum(rad / np.maximum(d, 1e-9), 1.0)), np.pi)
-    # triples (sensor, target t, occluder o): bearings overlap and o may lie in front of t
-    overlap = np.abs(_wrap(bearing[:, :, None] - bearing[:, None, :])) <= (
-        spread[:, :, None] + spread[:, None, :]
-    )
+    # bearing unit vectors and the half-angle each bounding circle subtends (sin, cos)
+    unit = rel_k / np.maximum(d, 1e-9)[..., None]
+    sin_a = np.minimum(rad / np.maximum(d, 1e-9), 1.0)
+    cos_a = np.sqrt(1.0 - sin_a**2)
+    # triples (sensor, target t, occluder o): bearings closer than the half-angles' sum
+    # (cos of the gap >= cos of the sum) and o may lie in front of t
+    cos_gap = unit[:, :, None, 0] * unit[:, None, :, 0] + unit[:, :, None, 1] * unit[:, None, :, 1]
+    cos_sum = cos_a[:, :, None] * cos_a[:, None, :] - sin_a[:, :, None] * sin_a[:, None, :]
+    inside = (d <= rad)[:, None, :]  # the sensor is in o's bounding circle: o may block all
+    overlap = (cos_gap >= cos_sum) | inside
     nearer = (d - rad)[:, None, :] <= (d + rad)[:, :, None]
     pair = overlap & nearer & valid[:, None, :] & in_view.any(axis=-1)[:, :, None]
     pair[:, np.arange(k), np.arange(k)] = False
