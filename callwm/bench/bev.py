@@ -32,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicles", type=int, default=150, help="background vehicles")
     parser.add_argument("--size", type=int, default=128, help="BEV pixels per side")
     parser.add_argument("--setting", default="local", choices=GROUND_TRUTH)
-    parser.add_argument("--steps", type=int, default=100, help="env steps per round")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds; the best counts")
+    parser.add_argument("--steps", type=int, default=60, help="env steps per round")
+    parser.add_argument("--repeats", type=int, default=5, help="rounds; the best counts")
 
 
 def _env_rounds(cfg, observer, steps: int, repeats: int) -> tuple[float, list[WorldState]]:

@@ -67,7 +67,7 @@ def film(observer: BevObserver, states: list[WorldState]) -> list[np.ndarray]:
         rows = s.agent_rows
         b = observer.batch(s)
         views = to_rgb(b.rasters, observer.unobserved(s, b))
-        row = views_row(views, [f"agent {i}" for i in s.ids[rows]], slots)
+        row = views_row(views, [f"agent {i}" for i in s.ids[rows]], slots)  # ids as in the overview
         if rows.size:  # follow the agents; keep the last centre while none is present
             pos = s.pos[rows]
             centre = (pos.min(axis=0) + pos.max(axis=0)) / 2

@@ -2,7 +2,7 @@
 
 Vehicles take the palette's colours from the agents' point of view: agents red, vehicles
 some agent sees green, vehicles known to some agent only through sharing yellow, the rest
-gray. Each agent's communication range is a circle labelled with the agent's index.
+gray. Each agent's communication range is a circle labelled with the agent's vehicle id.
 """
 
 from __future__ import annotations
@@ -60,12 +60,12 @@ def overview(
     for j in range(state.n):
         cv2.fillConvexPoly(img, boxes[j], PALETTE[colour[j]], cv2.LINE_AA, SHIFT)
     centres = to_px(state.pos[batch.rows])  # (A, 2)
-    for a, (centre, r) in enumerate(zip(centres, ranges, strict=True)):
+    for vid, centre, r in zip(state.ids[batch.rows], centres, ranges, strict=True):
         c = tuple(int(v) for v in np.round(centre))
         cv2.circle(img, c, max(1, round(r * scale)), PALETTE["ego"], 1, cv2.LINE_AA)
         cv2.putText(
             img,
-            str(a),
+            str(vid),
             (c[0] + 4, c[1] - 4),
             cv2.FONT_HERSHEY_SIMPLEX,
             0.4,
