@@ -52,9 +52,11 @@ class Traffic:
     def __init__(
         self, session: SumoSession, net: Network, rng: np.random.Generator, ids: count,
         vehicles: int, connected_rate: float, waypoints: int, spacing: float,
+        subscribe: bool = True,
     ) -> None:  # fmt: skip
         self.s, self.net, self.rng, self._ids = session, net, rng, ids
         self.target = vehicles
+        self.subscribe = subscribe  # False: SUMO alone (benchmark floor), nothing is read
         self.connected_rate = connected_rate
         self.offsets = spacing * np.arange(1, waypoints + 1)  # (W,)
         self.all_edges = sorted(net.edges)
@@ -120,9 +122,10 @@ class Traffic:
 
     def after_step(self) -> None:
         """Subscribe to vehicles that entered; replace those that left."""
-        for vid in self.s.simulation.getDepartedIDList():
-            if vid in self._connected:
-                self.s.vehicle.subscribe(vid, VARS)
+        if self.subscribe:
+            for vid in self.s.simulation.getDepartedIDList():
+                if vid in self._connected:
+                    self.s.vehicle.subscribe(vid, VARS)
         for vid in self.s.simulation.getArrivedIDList():
             if self._connected.pop(vid, None) is not None:
                 del self._route_of[vid]
