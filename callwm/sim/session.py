@@ -9,16 +9,19 @@ expose the same domain API (``vehicle``, ``simulation``, ``route``).
 from __future__ import annotations
 
 import itertools
+import os
+import subprocess
 from pathlib import Path
 from typing import Literal
 
 from callwm.errors import UserError
-from callwm.sim.sumo_tools import sumo_binary
+from callwm.sim.sumo_tools import sumo_binary, sumo_home
 
 Backend = Literal["auto", "libsumo", "traci"]
 
 _libsumo_busy = False
 _labels = itertools.count()
+_checked: set[tuple[str, int, int]] = set()
 
 
 def sumo_command(net_path: Path, seed: int, dt: float) -> list[str]:
@@ -38,6 +41,29 @@ def sumo_command(net_path: Path, seed: int, dt: float) -> list[str]:
     ]  # fmt: skip
 
 
+def check_network(net_path: Path) -> None:
+    """Load the network once in a ``sumo`` subprocess: SUMO can crash the whole process
+    on a corrupt network (libsumo too), so a bad file becomes a one-line error here."""
+    path = Path(net_path)
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise UserError(f"SUMO failed to start: network '{path}': {exc.strerror}") from None
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key in _checked:
+        return
+    cmd = [str(sumo_binary("sumo")), "--net-file", str(path), "--end", "0", "--no-step-log", "true"]
+    env = dict(os.environ, SUMO_HOME=str(sumo_home()))
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    if proc.returncode != 0:
+        errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("Error")]
+        why = errors[0] if errors else f"sumo exited with code {proc.returncode}"
+        if proc.returncode < 0:
+            why = f"sumo crashed (signal {-proc.returncode}) loading it; is the file complete?"
+        raise UserError(f"SUMO failed to start on '{path}': {why}")
+    _checked.add(key)
+
+
 class SumoSession:
     def __init__(self, net_path: Path, seed: int, dt: float, backend: Backend = "auto"):
         global _libsumo_busy
@@ -47,6 +73,7 @@ class SumoSession:
             raise UserError(
                 "libsumo already runs a simulation in this process; use sim.backend=traci"
             )
+        check_network(net_path)
         cmd = sumo_command(net_path, seed, dt)
         self.backend = backend
         try:
