@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ class Lane:
     width: float
     shape: np.ndarray  # (P, 2) centre line in the driving direction
 
-    @property
+    @cached_property
     def shape_length(self) -> float:
         return float(polyline.arc_length(self.shape)[-1])
 

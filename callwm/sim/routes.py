@@ -35,7 +35,7 @@ class Route:
 
 
 def _geom_len(net: Network, lane_id: str) -> float:
-    return float(polyline.arc_length(net.lanes[lane_id].shape)[-1])
+    return net.lanes[lane_id].shape_length
 
 
 def _lane_points(net: Network, lane_id: str, s0: float, s1: float) -> np.ndarray:

@@ -56,7 +56,15 @@ class Traffic:
     ) -> None:  # fmt: skip
         self.s, self.net, self.rng, self._ids = session, net, rng, ids
         self.target = vehicles
-        self.subscribe = subscribe  # False: SUMO alone (benchmark floor), nothing is read
+        # libsumo: plain getters, one call per vehicle and variable, cost nothing inside
+        # SUMO's step and beat subscriptions several times over; traci: subscriptions, as
+        # every getter would be a socket round trip. False: SUMO alone (benchmark floor).
+        self.subscribe = subscribe and session.backend == "traci"
+        names = (
+            "getPosition", "getAngle", "getSpeed", "getLaneID", "getLanePosition",
+            "getRouteIndex", "getSignals", "getLateralLanePosition",
+        )  # fmt: skip
+        self._getters = tuple(_getter(session, name) for name in names)  # the order of VARS
         self.connected_rate = connected_rate
         self.offsets = spacing * np.arange(1, waypoints + 1)  # (W,)
         self.all_edges = sorted(net.edges)
@@ -133,9 +141,18 @@ class Traffic:
 
     # ------------------------------------------------------------ reading
 
-    def read(self) -> Background:
+    def _columns(self) -> tuple[list[str], tuple]:
+        """Background vehicle ids and one tuple per variable of VARS, in id order."""
+        if self.s.backend == "libsumo":
+            vids = [v for v in self.s.vehicle.getIDList() if v in self._connected]
+            return vids, tuple([g(v) for v in vids] for g in self._getters)
         res = self.s.vehicle.getAllSubscriptionResults()
         vids = [v for v in res if v in self._connected]
+        get = itemgetter(*VARS)
+        return vids, tuple(zip(*(get(res[v]) for v in vids), strict=True))
+
+    def read(self) -> Background:
+        vids, cols = self._columns()
         n = len(vids)
         if n == 0:
             w = len(self.offsets)
@@ -149,10 +166,7 @@ class Traffic:
                 np.zeros((0, w, 2)),
                 np.zeros((0, w), bool),
             )
-        get = itemgetter(*VARS)
-        front, angle, speed, lane, lane_pos, r_index, signals, lat = zip(
-            *(get(res[v]) for v in vids), strict=True
-        )
+        front, angle, speed, lane, lane_pos, r_index, signals, lat = cols
         ids = np.array(vids, dtype=np.int64)
         yaw = np.radians(90.0 - np.array(angle))
         speed = np.array(speed)
@@ -204,8 +218,8 @@ class Traffic:
         net = self.net
         upcoming = list(self._route_edges.get(route_id, ())[route_index + 1 :])
         lane = net.lanes[lane_id]
-        need = polyline.arc_length(lane.shape)[-1] + self.offsets[-1] + 2 * CHAIN_STEP
-        shapes, total, cur = [lane.shape], polyline.arc_length(lane.shape)[-1], lane_id
+        need = lane.shape_length + self.offsets[-1] + 2 * CHAIN_STEP
+        shapes, total, cur = [lane.shape], lane.shape_length, lane_id
         while total < need:
             nexts = net.next_lanes(cur, upcoming[0]) if upcoming else []
             nexts = nexts or net.next_lanes(cur)
@@ -216,7 +230,7 @@ class Traffic:
             if not nxt.internal and upcoming and nxt.edge == upcoming[0]:
                 upcoming.pop(0)
             shapes.append(nxt.shape)
-            total += polyline.arc_length(nxt.shape)[-1]
+            total += nxt.shape_length
         pts = np.concatenate(shapes)
         keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
         pts = pts[keep]
@@ -228,3 +242,10 @@ class Traffic:
         self._pts.append(dense)
         self._nrm.append(polyline.normals(dense))
         return self._lane_index.get(lane_id, 0), start, len(dense)
+
+
+def _getter(session: SumoSession, name: str):
+    """libsumo's compiled getter without its Python wrapper (half the cost per call),
+    or the wrapper where the compiled module does not have it."""
+    compiled = getattr(session.api, "_libsumo", None)
+    return getattr(compiled, f"vehicle_{name}", None) or getattr(session.vehicle, name)
