@@ -158,7 +158,7 @@ class BevObserver:
         unknown[np.arange(b.rows.shape[0]), b.rows] = False
         out = np.zeros((b.rows.shape[0], self.frame.size, self.frame.size), np.uint8)
         r = self.rasteriser
-        r.draw_boxes(state, b.rows, r.project(state, b.rows), unknown, out)
+        r.draw_boxes(state, b.rows, r.project(state, b.rows), [unknown], [out])
         return out
 
 

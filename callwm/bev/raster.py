@@ -73,20 +73,26 @@ class Rasteriser:
         state: WorldState,
         rows: np.ndarray,
         proj: Projection,
-        mask: np.ndarray,
-        out: np.ndarray,
+        masks: list[np.ndarray],
+        outs: list[np.ndarray],
     ) -> None:
-        """Fill the boxes of vehicles in mask (A, N) into out (A, S, S)."""
-        q = proj.select(mask)
+        """Fill the boxes of vehicles in each mask (A, N) into the matching out (A, S, S).
+
+        The masks should not overlap; all boxes are projected in one pass.
+        """
+        label = np.zeros(masks[0].shape, np.int8)  # (A, N): 1 + index of the layer, 0: none
+        for i, mask in enumerate(masks):
+            label[mask] = i + 1
+        q = proj.select(label > 0)
         a, v = proj.agent[q], proj.vehicle[q]
         # cv2 fills every pixel whose centre touches the outline; half a pixel less on
         # each side makes a box cover exactly the pixels whose centres lie inside it
         drawn = np.maximum(state.size[v] - 1.0 / self.frame.ppm, 0.0)
         corners = box_corners(state.pos[v], state.yaw[v], drawn)  # (q, 4, 2)
         boxes = to_fixed(self.frame.world_to_pixel(corners, state.pos[rows][a], state.yaw[rows][a]))
-        for i, box in zip(a.tolist(), boxes, strict=True):
+        for i, layer, box in zip(a.tolist(), (label[a, v] - 1).tolist(), boxes, strict=True):
             # one call per box: fillPoly with a list fills overlaps even-odd
-            cv2.fillConvexPoly(out[i], box, 255, cv2.LINE_8, SHIFT)
+            cv2.fillConvexPoly(outs[layer][i], box, 255, cv2.LINE_8, SHIFT)
 
     def draw_paths(
         self,
@@ -136,8 +142,9 @@ class Rasteriser:
         proj = self.project(state, rows)
         ego = np.zeros((a, state.n), bool)
         ego[np.arange(a), rows] = True
-        for name, mask in (("ego", ego), ("seen", seen & ~ego), ("shared", shared & ~ego)):
-            self.draw_boxes(state, rows, proj, mask, out[:, CHANNEL_INDEX[name]])
+        masks = [ego, seen & ~ego, shared & ~ego & ~seen]
+        layers = [out[:, CHANNEL_INDEX[name]] for name in ("ego", "seen", "shared")]
+        self.draw_boxes(state, rows, proj, masks, layers)
         self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
         self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out
