@@ -123,7 +123,7 @@ class Fleet:
         s_now = best * self.step_len
         reached = np.zeros(a, np.int64)
         missed = np.zeros(a, np.int64)
-        for _ in range(3):  # at most a few waypoints go by in one 0.1 s step
+        while True:  # usually one pass: a 0.1 s step rarely goes by two waypoints
             pending = self.next_wp <= self.n_wp
             wp = self.wps[np.arange(a), np.minimum(self.next_wp, self.wps.shape[1] - 1)]
             near = pending & (np.linalg.norm(wp - self.pos, axis=1) < self.radius)
@@ -135,7 +135,10 @@ class Fleet:
             gone = pending & ~near & (s_now > s_wp + self.radius)
             reached += near
             missed += gone
-            self.next_wp = self.next_wp + (near | gone)
+            step = near | gone
+            if not step.any():
+                break
+            self.next_wp = self.next_wp + step
         self.reached = self.reached + reached
         self.missed = self.missed + missed
         arrived = self.next_wp > self.n_wp

@@ -47,7 +47,9 @@ class VectorObserver:
         dist = np.linalg.norm(d, axis=-1)
         dist[np.arange(a), rows] = np.inf
         k = min(NEIGHBOURS, state.n - 1)
-        near = np.argsort(dist, axis=1)[:, :k]  # (A, k)
+        near = np.argpartition(dist, k - 1, axis=1)[:, :k] if k > 0 else np.zeros((a, 0), int)
+        order = np.argsort(np.take_along_axis(dist, near, axis=1), axis=1)
+        near = np.take_along_axis(near, order, axis=1)  # (A, k) nearest first
         take = np.arange(a)[:, None]
         rel = np.concatenate([ego(d[take, near]), ego(vel[near] - vel[rows][:, None, :])], axis=-1)
         neigh = np.zeros((a, NEIGHBOURS, 4))

@@ -34,6 +34,7 @@ from callwm.sim.world_state import WorldState
 BACKGROUND_ID0 = 1 << 31
 SLOT = 8.0  # m of lane per agent start slot (a 5 m car and a 3 m gap)
 FREE_AHEAD, FREE_BEHIND = 3.0, 10.0  # m of free lane a joining agent needs
+JOIN_RETRY = 5  # steps to wait after finding no free start point
 
 
 @dataclass
@@ -105,6 +106,7 @@ class World:
         )  # fmt: skip
         self.fleet = Fleet(cfg.waypoint_spacing, cfg.waypoint_radius, cfg.waypoints, self.car)
         self.steps = 0
+        self._next_join = 0
         self.teleports = 0
         self.collisions = 0
         self.traffic.populate()
@@ -214,13 +216,14 @@ class World:
         self.fleet.remove(~done)
 
     def _join(self, tries: int = 16) -> None:
-        """Fill the fleet up to ``sim.agents`` at free start points; an agent that finds
-        none among ``tries`` random candidates tries again next step."""
+        """Fill the fleet up to ``sim.agents`` at free start points; when none of ``tries``
+        random candidates is free, joining pauses for JOIN_RETRY steps."""
         cfg, c = self.cfg, self._cand
-        while len(self.fleet) < cfg.agents:
+        while len(self.fleet) < cfg.agents and self.steps >= self._next_join:
             k = self.rng.integers(len(c.lane), size=tries)
             free = np.flatnonzero(self._free(c.pos[k], c.yaw[k]))
             if len(free) == 0:
+                self._next_join = self.steps + JOIN_RETRY
                 return
             k = k[free[0]]
             s = float(c.s[k])
