@@ -66,6 +66,7 @@ class SimConfig:
     agent_max_speed: float = 15.0  # m/s, the bicycle model's speed cap
     warmup_steps: int = 50  # SUMO steps of background traffic before agents join
     backend: Literal["auto", "libsumo", "traci"] = "auto"  # auto: libsumo, traci if it is busy
+    intention_range: float = 150.0  # m: background waypoints only within this of an agent
     reward: RewardConfig = field(default_factory=RewardConfig)
 
 

@@ -141,42 +141,48 @@ class Traffic:
 
     # ------------------------------------------------------------ reading
 
-    def _columns(self) -> tuple[list[str], tuple]:
-        """Background vehicle ids and one tuple per variable of VARS, in id order."""
+    def _present(self) -> list[str]:
         if self.s.backend == "libsumo":
-            vids = [v for v in self.s.vehicle.getIDList() if v in self._connected]
-            return vids, tuple([g(v) for v in vids] for g in self._getters)
-        res = self.s.vehicle.getAllSubscriptionResults()
-        vids = [v for v in res if v in self._connected]
-        get = itemgetter(*VARS)
-        return vids, tuple(zip(*(get(res[v]) for v in vids), strict=True))
+            return [v for v in self.s.vehicle.getIDList() if v in self._connected]
+        self._res = self.s.vehicle.getAllSubscriptionResults()
+        return [v for v in self._res if v in self._connected]
 
-    def read(self) -> Background:
-        vids, cols = self._columns()
-        n = len(vids)
-        if n == 0:
-            w = len(self.offsets)
-            e = np.zeros(0)
-            return Background(
-                np.zeros(0, np.int64),
-                np.zeros((0, 2)),
-                e,
-                e,
-                e.astype(bool),
-                np.zeros((0, w, 2)),
-                np.zeros((0, w), bool),
+    def _columns(self, vids: list[str], first: int, last: int) -> list:
+        """Values of VARS[first:last] for ``vids``: one sequence per variable."""
+        if self.s.backend == "libsumo":
+            return [[g(v) for v in vids] for g in self._getters[first:last]]
+        get = itemgetter(*VARS[first:last])
+        return list(zip(*(get(self._res[v]) for v in vids), strict=True)) or [()] * (last - first)
+
+    def read(self, near: np.ndarray | None = None, radius: float = np.inf) -> Background:
+        """The background vehicles now. Intentions are computed for the vehicles within
+        ``radius`` of one of the (K, 2) ``near`` points (all when ``near`` is None); the
+        others' waypoints are marked invalid."""
+        vids = self._present()
+        n, w = len(vids), len(self.offsets)
+        front, angle, speed = self._columns(vids, 0, 3)
+        ids = np.array(vids, dtype=np.int64).reshape(n)
+        yaw = np.radians(90.0 - np.array(angle, dtype=np.float64).reshape(n))
+        speed = np.array(speed, dtype=np.float64).reshape(n)
+        heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        pos = np.array(front, dtype=np.float64).reshape(n, 2) - heading * SIZE[0] / 2
+        connected = np.array([self._connected[v] for v in vids], dtype=bool).reshape(n)
+        if near is None:
+            rows = np.arange(n)
+        elif len(near) == 0 or n == 0:
+            rows = np.zeros(0, np.int64)
+        else:
+            d2 = ((pos[:, None, :] - near[None, :, :]) ** 2).sum(-1).min(axis=1)  # (N,)
+            rows = np.flatnonzero(d2 <= radius**2)
+        wps, valid = np.zeros((n, w, 2)), np.zeros((n, w), bool)
+        if len(rows):
+            sub = [vids[i] for i in rows.tolist()]
+            lane, lane_pos, r_index, signals, lat = self._columns(sub, 3, 8)
+            keys = zip(lane, (self._route_of[v] for v in sub), r_index, strict=True)
+            chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (R, 3)
+            wps[rows], valid[rows] = self._intentions(
+                chains, speed[rows], np.array(lane_pos), np.array(lat), np.array(signals, np.int64)
             )
-        front, angle, speed, lane, lane_pos, r_index, signals, lat = cols
-        ids = np.array(vids, dtype=np.int64)
-        yaw = np.radians(90.0 - np.array(angle))
-        speed = np.array(speed)
-        pos = np.array(front) - np.stack([np.cos(yaw), np.sin(yaw)], axis=-1) * SIZE[0] / 2
-        connected = np.array([self._connected[v] for v in vids])
-        keys = zip(lane, (self._route_of[v] for v in vids), r_index, strict=True)
-        chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (N, 3)
-        wps, valid = self._intentions(
-            chains, speed, np.array(lane_pos), np.array(lat), np.array(signals, np.int64)
-        )
         return Background(ids, pos, yaw, speed, connected, wps, valid)
 
     def _new_chain(self, key: tuple[str, str, int]) -> tuple[int, int, int]:

@@ -112,7 +112,7 @@ class World:
         self.traffic.populate()
         for _ in range(cfg.warmup_steps):
             self._sumo_step()
-        self.bg = self.traffic.read()
+        self.bg = self.traffic.read()  # all intentions: agents have not joined yet
         self._join()
         self._snapshot()
         return self.state
@@ -155,7 +155,7 @@ class World:
         self._sync()
         self._sumo_step()
         self.steps += 1
-        self.bg = self.traffic.read()
+        self.bg = self.traffic.read(f.pos, cfg.intention_range)
         ev = f.track()
         pos = np.concatenate([f.pos, self.bg.pos])  # (A + N, 2)
         yaw = np.concatenate([f.yaw, self.bg.yaw])

@@ -106,6 +106,11 @@ def test_background_intentions_follow_the_lane_ahead():
             s = w.step(follow(w.state)) and w.state
         bg = ~s.is_agent
         wp, valid = s.waypoints[bg], s.waypoints_valid[bg]
+        # intentions are kept for vehicles within sim.intention_range of an agent
+        dist = np.linalg.norm(s.pos[bg][:, None] - s.pos[s.agent_rows][None], axis=-1).min(axis=1)
+        assert not valid[dist > w.cfg.intention_range + 20].any()
+        assert valid[dist < w.cfg.intention_range - 20, 0].all()
+        assert (dist > w.cfg.intention_range + 20).any() and (dist < 50).any()
         heading = np.stack([np.cos(s.yaw[bg]), np.sin(s.yaw[bg])], axis=-1)
         ahead = ((wp - s.pos[bg][:, None, :]) * heading[:, None, :]).sum(-1)
         assert (ahead[valid] > 0).all()
