@@ -1,10 +1,11 @@
 """callwm bench sim: env, agent and SUMO-only stepping rates on one map, in one run.
 
-``env_steps_per_s`` times ``TrafficEnv.step`` (bicycle agents with uniformly random
-actions, moveToXY sync, SUMO step, state read, intentions, collisions, TTC, rewards,
+``env_steps_per_s`` times ``TrafficEnv.step`` (bicycle agents keeping speed and heading,
+or with uniformly random actions: ``--policy``; moveToXY sync, SUMO step, state read, intentions, collisions, TTC, rewards,
 vector observations, agents leaving and joining). ``sumo_only_steps_per_s`` steps SUMO
 alone on the same network with the same number of vehicles (background + agents, all
-SUMO-driven, same respawning): the floor the env's overhead is judged against. With
+SUMO-driven, same respawning): the floor the env's overhead is judged against;
+``sumo_read_poses_steps_per_s`` adds reading every vehicle's position, angle and speed. With
 ``--highway-env`` (needs the ``bench`` extra) highway-env's highway-v0 is timed at the same
 vehicle and agent counts and the same 0.1 s step.
 """
@@ -22,7 +23,7 @@ from callwm.config import SimConfig
 from callwm.errors import UserError
 from callwm.progress import track
 from callwm.sim import maps
-from callwm.sim.env import make_env
+from callwm.sim.env import IDLE, make_env
 from callwm.sim.network import read_network
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import Traffic
@@ -37,11 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
+        "--policy", choices=("keep", "random"), default="keep",
+        help="agents' actions: keep (speed and heading, so all agents stay on the road) or random",
+    )  # fmt: skip
+    parser.add_argument(
         "--highway-env", action="store_true", help="also time highway-env (bench extra)"
     )
 
 
-def _env_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
+def _env_rate(cfg: SimConfig, steps: int, seed: int, policy: str) -> dict:
     env = make_env(cfg, seed=seed)
     rng = np.random.default_rng(seed)
     try:
@@ -49,7 +54,10 @@ def _env_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
         agent_steps = 0
         elapsed = 0.0
         for _ in track(range(steps), total=steps, description="env"):
-            actions = {a: int(rng.integers(15)) for a in env.agents}
+            if policy == "random":
+                actions = {a: int(rng.integers(15)) for a in env.agents}
+            else:
+                actions = dict.fromkeys(env.agents, IDLE)
             t = time.perf_counter()
             env.step(actions)
             elapsed += time.perf_counter() - t
@@ -88,8 +96,23 @@ def _sumo_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
             traffic.after_step()
             teleports += session.simulation.getStartingTeleportNumber()
         elapsed = time.perf_counter() - t
-        return {"sumo_only_steps_per_s": steps / elapsed, "sumo_only_teleports": teleports,
-                "sumo_only_vehicles_present": session.vehicle.getIDCount()}  # fmt: skip
+        # the same, plus reading every vehicle's pose (the three fastest getters): the floor
+        # of any env that looks at the state each step
+        getters = traffic._getters[:3]
+        t = time.perf_counter()
+        for _ in track(range(steps), total=steps, description="sumo + read poses"):
+            session.step()
+            traffic.after_step()
+            ids = session.vehicle.getIDList()
+            for g in getters:
+                [g(v) for v in ids]
+        read = time.perf_counter() - t
+        return {
+            "sumo_only_steps_per_s": steps / elapsed,
+            "sumo_read_poses_steps_per_s": steps / read,
+            "sumo_only_teleports": teleports,
+            "sumo_only_vehicles_present": session.vehicle.getIDCount(),
+        }
     finally:
         session.close()
 
@@ -146,7 +169,8 @@ def run(args: argparse.Namespace) -> dict:
         map=args.map, vehicles=args.vehicles, agents=args.agents, max_steps=args.steps + 1
     )
     out = {"map": args.map, "vehicles": args.vehicles, "agents": args.agents, "steps": args.steps}
-    out.update(_env_rate(cfg, args.steps, args.seed))
+    out["policy"] = args.policy
+    out.update(_env_rate(cfg, args.steps, args.seed, args.policy))
     out.update(_sumo_rate(cfg, args.steps, args.seed))
     out["env_over_sumo_only"] = out["env_steps_per_s"] / out["sumo_only_steps_per_s"]
     if args.highway_env:

@@ -30,7 +30,7 @@ VARS = (
     tc.VAR_ROUTE_INDEX, tc.VAR_SIGNALS, tc.VAR_LANEPOSITION_LAT,
 )  # fmt: skip
 SIZE = (5.0, 1.8)  # m, SUMO's default passenger car (length, width)
-CHAIN_STEP = 1.0  # m between points of a cached lane chain
+CHAIN_STEP = 0.25  # m between points of a cached lane chain
 LANE_CHANGE_TIME = 3.0  # s, as --lanechange.duration in session.py
 BLINKER_RIGHT, BLINKER_LEFT = 1, 2  # bits of SUMO's vehicle signal state
 
@@ -208,16 +208,12 @@ class Traffic:
         )
         s = lane_pos * self._scale[lane_i]  # (N,) metres along the chain
         along = s[:, None] + self.offsets[None, :]  # (N, W)
-        x = along / CHAIN_STEP
-        i0 = np.clip(np.floor(x).astype(np.int64), 0, length[:, None] - 2)
-        f = np.clip(x - i0, 0.0, 1.0)[..., None]
-        g = start[:, None] + i0
-        centre = (1 - f) * self._buf_pts[g] + f * self._buf_pts[g + 1]  # (N, W, 2)
-        normal = (1 - f) * self._buf_nrm[g] + f * self._buf_nrm[g + 1]
-        blend = np.clip(self.offsets[None, :] / dist[:, None], 0.0, 1.0)
+        i = np.minimum(np.rint(along * (1 / CHAIN_STEP)).astype(np.int64), length[:, None] - 1)
+        g = start[:, None] + i  # nearest chain point, within CHAIN_STEP / 2
+        blend = np.minimum(self.offsets[None, :] / dist[:, None], 1.0)
         d = lat[:, None] + (target - lat)[:, None] * blend  # (N, W)
         valid = along <= (length[:, None] - 1) * CHAIN_STEP
-        return centre + normal * d[..., None], valid
+        return self._buf_pts[g] + self._buf_nrm[g] * d[..., None], valid
 
     def _build_chain(self, lane_id: str, route_id: str, route_index: int) -> tuple[int, int, int]:
         """Cache the lane chain ahead of a lane on a route: (lane index, start, length)."""

@@ -33,27 +33,26 @@ class VectorObserver:
         if a == 0:
             return {}
         p, yaw = state.pos[rows], state.yaw[rows]  # (A, 2), (A,)
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-
-        def ego(v: np.ndarray) -> np.ndarray:  # (A, M, 2) world vectors -> agent frame
-            return np.stack(
-                [c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1
-            )
-
-        wp = ego(state.waypoints[rows, :WAYPOINTS] - p[:, None, :])
-        wp = np.where(state.waypoints_valid[rows, :WAYPOINTS, None], wp, 0.0)
-        vel = state.speed[:, None] * np.stack([np.cos(state.yaw), np.sin(state.yaw)], axis=-1)
         d = state.pos[None, :, :] - p[:, None, :]  # (A, N, 2)
-        dist = np.linalg.norm(d, axis=-1)
+        dist = (d * d).sum(-1)
         dist[np.arange(a), rows] = np.inf
         k = min(NEIGHBOURS, state.n - 1)
         near = np.argpartition(dist, k - 1, axis=1)[:, :k] if k > 0 else np.zeros((a, 0), int)
         order = np.argsort(np.take_along_axis(dist, near, axis=1), axis=1)
         near = np.take_along_axis(near, order, axis=1)  # (A, k) nearest first
+        vel = state.speed[:, None] * np.stack([np.cos(state.yaw), np.sin(state.yaw)], axis=-1)
         take = np.arange(a)[:, None]
-        rel = np.concatenate([ego(d[take, near]), ego(vel[near] - vel[rows][:, None, :])], axis=-1)
+        wp = np.where(
+            state.waypoints_valid[rows, :WAYPOINTS, None],
+            state.waypoints[rows, :WAYPOINTS] - p[:, None, :], 0.0
+        )  # fmt: skip
+        v = np.concatenate([wp, d[take, near], vel[near] - vel[rows][:, None, :]], axis=1)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        v = np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
         neigh = np.zeros((a, NEIGHBOURS, 4))
-        neigh[:, :k] = rel
+        neigh[:, :k, :2] = v[:, WAYPOINTS : WAYPOINTS + k]
+        neigh[:, :k, 2:] = v[:, WAYPOINTS + k :]
+        wp = v[:, :WAYPOINTS]
         obs = np.concatenate(
             [state.speed[rows, None], wp.reshape(a, -1), neigh.reshape(a, -1)], axis=1
         )

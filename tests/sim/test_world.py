@@ -116,7 +116,7 @@ def test_background_intentions_follow_the_lane_ahead():
         assert (ahead[valid] > 0).all()
         steps = np.linalg.norm(np.diff(wp, axis=1), axis=-1)
         both = valid[:, 1:] & valid[:, :-1]
-        assert np.allclose(steps[both], 3.0, atol=0.2)
+        assert np.allclose(steps[both], 3.0, atol=0.26)  # chain points are 0.25 m apart
         # vehicles that are not changing lane keep their waypoints on a lane centre
         centres = np.array([-12.25, -8.75, -5.25, -1.75])
         on_centre = np.abs(s.pos[bg][:, 1:2] - centres[None, :]).min(axis=1) < 1e-6
