@@ -159,3 +159,16 @@ def test_states_with_fewer_or_more_waypoints_than_the_format(state_factory, worl
         share = sharing(True)
         step(share, s, world_model, [20.0])
         assert share.meter.on_air == share.codec.length(min(planned, FMT.max_waypoints))
+
+
+@pytest.mark.parametrize("max_age,fused", [(1, False), (3, True)])
+def test_latency_delays_fusion_and_old_messages_go_stale(
+    state_factory, world_model, max_age, fused
+):
+    share = sharing(True, latency_steps=2, max_age_steps=max_age)
+    got = []
+    for t in range(4):
+        s = state_factory([[t, 0], [8 + t, 0]], agents=(0,), step=t)
+        got.append(bool(step(share, s, world_model, [20.0])[0, SHARED].any()))
+    assert got == [False, False, fused, fused]
+    assert share.rejected == ({} if fused else {"stale": 2})
