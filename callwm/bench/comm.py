@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--lanes", type=int, default=4)
     parser.add_argument("--drop", type=float, default=0.0, help="message loss probability")
+    parser.add_argument(
+        "--connected-rate", type=float, default=1.0, help="share of background vehicles that send"
+    )
     parser.add_argument("--scene", default="sumo", choices=["sumo", "highway"])
     parser.add_argument(
         "--time-decoder",
@@ -96,7 +99,7 @@ def highway(args: argparse.Namespace, rng: np.random.Generator) -> WorldState:
         speed=rng.uniform(8.0, 14.0, n),
         size=np.tile([4.6, 2.0], (n, 1)),
         is_agent=is_agent,
-        is_connected=np.ones(n, bool),
+        is_connected=is_agent | (rng.random(n) < args.connected_rate),
         waypoints=np.zeros((n, args.waypoints, 2)),
         waypoints_valid=np.ones((n, args.waypoints), bool),
         road=road,
@@ -116,6 +119,7 @@ def sumo_states(args: argparse.Namespace) -> list[WorldState]:
         f"sim.vehicles={args.vehicles - args.agents}",
         f"sim.agents={args.agents}",
         f"sim.waypoints={args.waypoints}",
+        f"sim.connected_rate={args.connected_rate}",
         f"seed={args.seed}",
     ]
     env = make_env(load_config("quick", overrides=overrides))
@@ -214,8 +218,8 @@ def _summary(meter: BandwidthMeter) -> dict:
 def run(args: argparse.Namespace) -> dict:
     if args.vehicles < 1 or not 1 <= args.agents <= args.vehicles:
         raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
-    if args.steps < 1 or not 0.0 <= args.drop <= 1.0:
-        raise UserError("bench comm needs --steps >= 1 and --drop in [0, 1]")
+    if args.steps < 1 or not 0.0 <= args.drop <= 1.0 or not 0.0 <= args.connected_rate <= 1.0:
+        raise UserError("bench comm needs --steps >= 1, --drop and --connected-rate in [0, 1]")
     if args.scene == "sumo" and args.agents > 32:
         raise UserError("bench comm --scene sumo takes at most 32 agents (sim.agents)")
     states = scene(args)
@@ -241,6 +245,7 @@ def run(args: argparse.Namespace) -> dict:
         "h_dtype": args.h_dtype,
         "bev_size": args.bev_size,
         "drop": args.drop,
+        "connected_rate": args.connected_rate,
         "local": local,
         "lss": lss,
         "lsi": lsi,

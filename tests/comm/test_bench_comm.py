@@ -1,5 +1,7 @@
 import argparse
 
+import pytest
+
 from callwm.bench import comm
 
 
@@ -52,6 +54,16 @@ def test_decoder_timing_adds_the_receivers_own_decodes():
     assert timed["decode_ms_per_message"] > 0
     extra = timed["receiver_ms_per_agent_step"] - timed["fuse_ms_per_agent_step"]
     assert abs(extra - timed["decodes_per_agent_step"] * timed["decode_ms_per_message"]) < 1e-9
+
+
+@pytest.mark.parametrize("scene", ["highway", "sumo"])
+def test_penetration_rate_limits_senders(scene):
+    all_ = bench(scene=scene, vehicles=40, agents=4, steps=3, model_size="XS", range=60)
+    half = bench(
+        scene=scene, vehicles=40, agents=4, steps=3, model_size="XS", range=60, connected_rate=0.3
+    )
+    assert half["lsi"]["messages_per_step"] < 0.7 * all_["lsi"]["messages_per_step"]
+    assert half["full"]["messages_per_step"] < 0.7 * all_["full"]["messages_per_step"]
 
 
 def test_bench_on_sumo_traffic():
