@@ -49,7 +49,7 @@ class LatentFusion:
         self.sharing = Sharing(
             cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", secret, cfg.sim.dt
         )
-        self.policy = RangePolicy(cfg.comm, cfg.sim.agents)
+        self.policy = RangePolicy(cfg.comm)
         self.senders = SenderStates(model)
         self.decode = layer_decoder(model, self.frame)
         self.reach = cfg.comm.range_max
@@ -67,9 +67,10 @@ class LatentFusion:
         self.senders.reset()
         self.policy.reset()
 
-    def observe_errors(self, errors: np.ndarray) -> np.ndarray:
-        """One step of the agents' prediction errors (A,); returns their ranges (A,)."""
-        return self.policy.observe(errors)
+    def observe_errors(self, ids: np.ndarray, errors: np.ndarray) -> np.ndarray:
+        """One step of prediction errors (A,) of the agents ``ids`` (A,); returns their
+        ranges (A,)."""
+        return self.policy.observe(ids, errors)
 
     def _local_views(
         self, state: WorldState, send: np.ndarray, rows: np.ndarray, rasters: np.ndarray
@@ -91,9 +92,7 @@ class LatentFusion:
 
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
-        ranges = self.policy.ranges
-        if len(ranges) != len(rows):
-            raise UserError(f"the range policy has {len(ranges)} agents, the state {len(rows)}")
+        ranges = self.policy.ranges(state.ids[rows])  # (A,)
         reach = max(self.reach, float(ranges.max(initial=-np.inf)))
         send = np.flatnonzero(within_reach(state, reach))
         if len(send):

@@ -19,7 +19,13 @@ from callwm.errors import UserError
 
 
 class RangePolicy:
-    def __init__(self, cfg: CommConfig, n_agents: int) -> None:
+    """Ranges of agents by vehicle id: agents join and leave while the episode runs.
+
+    Each agent keeps its own K-step error window and its own decision clock (every
+    ``eval_every`` of its own steps); a new agent starts at the policy's initial range.
+    """
+
+    def __init__(self, cfg: CommConfig) -> None:
         if cfg.window < 1 or cfg.eval_every < 1:
             raise UserError("comm.window and comm.eval_every must be at least 1")
         if not 0 <= cfg.range_init <= cfg.range_max or cfg.range_step <= 0:
@@ -27,32 +33,55 @@ class RangePolicy:
                 "comm ranges need 0 <= comm.range_init <= comm.range_max and comm.range_step > 0"
             )
         self.cfg = cfg
-        self.n = n_agents
+        start = {"none": -np.inf, "all": np.inf, "fixed": cfg.fixed_range, "call": cfg.range_init}
+        self.start = float(start[cfg.policy])
         self.reset()
 
     def reset(self) -> None:
-        cfg = self.cfg
-        start = {"none": -np.inf, "all": np.inf, "fixed": cfg.fixed_range, "call": cfg.range_init}
-        self.ranges = np.full(self.n, start[cfg.policy], np.float64)  # (A,) metres
-        self._errors = np.full((cfg.window, self.n), np.nan)  # (K, A) ring buffer
-        self._steps = 0
+        self._row: dict[int, int] = {}  # vehicle id -> row of the arrays below
+        self._ranges = np.zeros(0)  # (n,) metres
+        self._errors = np.zeros((self.cfg.window, 0))  # (K, n) ring buffers, NaN = none
+        self._steps = np.zeros(0, np.int64)  # (n,) errors observed per agent
 
-    def window_error(self) -> np.ndarray:
-        """(A,) mean prediction error over the last K steps (NaN before any)."""
-        seen = ~np.isnan(self._errors)
-        total = np.where(seen, self._errors, 0.0).sum(axis=0)
+    def _rows(self, ids: np.ndarray) -> np.ndarray:
+        new = [int(i) for i in ids.tolist() if int(i) not in self._row]
+        for i in new:
+            self._row[i] = len(self._row)
+        if new:
+            k = len(new)
+            self._ranges = np.concatenate([self._ranges, np.full(k, self.start)])
+            self._errors = np.concatenate([self._errors, np.full((self.cfg.window, k), np.nan)], 1)
+            self._steps = np.concatenate([self._steps, np.zeros(k, np.int64)])
+        return np.array([self._row[int(i)] for i in ids.tolist()], np.int64)
+
+    def ranges(self, ids: np.ndarray) -> np.ndarray:
+        """(A,) current range of each agent id in ``ids`` (A,)."""
+        rows = self._rows(ids)
+        return self._ranges[rows].copy()
+
+    def window_error(self, ids: np.ndarray) -> np.ndarray:
+        """(A,) mean prediction error over each agent's last K steps (NaN before any)."""
+        rows = self._rows(ids)
+        err = self._errors[:, rows]  # (K, A)
+        seen = ~np.isnan(err)
+        total = np.where(seen, err, 0.0).sum(axis=0)
         count = seen.sum(axis=0)
         return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
-    def observe(self, errors: np.ndarray) -> np.ndarray:
-        """Record one step's errors (A,), NaN where undefined; returns the ranges (A,)."""
-        self._errors[self._steps % self.cfg.window] = errors
-        self._steps += 1
-        if self.cfg.policy == "call" and self._steps % self.cfg.eval_every == 0:
-            cfg, err = self.cfg, self.window_error()
-            wider = np.minimum(self.ranges + cfg.range_step, cfg.range_max)
-            self.ranges = np.where(err > cfg.c, wider, self.ranges)
+    def observe(self, ids: np.ndarray, errors: np.ndarray) -> np.ndarray:
+        """Record one step's errors (A,) of agents ``ids`` (A,), NaN where undefined;
+        returns their ranges (A,)."""
+        cfg, rows = self.cfg, self._rows(ids)
+        self._errors[self._steps[rows] % cfg.window, rows] = errors
+        self._steps[rows] += 1
+        if cfg.policy == "call":
+            decide = self._steps[rows] % cfg.eval_every == 0  # (A,)
+            due = rows[decide]
+            err = self.window_error(np.asarray(ids)[decide])
+            r = self._ranges[due]
+            r = np.where(err > cfg.c, np.minimum(r + cfg.range_step, cfg.range_max), r)
             if cfg.narrow_below is not None:
-                narrower = np.maximum(self.ranges - cfg.range_step, cfg.range_init)
-                self.ranges = np.where(err < cfg.narrow_below, narrower, self.ranges)
-        return self.ranges
+                narrower = np.maximum(r - cfg.range_step, cfg.range_init)
+                r = np.where(err < cfg.narrow_below, narrower, r)
+            self._ranges[due] = r
+        return self._ranges[rows].copy()

@@ -8,8 +8,9 @@ from callwm.errors import UserError
 
 
 def run(cfg, errors):
-    policy = RangePolicy(cfg, n_agents=errors.shape[1])
-    return np.array([policy.observe(e).copy() for e in errors])
+    policy = RangePolicy(cfg)
+    ids = np.arange(100, 100 + errors.shape[1])
+    return np.array([policy.observe(ids, e) for e in errors])
 
 
 def test_call_widens_by_step_when_window_error_exceeds_c():
@@ -73,4 +74,16 @@ def test_bev_error_is_mean_abs_on_0_255():
 )
 def test_bad_range_settings_are_user_errors(bad):
     with pytest.raises(UserError, match="comm"):
-        RangePolicy(CommConfig(**bad), 2)
+        RangePolicy(CommConfig(**bad))
+
+
+def test_agents_joining_later_keep_their_own_window_and_clock():
+    cfg = CommConfig(policy="call", range_init=5, c=45, window=2, eval_every=2)
+    policy = RangePolicy(cfg)
+    policy.observe(np.array([1]), np.array([90.0]))
+    # agent 2 joins at the second step; agent 1 decides now, agent 2 one step later
+    assert policy.observe(np.array([2, 1]), np.array([90.0, 90.0])).tolist() == [5, 10]
+    assert policy.observe(np.array([2]), np.array([90.0])).tolist() == [10]
+    assert policy.ranges(np.array([1, 2, 3])).tolist() == [10, 10, 5]  # 3: new, at r_init
+    policy.reset()
+    assert policy.ranges(np.array([1])).tolist() == [5]
