@@ -1,6 +1,7 @@
 """The ``lss`` / ``lsi`` settings as the BEV observer's ``Fusion``.
 
-Each step: the vehicles within reach of an agent render their local BEVs (agents' are
+Each step: the vehicles within reach of an agent (the farthest its range policy can
+ever listen: ``comm.range_max`` for ``call``) render their local BEVs (agents' are
 the observer's local rasters), step their world-model state on them in one batch, and
 send (z, h) and, under ``lsi``, their waypoints; the agents receive, check, decode and
 fuse. The agents' ranges come from the range policy, which the training loop feeds with
@@ -52,7 +53,6 @@ class LatentFusion:
         self.policy = RangePolicy(cfg.comm)
         self.senders = SenderStates(model)
         self.decode = layer_decoder(model, self.frame)
-        self.reach = cfg.comm.range_max
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
         self._actions: dict[int, int] = {}  # vehicle id -> the action it took last step
@@ -93,8 +93,7 @@ class LatentFusion:
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
         ranges = self.policy.ranges(state.ids[rows])  # (A,)
-        reach = max(self.reach, float(ranges.max(initial=-np.inf)))
-        send = np.flatnonzero(within_reach(state, reach))
+        send = np.flatnonzero(within_reach(state, self.policy.reach))
         if len(send):
             ids = state.ids[send]
             acts = np.array([self._actions.get(i, IDLE_ACTION) for i in ids.tolist()], np.int64)

@@ -35,6 +35,8 @@ class RangePolicy:
         self.cfg = cfg
         start = {"none": -np.inf, "all": np.inf, "fixed": cfg.fixed_range, "call": cfg.range_init}
         self.start = float(start[cfg.policy])
+        # the farthest any agent can ever listen: who must keep a world-model state
+        self.reach = cfg.range_max if cfg.policy == "call" else self.start
         self.reset()
 
     def reset(self) -> None:

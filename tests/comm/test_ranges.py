@@ -49,6 +49,7 @@ def test_narrowing_is_off_by_default_and_stops_at_range_init():
 
 @pytest.mark.parametrize("policy,expected", [("none", -np.inf), ("all", np.inf), ("fixed", 30.0)])
 def test_static_policies(policy, expected):
+    assert RangePolicy(CommConfig(policy=policy, fixed_range=30.0)).reach == expected
     r = run(CommConfig(policy=policy, fixed_range=30.0, eval_every=1, c=0), np.full((3, 2), 99.0))
     assert (r == expected).all()
 
@@ -87,3 +88,7 @@ def test_agents_joining_later_keep_their_own_window_and_clock():
     assert policy.ranges(np.array([1, 2, 3])).tolist() == [10, 10, 5]  # 3: new, at r_init
     policy.reset()
     assert policy.ranges(np.array([1])).tolist() == [5]
+
+
+def test_call_reach_is_range_max():
+    assert RangePolicy(CommConfig(policy="call", range_max=60.0)).reach == 60.0
