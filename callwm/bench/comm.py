@@ -233,11 +233,13 @@ def run(args: argparse.Namespace) -> dict:
     )
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
+    agents = float(np.mean([len(s.agent_rows) for s in states]))  # SUMO lets agents join
     out = {
         "scene": args.scene,
         "vehicles": args.vehicles,
         "vehicles_present": float(np.mean([s.n for s in states])),
         "agents": args.agents,
+        "agents_present": agents,
         "range_m": args.range,
         "steps": args.steps,
         "model_size": args.model_size,
@@ -255,8 +257,8 @@ def run(args: argparse.Namespace) -> dict:
         "fuse_ms_per_step": fuse_ms,
         # what one receiving vehicle pays per step without the shared decode: its own
         # fusion share and one decode per message it accepted
-        "fuse_ms_per_agent_step": fuse_ms / args.agents,
-        "decodes_per_agent_step": lsi["links_fused_per_step"] / args.agents,
+        "fuse_ms_per_agent_step": fuse_ms / agents,
+        "decodes_per_agent_step": lsi["links_fused_per_step"] / agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
     if args.time_decoder:

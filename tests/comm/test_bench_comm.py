@@ -33,6 +33,7 @@ def test_bench_counts_bytes_per_setting_from_encoded_messages():
     assert full["messages_per_step"] == 40
     assert full["message_bytes"] > 20 * lsi["message_bytes"]
     assert out["fuse_ms_per_step"] > 0
+    assert out["agents_present"] == 4  # the synthetic road has all agents from the start
     assert out["decodes_per_agent_step"] == out["lsi"]["links_fused_per_step"] / 4
     assert "decode_ms_per_message" not in out
 
