@@ -19,7 +19,9 @@ import time
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNELS, BevFrame
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
+from callwm.bev.observer import make_observer
+from callwm.bev.visibility import visible
 from callwm.comm.auth import Keyring
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
@@ -71,6 +73,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also time the world model's decoder (--model-size, --image) per message",
     )
     parser.add_argument("--image", type=int, default=64, help="model resolution for --time-decoder")
+    parser.add_argument(
+        "--quality",
+        action="store_true",
+        help="also score lsi with perfect decoding against the oracle view (at --drop)",
+    )
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -204,6 +211,44 @@ def _decode_ms_per_message(args, fmt: LatentFormat, batch: int = 16) -> float:
     return 1000 * best / batch
 
 
+def _quality(args, states: list[WorldState]) -> dict:
+    """Shared-channel recall and precision of ``lsi`` against the ``oracle`` view when
+    decoding is perfect: each message's "latent" names its sender, whose true vehicle
+    layer (itself and what it sees) is drawn by the BEV rasteriser."""
+    overrides = [f"bev.size={args.bev_size}", f"comm.fixed_range={args.range}"]
+    oracle = make_observer(load_config("quick", overrides=[*overrides, "setting=oracle"]))
+    local = make_observer(load_config("quick", overrides=[*overrides, "setting=local"]))
+    local.reset(states[0])
+    fmt = LatentFormat(deter=1, max_waypoints=args.waypoints)
+    frame = local.frame
+    share = Sharing(
+        CommConfig(drop_prob=args.drop), frame, fmt, np.random.default_rng(args.seed), True, b"q"
+    )
+    shared = CHANNEL_INDEX["shared"]
+    hits = truth = drawn = 0
+    for s in states:
+        rows = np.flatnonzero(within_reach(s, args.range))
+        none = np.zeros((len(rows), s.n), bool)
+        views = local.rasteriser.render(s, rows, visible(s, rows, local.sensor), none, none)
+        layers = np.zeros((s.n, frame.size, frame.size), np.uint8)
+        layers[rows] = np.maximum(views[:, CHANNEL_INDEX["ego"]], views[:, CHANNEL_INDEX["seen"]])
+        z = np.zeros((len(rows), fmt.groups), np.int64)
+        z[:, 0], z[:, 1] = np.divmod(rows, fmt.classes)
+        share.send(
+            s, rows, z, np.zeros((len(rows), 1), np.float32), np.full(len(s.agent_rows), args.range)
+        )
+        fused = share.fuse(
+            s, local.batch(s).rasters, lambda z, h, v=layers: v[z[:, 0] * 32 + z[:, 1]]
+        )
+        want, got = oracle.batch(s).rasters[:, shared] > 0, fused[:, shared] > 0
+        hits, truth, drawn = hits + (got & want).sum(), truth + want.sum(), drawn + got.sum()
+    return {
+        "shared_recall": hits / max(truth, 1),
+        "shared_precision": hits / max(drawn, 1),
+        "oracle_shared_px_per_step": truth / len(states),
+    }
+
+
 def _summary(meter: BandwidthMeter) -> dict:
     s = meter.summary()
     return {
@@ -261,6 +306,8 @@ def run(args: argparse.Namespace) -> dict:
         "decodes_per_agent_step": lsi["links_fused_per_step"] / agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
+    if args.quality:
+        out["lsi_perfect_decoding"] = _quality(args, states)
     if args.time_decoder:
         ms = _decode_ms_per_message(args, fmt)
         out["decode_ms_per_message"] = ms

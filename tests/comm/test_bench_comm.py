@@ -9,7 +9,9 @@ def _args(scene="highway", time_decoder=True, **kw):
     kw["scene"] = scene
     parser = argparse.ArgumentParser()
     comm.add_arguments(parser)
-    argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
+    flags = [f"--{k}" for k, v in kw.items() if v == ""]  # store_true options
+    argv = [x for k, v in kw.items() if v != "" for x in (f"--{k.replace('_', '-')}", str(v))]
+    argv += flags
     return parser.parse_args(argv + (["--time-decoder"] if time_decoder else []))
 
 
@@ -81,3 +83,12 @@ def test_bad_arguments_are_one_line_errors(capsys):
     assert main(["bench", "comm", "--vehicles", "5", "--agents", "9"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--agents" in err[0]
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.5])
+def test_quality_with_perfect_decoding_matches_the_oracle(drop):
+    out = bench(vehicles=60, agents=4, steps=3, model_size="XS", range=30, quality="", drop=drop)
+    q = out["lsi_perfect_decoding"]
+    assert q["oracle_shared_px_per_step"] > 100
+    assert q["shared_precision"] > 0.9
+    assert q["shared_recall"] > (0.9 if drop == 0 else 0.5)
