@@ -1,9 +1,11 @@
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
-from callwm.comm.fusion import Fusion
+from callwm.comm.fusion import Fusion, pixel_transforms
 from callwm.comm.message import quantise_waypoints
 
 FRAME = BevFrame(size=128, meters=32.0, ego_offset=12.0)
@@ -122,3 +124,20 @@ def test_senders_whose_window_cannot_reach_the_receiver_are_skipped():
     near = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, False]]), sp, layers, cells, n)
     both = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, True]]), sp, layers, cells, n)
     assert np.array_equal(near, both) and near[0, SHARED].any()
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.tuples(*[st.floats(-200, 200)] * 2, st.floats(-7, 7)),
+    st.tuples(*[st.floats(-200, 200)] * 2, st.floats(-7, 7)),
+    st.integers(0, 127),
+    st.integers(0, 127),
+)
+def test_pixel_transform_maps_pixel_centres_like_the_frame(sender, receiver, row, col):
+    sp, rp = np.array([sender]), np.array([receiver])
+    mat = pixel_transforms(FRAME, sp, rp)[0, 0]  # (2, 3) on pixel indices
+    got = mat @ np.array([col, row, 1.0])
+    centre = np.array([col + 0.5, row + 0.5])
+    world = FRAME.ego_to_world(FRAME.pixel_to_ego(centre)[None], sp[0, :2], sp[0, 2])
+    want = FRAME.world_to_pixel(world, rp[0, :2], rp[0, 2])[0] - 0.5
+    assert np.allclose(got, want, atol=1e-6)
