@@ -15,12 +15,47 @@ import numpy as np
 from callwm.comm.message import Messages
 
 POSE_TOLERANCE_M = 0.5  # float32 pose rounding and clock jitter
+_GROUP = np.int64(1) << 33  # > any uint32 sequence number: separates groups in one array
 
 
 class Admission:
     def __init__(self, max_age_ms: int) -> None:
         self.max_age_ms = max_age_ms
-        self._last_seq: dict[tuple[int, int], int] = {}  # (receiver, sender) -> seq
+        self.reset()
+
+    def reset(self) -> None:
+        # last accepted sequence number per (receiver, sender), keyed receiver << 32 | sender
+        self._keys = np.zeros(0, np.int64)  # (K,) sorted
+        self._last = np.zeros(0, np.int64)  # (K,)
+
+    def _fresh(self, key: np.ndarray, seq: np.ndarray) -> np.ndarray:
+        """(P,) bool: seq newer than the last accepted for its key, earlier pairs first.
+
+        Pairs are taken in order, so of two copies in one call only the first passes.
+        """
+        if len(key) == 0:
+            return np.zeros(0, bool)
+        pos = np.searchsorted(self._keys, key)
+        known = pos < len(self._keys)
+        known[known] = self._keys[pos[known]] == key[known]
+        prev = np.full(len(key), -1, np.int64)
+        prev[known] = self._last[pos[known]]
+        order = np.lexsort((np.arange(len(key)), key))  # by key, then arrival
+        k, q, p = key[order], seq[order], prev[order]
+        start = np.r_[True, k[1:] != k[:-1]]  # (P,) first pair of each key
+        group = np.cumsum(start) - 1
+        running = np.maximum.accumulate(group * _GROUP + q) - group * _GROUP  # max so far
+        before = np.where(start, -1, np.r_[-1, running[:-1]])  # max of the earlier copies
+        fresh = np.empty(len(key), bool)
+        fresh[order] = q > np.maximum(p, before)
+        # remember the newest sequence number of every key
+        end = np.r_[start[1:], True]
+        keys, last = k[end], np.maximum(p[end], running[end])
+        both = np.concatenate([self._keys, keys])
+        vals = np.concatenate([self._last, last])
+        uniq, first = np.unique(both[::-1], return_index=True)  # the batch's value wins
+        self._keys, self._last = uniq, vals[::-1][first]
+        return fresh
 
     def admit(
         self,
@@ -44,15 +79,9 @@ class Admission:
             range=int((mask & ~stale[None, :] & far).sum()),
         )
         ok = mask & ~stale[None, :] & ~far
-        for a, m in zip(*np.nonzero(ok), strict=True):
-            key = (int(receivers[a]), int(msgs.sender[m]))
-            seq = int(msgs.seq[m])
-            if seq <= self._last_seq.get(key, -1):
-                ok[a, m] = False
-                refused["replay"] += 1
-            else:
-                self._last_seq[key] = seq
+        a, m = np.nonzero(ok)  # (P,) pairs, receiver by receiver
+        key = receivers[a].astype(np.int64) << 32 | msgs.sender[m].astype(np.int64)
+        fresh = self._fresh(key, msgs.seq[m].astype(np.int64))
+        ok[a[~fresh], m[~fresh]] = False
+        refused["replay"] = int((~fresh).sum())
         return ok, +refused
-
-    def reset(self) -> None:
-        self._last_seq.clear()

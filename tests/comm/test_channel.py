@@ -1,6 +1,8 @@
 from collections import Counter
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from callwm.comm.admission import Admission
 from callwm.comm.channel import Channel
@@ -117,3 +119,31 @@ def test_meter_splits_transmitted_payloads_by_field():
     fields = meter.summary()["bytes_by_field"]
     assert fields["head"] == 2
     assert fields["rest"] == np.mean([len(p) - 2 for p in payloads[:3]])
+
+
+step_batches = st.lists(
+    st.tuples(
+        st.lists(st.tuples(st.integers(0, 3), st.integers(0, 6)), min_size=0, max_size=8),
+        st.integers(0, 2**24 - 1),
+    ),
+    max_size=6,
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(step_batches)
+def test_replay_check_matches_a_sequential_reference(batches):
+    """Pairs are taken receiver by receiver, in message order, across calls."""
+    adm, last = Admission(max_age_ms=10**6), {}
+    receivers = np.array([1, 2, 3])
+    for items, bits in batches:
+        m = msgs([s for s, _ in items], [q for _, q in items], [0] * len(items), [0.0] * len(items))
+        mask = (bits >> np.arange(3 * len(items)) & 1).reshape(3, len(items)).astype(bool)
+        ok, refused = adm.admit(0, receivers, np.zeros((3, 2)), np.full(3, 10.0), m, mask)
+        want = np.zeros_like(mask)
+        for a, j in zip(*np.nonzero(mask), strict=True):
+            key = (receivers[a], items[j][0])
+            if items[j][1] > last.get(key, -1):
+                want[a, j], last[key] = True, items[j][1]
+        assert np.array_equal(ok, want)
+        assert refused.get("replay", 0) == int((mask & ~want).sum())
