@@ -13,6 +13,7 @@ from collections import Counter
 import numpy as np
 
 from callwm.comm.message import Messages
+from callwm.comm.table import KeyTable
 
 POSE_TOLERANCE_M = 0.5  # float32 pose rounding and clock jitter
 _GROUP = np.int64(1) << 33  # > any uint32 sequence number: separates groups in one array
@@ -25,8 +26,7 @@ class Admission:
 
     def reset(self) -> None:
         # last accepted sequence number per (receiver, sender), keyed receiver << 32 | sender
-        self._keys = np.zeros(0, np.int64)  # (K,) sorted
-        self._last = np.zeros(0, np.int64)  # (K,)
+        self._last = KeyTable()
 
     def _fresh(self, key: np.ndarray, seq: np.ndarray) -> np.ndarray:
         """(P,) bool: seq newer than the last accepted for its key, earlier pairs first.
@@ -35,11 +35,7 @@ class Admission:
         """
         if len(key) == 0:
             return np.zeros(0, bool)
-        pos = np.searchsorted(self._keys, key)
-        known = pos < len(self._keys)
-        known[known] = self._keys[pos[known]] == key[known]
-        prev = np.full(len(key), -1, np.int64)
-        prev[known] = self._last[pos[known]]
+        prev = self._last.get(key, -1)
         order = np.lexsort((np.arange(len(key)), key))  # by key, then arrival
         k, q, p = key[order], seq[order], prev[order]
         start = np.r_[True, k[1:] != k[:-1]]  # (P,) first pair of each key
@@ -48,13 +44,8 @@ class Admission:
         before = np.where(start, -1, np.r_[-1, running[:-1]])  # max of the earlier copies
         fresh = np.empty(len(key), bool)
         fresh[order] = q > np.maximum(p, before)
-        # remember the newest sequence number of every key
-        end = np.r_[start[1:], True]
-        keys, last = k[end], np.maximum(p[end], running[end])
-        both = np.concatenate([self._keys, keys])
-        vals = np.concatenate([self._last, last])
-        uniq, first = np.unique(both[::-1], return_index=True)  # the batch's value wins
-        self._keys, self._last = uniq, vals[::-1][first]
+        end = np.r_[start[1:], True]  # the last pair of each key: its newest number
+        self._last.set(k[end], np.maximum(p[end], running[end]))
         return fresh
 
     def admit(

@@ -23,6 +23,7 @@ from callwm.comm.codec import Codec
 from callwm.comm.fusion import Fusion
 from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
+from callwm.comm.table import KeyTable
 from callwm.config import CommConfig
 from callwm.errors import UserError
 from callwm.sim.world_state import WorldState
@@ -67,7 +68,7 @@ class Sharing:
         # each (they are decoded once per sender), range/stale/replay per receiving link
         self.rejected: Counter = Counter()
         self.accepted = 0  # (receiver, message) pairs fused, whole run
-        self._seq: dict[int, int] = {}
+        self._seq = KeyTable()  # vehicle id -> last sequence number sent
 
     def reset(self) -> None:
         self.channel.reset()
@@ -78,9 +79,8 @@ class Sharing:
     ) -> Messages:
         """The messages of the vehicles at ``rows`` (S,), with z (S, G) and h (S, D)."""
         ids = state.ids[rows]
-        seq = np.empty(len(rows), np.int64)
-        for i, vid in enumerate(ids.tolist()):
-            seq[i] = self._seq[vid] = self._seq.get(vid, -1) + 1
+        seq = self._seq.get(ids, -1) + 1  # (S,) per-sender counters
+        self._seq.set(ids, seq)
         pose = np.column_stack([state.pos[rows], state.yaw[rows]])  # (S, 3)
         w = self.fmt.max_waypoints
         cells, n = np.zeros((len(rows), w, 2), np.int64), np.zeros(len(rows), np.int64)
