@@ -21,6 +21,7 @@ from callwm.comm.message import LatentFormat
 from callwm.comm.ranges import RangePolicy
 from callwm.comm.senders import SenderStates
 from callwm.comm.sharing import Sharing, within_reach
+from callwm.comm.table import KeyTable
 from callwm.config import Config
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
@@ -55,14 +56,15 @@ class LatentFusion:
         self.decode = layer_decoder(model, self.frame)
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
-        self._actions: dict[int, int] = {}  # vehicle id -> the action it took last step
+        self._actions = KeyTable()  # vehicle id -> the action it took last step
 
     def set_actions(self, actions: dict[int, int]) -> None:
         """The agents' actions of the last step, by vehicle id (others: ``IDLE_ACTION``)."""
-        self._actions = {int(k): int(v) for k, v in actions.items()}
+        self._actions = KeyTable()
+        self._actions.set(np.array(list(actions), np.int64), np.array(list(actions.values())))
 
     def reset(self) -> None:
-        self._actions = {}
+        self._actions = KeyTable()
         self.sharing.reset()
         self.senders.reset()
         self.policy.reset()
@@ -80,9 +82,10 @@ class LatentFusion:
             self._raster = Rasteriser(self.frame, RoadCanvas(state.road, self.frame.ppm))
             self._road = state.road
         out = np.empty((len(send), *rasters.shape[1:]), np.uint8)
-        agent_of = {r: a for a, r in enumerate(rows.tolist())}
-        is_agent = np.array([r in agent_of for r in send.tolist()], bool)
-        out[is_agent] = rasters[[agent_of[r] for r in send[is_agent].tolist()]]
+        order = np.argsort(rows)
+        at = order[np.minimum(np.searchsorted(rows[order], send), len(rows) - 1)]  # (S,)
+        is_agent = rows[at] == send
+        out[is_agent] = rasters[at[is_agent]]
         others = send[~is_agent]
         if len(others):
             none = np.zeros((len(others), state.n), bool)
@@ -96,7 +99,7 @@ class LatentFusion:
         send = np.flatnonzero(within_reach(state, self.policy.reach))
         if len(send):
             ids = state.ids[send]
-            acts = np.array([self._actions.get(i, IDLE_ACTION) for i in ids.tolist()], np.int64)
+            acts = self._actions.get(ids, IDLE_ACTION)
             z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
             z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
