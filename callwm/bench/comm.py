@@ -257,6 +257,8 @@ def _summary(meter: BandwidthMeter) -> dict:
         "messages_per_step": s["messages_per_step"],
         "mb_per_step": s["mb_per_step"],
         "delivered_mb_per_step": s["delivered_bytes_per_step"] / 1e6,
+        "received_mb_per_agent_step": s["received_bytes_per_agent_step"] / 1e6,
+        "max_received_mb_per_agent_step": s["max_received_bytes_per_agent_step"] / 1e6,
     }
 
 

@@ -24,7 +24,7 @@ class BandwidthMeter:
         self.delivered = 0  # bytes received, summed over receivers
         self.messages = 0  # messages transmitted
         self.per_agent: dict[int, int] = {}  # receiver id -> bytes received
-        self._fields: dict[str, int] = {}
+        self.agent_steps: dict[int, int] = {}  # receiver id -> steps it listened
 
     def record(
         self, payloads: list[bytes], heard: np.ndarray, delivered: np.ndarray, receivers: np.ndarray
@@ -42,10 +42,12 @@ class BandwidthMeter:
         self.delivered += int(got.sum())
         for rid, b in zip(receivers.tolist(), got.tolist(), strict=True):
             self.per_agent[rid] = self.per_agent.get(rid, 0) + b
+            self.agent_steps[rid] = self.agent_steps.get(rid, 0) + 1
 
     def summary(self) -> dict:
         steps = max(self.steps, 1)
-        agents = max(len(self.per_agent), 1)
+        agent_steps = max(sum(self.agent_steps.values()), 1)
+        per_agent = [self.per_agent[i] / self.agent_steps[i] for i in self.per_agent]
         return {
             "steps": self.steps,
             "bytes_per_step": self.on_air / steps,
@@ -54,7 +56,8 @@ class BandwidthMeter:
             "messages_per_step": self.messages / steps,
             "message_bytes": self.on_air / max(self.messages, 1),
             "delivered_bytes_per_step": self.delivered / steps,
-            "received_bytes_per_agent_step": self.delivered / steps / agents,
+            "received_bytes_per_agent_step": self.delivered / agent_steps,
+            "max_received_bytes_per_agent_step": max(per_agent, default=0.0),
             "bytes_by_field": {
                 k: v / max(self.messages, 1) for k, v in self.field_bytes.items()
             },  # mean per transmitted message

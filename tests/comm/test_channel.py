@@ -68,6 +68,8 @@ def test_meter_counts_broadcast_once_and_each_delivered_copy():
     assert s["bytes_per_step"] == sizes[0] + sizes[1] + sizes[2]
     assert s["delivered_bytes_per_step"] == sizes[1] + sizes[2] + sizes[0] + sizes[1]
     assert meter.per_agent == {100: sizes[1] + sizes[2], 1: sizes[0] + sizes[1]}
+    assert s["received_bytes_per_agent_step"] == s["delivered_bytes_per_step"] / 2
+    assert s["max_received_bytes_per_agent_step"] == sizes[1] + sizes[2]
     assert s["mb_per_step"] == s["bytes_per_step"] / 1e6
     assert s["message_bytes"] == (sizes[0] + sizes[1] + sizes[2]) / 3
     assert np.isclose(s["mb_per_second"], s["mb_per_step"] * 10)
@@ -147,3 +149,16 @@ def test_replay_check_matches_a_sequential_reference(batches):
                 want[a, j], last[key] = True, items[j][1]
         assert np.array_equal(ok, want)
         assert refused.get("replay", 0) == int((mask & ~want).sum())
+
+
+def test_per_agent_figures_count_only_the_steps_an_agent_listened():
+    meter = BandwidthMeter()
+    ch = Channel(np.random.default_rng(0), meter=meter)
+    ids, pos = line_of_senders(3)
+    payloads = [bytes(100)] * 3
+    ch.send(0, payloads, ids, pos, np.array([1, 2]), np.zeros((2, 2)), np.array([15.0, 15.0]))
+    ch.send(1, payloads, ids, pos, np.array([1]), np.zeros((1, 2)), np.array([15.0]))
+    s = meter.summary()
+    # each listening agent-step hears senders at 0 and 10 m: 200 B
+    assert s["received_bytes_per_agent_step"] == 200
+    assert meter.agent_steps == {1: 2, 2: 1}
