@@ -172,3 +172,22 @@ def test_latency_delays_fusion_and_old_messages_go_stale(
         got.append(bool(step(share, s, world_model, [20.0])[0, SHARED].any()))
     assert got == [False, False, fused, fused]
     assert share.rejected == ({} if fused else {"stale": 2})
+
+
+def test_each_message_is_decoded_once_for_all_its_receivers(state_factory, world_model):
+    # three agents around one sender: one decode, three fused copies
+    s = state_factory([[0, 0], [10, 0], [5, 3.5], [5, -3.5]], agents=(0, 2, 3))
+    share = sharing(False)
+    rows = np.array([1])
+    share.send(s, rows, *latents(world_model, 1, 0), np.full(3, 20.0))
+    calls = []
+    decode = layer_decoder(world_model, FRAME)
+
+    def counting(z, h):
+        calls.append(len(z))
+        return decode(z, h)
+
+    bev = np.zeros((3, len(CHANNELS), 64, 64), np.uint8)
+    out = share.fuse(s, bev, counting)
+    assert calls == [1] and share.accepted == 3
+    assert out[:, SHARED].any(axis=(1, 2)).all()
