@@ -95,17 +95,12 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
         )
         return atomic_write_bytes(path, data)
     h, w = frames[0].shape[:2]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".mp4")
-    os.close(fd)
-    try:
-        writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    with tempfile.TemporaryDirectory() as tmp:  # cv2 writes to a path; publish atomically
+        video = os.path.join(tmp, "video.mp4")
+        writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
         if not writer.isOpened():
             raise UserError("this OpenCV build cannot write MP4; write a .gif instead")
         for f in frames:
             writer.write(np.ascontiguousarray(f[..., ::-1]))  # cv2 wants BGR
         writer.release()
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
+        return atomic_write_bytes(path, Path(video).read_bytes())
