@@ -6,6 +6,8 @@ from scenes import CAR, straight_road, world
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.bev.observer import BevObserver
+from callwm.bev.road import RoadCanvas
+from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry
 
 SEEN, EGO = CHANNEL_INDEX["seen"], CHANNEL_INDEX["ego"]
@@ -159,3 +161,16 @@ def test_boxes_cover_the_pixels_whose_centres_they_contain(yaw, fwd, left, rel, 
     inside = (np.abs(along) < half_l - margin) & (np.abs(across) < half_w - margin)
     outside = (np.abs(along) > half_l + margin) | (np.abs(across) > half_w + margin)
     assert drawn[inside].all() and not drawn[outside].any()
+
+
+def test_a_map_too_large_to_rasterise_is_a_user_error():
+    huge = straight_road(length=20_000.0)
+    wide = RoadGeometry(**{**huge.__dict__, "bounds": (0.0, 0.0, 20_000.0, 20_000.0)})
+    with pytest.raises(UserError, match="too large to rasterise"):
+        RoadCanvas(wide, 4.0)
+
+
+def test_no_agents_no_observations():
+    state = world([[50.0, 0.0], [60.0, 0.0]], agents=())
+    for setting in ("local", "oracle", "full"):
+        assert BevObserver(BevFrame(), setting).observe(state) == {}
