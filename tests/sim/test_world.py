@@ -106,12 +106,17 @@ def test_background_intentions_follow_the_lane_ahead():
             s = w.step(follow(w.state)) and w.state
         bg = ~s.is_agent
         wp, valid = s.waypoints[bg], s.waypoints_valid[bg]
+        # intentions are kept for vehicles within sim.intention_range of an agent
+        dist = np.linalg.norm(s.pos[bg][:, None] - s.pos[s.agent_rows][None], axis=-1).min(axis=1)
+        assert not valid[dist > w.cfg.intention_range + 20].any()
+        assert valid[dist < w.cfg.intention_range - 20, 0].all()
+        assert (dist > w.cfg.intention_range + 20).any() and (dist < 50).any()
         heading = np.stack([np.cos(s.yaw[bg]), np.sin(s.yaw[bg])], axis=-1)
         ahead = ((wp - s.pos[bg][:, None, :]) * heading[:, None, :]).sum(-1)
         assert (ahead[valid] > 0).all()
         steps = np.linalg.norm(np.diff(wp, axis=1), axis=-1)
         both = valid[:, 1:] & valid[:, :-1]
-        assert np.allclose(steps[both], 3.0, atol=0.2)
+        assert np.allclose(steps[both], 3.0, atol=0.26)  # chain points are 0.25 m apart
         # vehicles that are not changing lane keep their waypoints on a lane centre
         centres = np.array([-12.25, -8.75, -5.25, -1.75])
         on_centre = np.abs(s.pos[bg][:, 1:2] - centres[None, :]).min(axis=1) < 1e-6
