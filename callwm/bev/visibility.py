@@ -29,9 +29,8 @@ class Sensor:
 DEFAULT_SENSOR = Sensor()
 
 
-def _candidates(dist: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per sensor, the indices of vehicles within reach, padded: (M, K) index and valid."""
-    cand = dist <= reach  # (M, N)
+def _candidates(cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sensor, the indices of vehicles set in cand (M, N), padded: (M, K) index and valid."""
     k = max(int(cand.sum(axis=1).max(initial=0)), 1)
     order = np.argsort(~cand, axis=1, kind="stable")[:, :k]  # (M, K)
     return order, np.take_along_axis(cand, order, axis=1)
@@ -85,13 +84,20 @@ def visible(
     rel = pos[None, :, :] - origin[:, None, :]  # (M, N, 2)
     dist = np.hypot(rel[..., 0], rel[..., 1])  # (M, N)
     dist[np.arange(m), sensors] = np.inf  # a sensor neither sees nor occludes itself
-    order, valid = _candidates(dist, sensor.range + radius[None, :])  # (M, K)
+    reach = dist <= sensor.range + radius[None, :]  # (M, N)
+    hx, hy = np.cos(yaw[sensors])[:, None], np.sin(yaw[sensors])[:, None]  # (M, 1)
+    if sensor.fov < 2 * np.pi:  # only boxes meeting the view cone can be seen or occlude
+        # a box may meet the cone when its bounding circle does (sight lines stay in it)
+        d = np.maximum(dist, 1e-9)
+        off = np.arccos(np.clip((rel[..., 0] * hx + rel[..., 1] * hy) / d, -1.0, 1.0))
+        spread = np.where(d > radius, np.arcsin(np.minimum(radius / d, 1.0)), np.pi)  # (M, N)
+        reach &= off <= sensor.fov / 2 + spread
+    order, valid = _candidates(reach)  # (M, K)
 
     samples = sight_points(pos, yaw, size)  # (N, P, 2)
     pts = samples[order] - origin[:, None, None, :]  # (M, K, P, 2)
     r = np.hypot(pts[..., 0], pts[..., 1])  # (M, K, P)
-    hx, hy = np.cos(yaw[sensors])[:, None, None], np.sin(yaw[sensors])[:, None, None]
-    ahead = pts[..., 0] * hx + pts[..., 1] * hy  # (M, K, P) distance along the heading
+    ahead = pts[..., 0] * hx[..., None] + pts[..., 1] * hy[..., None]  # (M, K, P) along heading
     wanted = valid if targets is None else valid & targets[order]
     in_view = (r <= sensor.range) & (ahead >= r * np.cos(sensor.fov / 2)) & wanted[..., None]
     if sensor.occlusion:
