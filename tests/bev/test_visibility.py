@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from scenes import CAR, TRUCK, moved, world
 from shapely.geometry import LineString, Polygon
 
@@ -77,16 +78,18 @@ def _random_traffic(rng, n=40):
     return world(pos, yaw=yaw, size=sizes, agents=agents)
 
 
-def test_all_sensors_at_once_match_a_brute_force_reference():
+@pytest.mark.parametrize("fov_deg", [150.0, 200.0, 360.0])
+def test_all_sensors_at_once_match_a_brute_force_reference(fov_deg):
     rng = np.random.default_rng(7)
+    sensor = Sensor(fov=np.deg2rad(fov_deg))
     for _ in range(3):
         state = _random_traffic(rng)
         rows = state.agent_rows
-        vis = visible(state, rows)
+        vis = visible(state, rows, sensor)
         for i, r in enumerate(rows):
-            assert np.array_equal(vis[i], _reference(state, r, Sensor()))
-            assert np.array_equal(vis[i], visible(state, np.array([r]))[0])
-        unoccluded = visible(state, rows, Sensor(occlusion=False))
+            assert np.array_equal(vis[i], _reference(state, r, sensor))
+            assert np.array_equal(vis[i], visible(state, np.array([r]), sensor)[0])
+        unoccluded = visible(state, rows, Sensor(fov=sensor.fov, occlusion=False))
         assert (unoccluded >= vis).all() and (unoccluded > vis).any()  # occlusion matters
 
 
