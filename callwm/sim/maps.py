@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
@@ -118,6 +119,10 @@ def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
     path = Path(file)
     data = _check_xodr(path)
     name = name or path.stem
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise UserError(
+            f"map name '{name}' may use only letters, digits, '_', '.' and '-'; pass --name"
+        )
     if name in GENERATORS:
         raise UserError(
             f"'{name}' is a built-in map name; pass --name to store the import under another"

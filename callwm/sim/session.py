@@ -8,9 +8,11 @@ expose the same domain API (``vehicle``, ``simulation``, ``route``).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import subprocess
+import sys
 from pathlib import Path
 from typing import Literal
 
@@ -64,6 +66,18 @@ def check_network(net_path: Path) -> None:
     _checked.add(key)
 
 
+def _start_traci(cmd: list[str]):
+    """A ``sumo`` subprocess and a traci connection to it. (``traci.start`` sleeps a whole
+    second between connection tries and prints to stdout; this polls every 20 ms, quietly.)"""
+    import traci
+    from sumolib.miscutils import getFreeSocketPort
+
+    port = getFreeSocketPort()
+    proc = subprocess.Popen([*cmd, "--remote-port", str(port)], stdout=subprocess.DEVNULL)
+    with contextlib.redirect_stdout(sys.stderr):
+        return traci.connect(port, 500, "localhost", proc, 0.02, label=f"callwm-{next(_labels)}")
+
+
 class SumoSession:
     def __init__(self, net_path: Path, seed: int, dt: float, backend: Backend = "auto"):
         global _libsumo_busy
@@ -84,11 +98,7 @@ class SumoSession:
                 _libsumo_busy = True
                 self.api = libsumo
             else:
-                import traci
-
-                label = f"callwm-{next(_labels)}"
-                traci.start(cmd, label=label)
-                self.api = traci.getConnection(label)
+                self.api = _start_traci(cmd)
         except Exception as exc:  # libsumo and traci raise their own types
             raise UserError(
                 f"SUMO failed to start on '{net_path}': {str(exc).strip() or type(exc).__name__}"

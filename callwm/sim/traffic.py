@@ -91,7 +91,6 @@ class Traffic:
                 n = net.neighbour(lid, side)
                 if n:
                     arr[i] = (net.lanes[lid].width + net.lanes[n].width) / 2
-        self.inserted = 0
 
     # ------------------------------------------------------------ spawning
 
@@ -121,7 +120,6 @@ class Traffic:
         self.s.vehicle.add(vid, rid, departLane="random", departPos=depart_pos, departSpeed="max")
         self._connected[vid] = bool(self.rng.random() < self.connected_rate)
         self._route_of[vid] = rid
-        self.inserted += 1
 
     def populate(self) -> None:
         """Spread the configured count over the network."""
