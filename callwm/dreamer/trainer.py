@@ -85,8 +85,10 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
 
-    def update(self, batch: dict[str, Any]) -> dict[str, float]:
-        """One world-model and one actor-critic update on a replay batch of (B, T) slices."""
+    def update(self, batch: dict[str, Any], behavior: bool = True) -> dict[str, float]:
+        """One world-model and (unless ``behavior`` is False, e.g. while pretraining the
+        model on prefilled data) one actor-critic update on a replay batch of (B, T)
+        slices (see ``world_model`` for the fields)."""
         data = self.to_tensors(batch)
         self.wm.train()
         with self._autocast():
@@ -97,6 +99,9 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.wm.parameters(), self.cfg.wm_clip, foreach=True)
         )
         self.wm_opt.step()
+        if not behavior:
+            self.updates += 1
+            return metrics
 
         start = State(post.h.detach().flatten(0, 1), post.z.detach().flatten(0, 1))  # (B*T,)
         start_cont = 1.0 - data["is_terminal"].flatten().float()
