@@ -28,7 +28,8 @@ def draw_road(road: RoadGeometry, max_pixels: int = 1600) -> np.ndarray:
         return np.round(np.stack([u, v], axis=1) * 4).astype(np.int32)  # 2 fractional bits
 
     img = np.full((h, w, 3), BACKGROUND, np.uint8)
-    cv2.fillPoly(img, [px(p) for p in road.lane_polygons], ROAD, lineType=cv2.LINE_AA, shift=2)
+    for p in road.lane_polygons:  # one by one: overlapping lanes would cancel out (even-odd)
+        cv2.fillPoly(img, [px(p)], ROAD, lineType=cv2.LINE_AA, shift=2)
     cv2.polylines(img, [px(m) for m in road.markings], False, MARKING, 1, cv2.LINE_AA, shift=2)
     for c in road.lane_centerlines:
         cv2.polylines(img, [px(c)], False, CENTRE, 1, cv2.LINE_AA, shift=2)

@@ -17,10 +17,9 @@ class DrivableMask:
         w = int(np.ceil((xmax - xmin + 2 * margin) / resolution)) + 1
         h = int(np.ceil((ymax - ymin + 2 * margin) / resolution)) + 1
         self.mask = np.zeros((h, w), np.uint8)  # row = y, column = x
-        polys = [
-            np.round((p - self.origin) / resolution).astype(np.int32) for p in road.lane_polygons
-        ]
-        cv2.fillPoly(self.mask, polys, 1)
+        for p in road.lane_polygons:  # one call each: one call with all of them fills
+            # overlapping lanes (junctions) by the even-odd rule, leaving holes
+            cv2.fillPoly(self.mask, [np.round((p - self.origin) / resolution).astype(np.int32)], 1)
 
     def contains(self, pts: np.ndarray) -> np.ndarray:
         """(N, 2) world points -> (N,) bool, False outside the raster."""

@@ -216,6 +216,11 @@ class Traffic:
     def _build_chain(self, lane_id: str, route_id: str, route_index: int) -> tuple[int, int, int]:
         """Cache the lane chain ahead of a lane on a route: (lane index, start, length)."""
         net = self.net
+        start = sum(len(p) for p in self._pts)
+        if lane_id not in net.lanes:  # a lane too short to keep: no intention there
+            self._pts.append(np.zeros((1, 2)))
+            self._nrm.append(np.zeros((1, 2)))
+            return 0, start, 1
         upcoming = list(self._route_edges.get(route_id, ())[route_index + 1 :])
         lane = net.lanes[lane_id]
         need = lane.shape_length + self.offsets[-1] + 2 * CHAIN_STEP
@@ -238,7 +243,6 @@ class Traffic:
         dense = polyline.interpolate(pts, np.arange(0.0, cum[-1] + CHAIN_STEP, CHAIN_STEP))
         if len(dense) < 2:
             dense = np.concatenate([dense, dense])
-        start = sum(len(p) for p in self._pts)
         self._pts.append(dense)
         self._nrm.append(polyline.normals(dense))
         return self._lane_index.get(lane_id, 0), start, len(dense)

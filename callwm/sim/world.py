@@ -113,7 +113,9 @@ class World:
         for _ in range(cfg.warmup_steps):
             self._sumo_step()
         self.bg = self.traffic.read()  # all intentions: agents have not joined yet
-        self._join()
+        for _ in range(10):  # the episode starts with its agents where there is room
+            self._next_join = 0
+            self._join()
         self._snapshot()
         return self.state
 
@@ -121,6 +123,12 @@ class World:
         if self.session is not None:
             self.session.close()
             self.session = None
+
+    @property
+    def agent_ids(self) -> np.ndarray:
+        """(A,) ids of the live agents, the order ``step`` takes actions in. (``state``
+        also holds the agents that left in the last step.)"""
+        return self.fleet.ids.copy()
 
     # ------------------------------------------------------------ stepping
 
@@ -142,7 +150,7 @@ class World:
             move(str(vid), "", -1, x, y, a, 2)
 
     def step(self, actions: np.ndarray, join: bool = True) -> StepResult:
-        """``actions`` (A,) action-table indices for the live agents (``fleet.ids`` order).
+        """``actions`` (A,) action-table indices for the live agents (``agent_ids`` order).
 
         The new ``state`` holds the agents that acted, those whose episode just ended
         included (at their final pose; they are gone from SUMO and from the next state),
@@ -217,22 +225,28 @@ class World:
 
     def _join(self, tries: int = 16) -> None:
         """Fill the fleet up to ``sim.agents`` at free start points; when none of ``tries``
-        random candidates is free, joining pauses for JOIN_RETRY steps."""
+        random candidates is free (or gives a route of at least half the asked length: a
+        lane walk can end early at a dead end), joining pauses for JOIN_RETRY steps."""
         cfg, c = self.cfg, self._cand
         while len(self.fleet) < cfg.agents and self.steps >= self._next_join:
             k = self.rng.integers(len(c.lane), size=tries)
-            free = np.flatnonzero(self._free(c.pos[k], c.yaw[k]))
-            if len(free) == 0:
+            route = None
+            for j in k[self._free(c.pos[k], c.yaw[k])][:4].tolist():
+                s = float(c.s[j])
+                length = cfg.section_length
+                if self.map.section is not None:
+                    length = self.map.section.start + cfg.section_length - s
+                changes = int(self.rng.integers(cfg.lane_changes + 1))
+                lane = self._starts[c.lane[j]][0]
+                cand = plan_route(
+                    self.net, self.rng, lane, s, length, changes, cfg.lane_change_length
+                )
+                if cand.length >= length / 2:
+                    route = cand
+                    break
+            if route is None:
                 self._next_join = self.steps + JOIN_RETRY
                 return
-            k = k[free[0]]
-            s = float(c.s[k])
-            length = cfg.section_length
-            if self.map.section is not None:
-                length = self.map.section.start + cfg.section_length - s
-            changes = int(self.rng.integers(cfg.lane_changes + 1))
-            lane = self._starts[c.lane[k]][0]
-            route = plan_route(self.net, self.rng, lane, s, length, changes, cfg.lane_change_length)
             self._insert(route)
 
     def _free(self, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:

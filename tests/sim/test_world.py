@@ -9,9 +9,11 @@ from callwm.sim.traffic import SIZE
 from callwm.sim.world import World
 
 
-def follow(state):
-    """A simple route follower over the discrete actions (for tests only)."""
-    rows = state.agent_rows
+def follow(world):
+    """A simple route follower over the discrete actions (for tests only), for the live
+    agents (the state also holds the agents that left this step)."""
+    state = world.state
+    rows = np.flatnonzero(np.isin(state.ids, world.agent_ids))
     target = state.waypoints[rows, 1]  # the second waypoint, about 6 m ahead
     d = target - state.pos[rows]
     err = (np.arctan2(d[:, 1], d[:, 0]) - state.yaw[rows] + np.pi) % (2 * np.pi) - np.pi
@@ -103,7 +105,7 @@ def test_background_intentions_follow_the_lane_ahead():
     try:
         s = w.reset(0)
         for _ in range(30):
-            s = w.step(follow(w.state)) and w.state
+            s = w.step(follow(w)) and w.state
         bg = ~s.is_agent
         wp, valid = s.waypoints[bg], s.waypoints_valid[bg]
         # intentions are kept for vehicles within sim.intention_range of an agent
@@ -126,22 +128,24 @@ def test_background_intentions_follow_the_lane_ahead():
         w.close()
 
 
-def test_town01_import_drives_an_agent_for_100_steps(carla_maps):
+@pytest.mark.parametrize("town, seed", [("Town01", 2), ("Town03", 0), ("Town03", 1)])
+def test_carla_town_import_drives_an_agent_for_100_steps(carla_maps, town, seed):
     w = World(
-        SimConfig(map=str(carla_maps / "Town01.xodr"), vehicles=40, agents=1, section_length=120.0)
+        SimConfig(map=str(carla_maps / f"{town}.xodr"), vehicles=40, agents=1, section_length=120.0)
     )
     try:
-        w.reset(2)
+        w.reset(seed)
         first = int(w.fleet.ids[0])
         ends, reached = [], 0
         for _ in range(100):
-            res = w.step(follow(w.state))
+            res = w.step(follow(w))
             for vid, end, info in zip(res.ids.tolist(), res.ends, res.info, strict=True):
                 if vid == first:
                     reached += info["waypoints_reached"]
                     ends.append(end)
         assert "offroad" not in ends and "collision" not in ends
-        assert reached >= 10  # 100 steps at ~5 m/s along 3 m waypoints
+        # 100 steps at ~5 m/s along 3 m waypoints, unless the route was shorter
+        assert reached >= 10 or (ends[-1] == "destination" and reached >= 5)
         assert w.teleports == 0
     finally:
         w.close()
@@ -157,3 +161,11 @@ def test_sumo_failing_to_start_is_a_user_error(tmp_path):
     bad.write_text("<net><edge id='x'>")
     with pytest.raises(UserError, match="SUMO failed to start"):
         SumoSession(bad, 0, 0.1, "libsumo")
+
+
+def test_junction_lanes_make_junctions_drivable(carla_maps):
+    """Overlapping junction lanes must add up, not cancel out (even-odd filling)."""
+    w = World(SimConfig(map=str(carla_maps / "Town03.xodr"), agents=1))
+    internal = [lane for lane in w.net.lanes.values() if lane.internal]
+    mids = np.array([lane.shape[len(lane.shape) // 2] for lane in internal])
+    assert w.drivable.contains(mids).all()
