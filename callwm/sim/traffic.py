@@ -33,6 +33,7 @@ SIZE = (5.0, 1.8)  # m, SUMO's default passenger car (length, width)
 CHAIN_STEP = 0.25  # m between points of a cached lane chain
 LANE_CHANGE_TIME = 3.0  # s, as --lanechange.duration in session.py
 BLINKER_RIGHT, BLINKER_LEFT = 1, 2  # bits of SUMO's vehicle signal state
+CENTRED = 0.3  # m: a vehicle this close to its lane's centre has finished a lane change
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,14 @@ class Background:
 class Traffic:
     def __init__(
         self, session: SumoSession, net: Network, rng: np.random.Generator, ids: count,
-        vehicles: int, connected_rate: float, waypoints: int, spacing: float,
+        vehicles: int, connected_rate: float, waypoints: int, spacing: float, dt: float,
         subscribe: bool = True,
     ) -> None:  # fmt: skip
         self.s, self.net, self.rng, self._ids = session, net, rng, ids
         self.target = vehicles
+        self._reads = 0
+        self._recent = LANE_CHANGE_TIME / dt  # reads
+        self._lanes: dict[str, tuple[str, int]] = {}  # vid -> (lane, read of its last change)
         # libsumo: plain getters, one call per vehicle and variable, cost nothing inside
         # SUMO's step and beat subscriptions several times over; traci: subscriptions, as
         # every getter would be a socket round trip. False: SUMO alone (benchmark floor).
@@ -135,6 +139,7 @@ class Traffic:
         for vid in self.s.simulation.getArrivedIDList():
             if self._connected.pop(vid, None) is not None:
                 del self._route_of[vid]
+                self._lanes.pop(vid, None)
                 self._add(self.sources, "base")
 
     # ------------------------------------------------------------ reading
@@ -178,10 +183,24 @@ class Traffic:
             lane, lane_pos, r_index, signals, lat = self._columns(sub, 3, 8)
             keys = zip(lane, (self._route_of[v] for v in sub), r_index, strict=True)
             chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (R, 3)
-            wps[rows], valid[rows] = self._intentions(
-                chains, speed[rows], np.array(lane_pos), np.array(lat), np.array(signals, np.int64)
+            self._reads += 1
+            finishing = np.array(
+                [self._changed_lately(v, ln) for v, ln in zip(sub, lane, strict=True)]
             )
+            wps[rows], valid[rows] = self._intentions(
+                chains, speed[rows], np.array(lane_pos), np.array(lat),
+                np.array(signals, np.int64), finishing,
+            )  # fmt: skip
         return Background(ids, pos, yaw, speed, connected, wps, valid)
+
+    def _changed_lately(self, vid: str, lane: str) -> bool:
+        """Did the vehicle move to a neighbouring lane within the last LANE_CHANGE_TIME?"""
+        last = self._lanes.get(vid)
+        if last is None or last[0] != lane:
+            a, b = self.net.lanes.get(lane), last and self.net.lanes.get(last[0])
+            beside = bool(a and b and not a.internal and a.edge == b.edge)
+            self._lanes[vid] = (lane, self._reads if beside else -(1 << 40))
+        return self._reads - self._lanes[vid][1] <= self._recent
 
     def _new_chain(self, key: tuple[str, str, int]) -> tuple[int, int, int]:
         self._chains[key] = self._build_chain(*key)
@@ -189,7 +208,7 @@ class Traffic:
 
     def _intentions(
         self, chains: np.ndarray, speed: np.ndarray, lane_pos: np.ndarray,
-        lat: np.ndarray, signals: np.ndarray,
+        lat: np.ndarray, signals: np.ndarray, finishing: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """(N, W, 2) waypoints and (N, W) validity from each vehicle's cached lane chain."""
         lane_i, start, length = chains.T
@@ -197,9 +216,10 @@ class Traffic:
             self._buf_pts, self._buf_nrm = np.concatenate(self._pts), np.concatenate(self._nrm)
             self._buf_len = len(self._pts)
         # lateral target: the neighbour's centre while a blinker is on, unless the vehicle
-        # already sits on that side of its (new) lane, i.e. is finishing the change
-        left = ((signals & BLINKER_LEFT) > 0) & (lat >= 0)
-        right = ((signals & BLINKER_RIGHT) > 0) & (lat <= 0)
+        # is finishing a change (it moved to this lane lately and is still more than
+        # CENTRED off its centre, on the side it came from): then its own lane's centre
+        left = ((signals & BLINKER_LEFT) > 0) & ~(finishing & (lat < -CENTRED))
+        right = ((signals & BLINKER_RIGHT) > 0) & ~(finishing & (lat > CENTRED))
         target = np.where(left, self._left[lane_i], 0.0) - np.where(right, self._right[lane_i], 0.0)
         dist = np.maximum(
             speed * LANE_CHANGE_TIME * np.clip(np.abs(target - lat) / 3.5, 0.2, 1.0), 3.0

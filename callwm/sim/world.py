@@ -102,7 +102,7 @@ class World:
         self._agent_ids = count()
         self.traffic = Traffic(
             self.session, self.net, self.rng, count(BACKGROUND_ID0), cfg.vehicles,
-            cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing,
+            cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing, cfg.dt,
         )  # fmt: skip
         self.fleet = Fleet(cfg.waypoint_spacing, cfg.waypoint_radius, cfg.waypoints, self.car)
         self.steps = 0

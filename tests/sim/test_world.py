@@ -169,3 +169,35 @@ def test_junction_lanes_make_junctions_drivable(carla_maps):
     internal = [lane for lane in w.net.lanes.values() if lane.internal]
     mids = np.array([lane.shape[len(lane.shape) // 2] for lane in internal])
     assert w.drivable.contains(mids).all()
+
+
+def test_a_decided_lane_change_bends_the_intention_into_the_target_lane():
+    w = World(SimConfig(vehicles=120, agents=1, intention_range=1e4))
+    try:
+        w.reset(0)
+        found = 0
+        for _ in range(150):
+            w.step(np.full(len(w.agent_ids), 7))
+            s = w.state
+            for r in np.flatnonzero(~s.is_agent):
+                vid = str(int(s.ids[r]))
+                signals = w.session.vehicle.getSignals(vid)
+                lat = w.session.vehicle.getLateralLanePosition(vid)
+                side = 1 if signals & 2 else -1 if signals & 1 else 0
+                lane = w.session.vehicle.getLaneIndex(vid)
+                if (
+                    side == 0
+                    or abs(lat) > 0.2
+                    or not 0 <= lane + side <= 3
+                    or not s.waypoints_valid[r, -1]
+                ):
+                    continue
+                # four_lane runs east: lane i's centre is at y = -12.25 + 3.5 i, left is north
+                centre = -12.25 + 3.5 * lane
+                shift = (s.waypoints[r, :, 1] - centre) * side  # towards the target lane
+                assert shift[0] >= -0.3 and shift[-1] > 1.5
+                assert (np.diff(shift) >= -1e-9).all()
+                found += 1
+        assert found > 0
+    finally:
+        w.close()
