@@ -40,13 +40,12 @@ class TrafficEnv(ParallelEnv):
 
     def __init__(self, cfg: SimConfig, seed: int = 0, observer: Observer | None = None):
         self.cfg = cfg
-        self.world = World(cfg, seed)
+        self.world = World(cfg)
         self.observer = observer if observer is not None else VectorObserver()
         self.possible_agents = [agent_name(i) for i in range(cfg.agents * (cfg.max_steps + 1))]
         self.agents: list[str] = []
         self._obs_space = self.observer.observation_space()
         self._action_spaces: dict[str, gymnasium.spaces.Space] = {}
-        self._seed = seed
         self._seeds = np.random.default_rng(seed)
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Space:

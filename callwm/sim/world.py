@@ -49,7 +49,7 @@ class StepResult:
 
 
 class World:
-    def __init__(self, cfg: SimConfig, seed: int = 0):
+    def __init__(self, cfg: SimConfig):
         self.cfg = cfg
         self.map = maps.resolve(cfg.map)
         self.net = read_network(self.map.net_path, self.map.name)
@@ -59,7 +59,6 @@ class World:
         self._starts = self._start_region()
         self._cand = _candidates(self.net, self._starts)
         self.session: SumoSession | None = None
-        self.seed = seed
 
     # ------------------------------------------------------------ set-up
 
