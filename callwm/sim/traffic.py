@@ -15,7 +15,7 @@ current lateral offset.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import count
+from itertools import chain, count
 from operator import itemgetter
 
 import numpy as np
@@ -153,7 +153,7 @@ class Traffic:
     def _columns(self, vids: list[str], first: int, last: int) -> list:
         """Values of VARS[first:last] for ``vids``: one sequence per variable."""
         if self.s.backend == "libsumo":
-            return [[g(v) for v in vids] for g in self._getters[first:last]]
+            return [list(map(g, vids)) for g in self._getters[first:last]]
         get = itemgetter(*VARS[first:last])
         return list(zip(*(get(self._res[v]) for v in vids), strict=True)) or [()] * (last - first)
 
@@ -168,7 +168,8 @@ class Traffic:
         yaw = np.radians(90.0 - np.array(angle, dtype=np.float64).reshape(n))
         speed = np.array(speed, dtype=np.float64).reshape(n)
         heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-        pos = np.array(front, dtype=np.float64).reshape(n, 2) - heading * SIZE[0] / 2
+        front = np.fromiter(chain.from_iterable(front), np.float64, 2 * n).reshape(n, 2)
+        pos = front - heading * SIZE[0] / 2
         connected = np.array([self._connected[v] for v in vids], dtype=bool).reshape(n)
         if near is None:
             rows = np.arange(n)
