@@ -9,10 +9,10 @@ expose the same domain API (``vehicle``, ``simulation``, ``route``).
 from __future__ import annotations
 
 import contextlib
+import io
 import itertools
 import os
 import subprocess
-import sys
 from pathlib import Path
 from typing import Literal
 
@@ -74,7 +74,7 @@ def _start_traci(cmd: list[str]):
 
     port = getFreeSocketPort()
     proc = subprocess.Popen([*cmd, "--remote-port", str(port)], stdout=subprocess.DEVNULL)
-    with contextlib.redirect_stdout(sys.stderr):
+    with contextlib.redirect_stdout(io.StringIO()):  # traci prints each failed try
         return traci.connect(port, 500, "localhost", proc, 0.02, label=f"callwm-{next(_labels)}")
 
 
