@@ -64,3 +64,19 @@ def test_bench_sim_bad_map_is_one_line():
     one_line_error(
         cli("bench", "sim", "--map", "atlantis", "--steps", "5", "--json"), "unknown map"
     )
+
+
+def test_bench_sim_too_many_agents_is_one_line():
+    proc = cli("bench", "sim", "--map", "two_lane", "--agents", "20", "--steps", "5", "--json")
+    one_line_error(proc, "sim.agents=20 is more than")
+
+
+def test_corrupt_cached_map_is_one_line(carla_maps):
+    assert (
+        cli("maps", "import", str(carla_maps / "Town01.xodr"), "--name", "broken").returncode == 0
+    )
+    from callwm.sim.maps import cache_root
+
+    net = cache_root() / "imported" / "broken.net.xml"
+    net.write_text(net.read_text()[:5000])  # cut off mid-file
+    one_line_error(cli("bench", "sim", "--map", "broken", "--steps", "5", "--json"), "broken")
