@@ -156,7 +156,7 @@ def _latent_run(args, states, fmt, rng, intentions):
     share = Sharing(cfg, frame, fmt, rng, intentions, secret=b"bench", dt=DT)
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
-    encode_s = fuse_s = 0.0
+    send_s = fuse_s = 0.0
     for s in states:
         n_agents = len(s.agent_rows)
         ranges = np.full(n_agents, args.range)
@@ -169,11 +169,11 @@ def _latent_run(args, states, fmt, rng, intentions):
         bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
         share.fuse(s, bev, lambda z, h: pool[: len(z)])
         fuse_s += time.perf_counter() - t1
-        encode_s += t1 - t0
+        send_s += t1 - t0
     out = _summary(share.meter)
     out["links_fused_per_step"] = share.accepted / args.steps
     out["dropped"] = dict(share.rejected)
-    return out, 1000 * encode_s / args.steps, 1000 * fuse_s / args.steps
+    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps
 
 
 def _full_run(args, states, rng, packed):
@@ -275,7 +275,7 @@ def run(args: argparse.Namespace) -> dict:
     )
     local = {"bytes_by_field": {}, "message_bytes": 0, "messages_per_step": 0, "mb_per_step": 0.0}
     lss, _, _ = _latent_run(args, states, fmt, np.random.default_rng(args.seed), intentions=False)
-    lsi, encode_ms, fuse_ms = _latent_run(
+    lsi, send_ms, fuse_ms = _latent_run(
         args, states, fmt, np.random.default_rng(args.seed), intentions=True
     )
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
@@ -300,7 +300,7 @@ def run(args: argparse.Namespace) -> dict:
         "lsi": lsi,
         "full": full,
         "full_packed": full_packed,
-        "encode_ms_per_step": encode_ms,
+        "send_ms_per_step": send_ms,  # encode, sign, transmit and meter
         "fuse_ms_per_step": fuse_ms,
         # what one receiving vehicle pays per step without the shared decode: its own
         # fusion share and one decode per message it accepted
