@@ -171,7 +171,8 @@ def _latent_run(args, states, fmt, rng, intentions):
         fuse_s += time.perf_counter() - t1
         send_s += t1 - t0
     out = _summary(share.meter)
-    out["links_fused_per_step"] = share.accepted / args.steps
+    out["links_accepted_per_step"] = share.accepted / args.steps
+    out["links_fused_per_step"] = share.fused / args.steps  # within window reach
     out["dropped"] = dict(share.rejected)
     return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps
 

@@ -45,6 +45,12 @@ class Fusion:
         m, off = frame.meters, frame.ego_offset
         self.window_radius = float(np.hypot(max(off, m - off), m / 2))  # ego to farthest corner
 
+    def reachable(self, receiver_pose: np.ndarray, sender_pose: np.ndarray) -> np.ndarray:
+        """(A, M) bool: the sender's window (and so its waypoints, which lie in it) can
+        overlap the receiver's: their poses are closer than two window radii."""
+        gap = np.linalg.norm(receiver_pose[:, None, :2] - sender_pose[None, :, :2], axis=-1)
+        return gap <= 2 * self.window_radius
+
     def fuse(
         self,
         bev: np.ndarray,
@@ -64,10 +70,7 @@ class Fusion:
         """
         out = bev.copy()
         size = self.frame.size
-        # a sender's window (and its waypoints, which lie in it) can only reach a receiver's
-        # window when their poses are closer than two window radii
-        gap = np.linalg.norm(receiver_pose[:, None, :2] - sender_pose[None, :, :2], axis=-1)
-        accepted = accepted & (gap <= 2 * self.window_radius)  # (A, M)
+        accepted = accepted & self.reachable(receiver_pose, sender_pose)  # (A, M)
         if layers is not None:
             mats = pixel_transforms(self.frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
             own = np.maximum(bev[:, CHANNEL_INDEX["seen"]], bev[:, CHANNEL_INDEX["ego"]])

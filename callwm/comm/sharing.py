@@ -67,7 +67,8 @@ class Sharing:
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
         self.rejected: Counter = Counter()
-        self.accepted = 0  # (receiver, message) pairs fused, whole run
+        self.accepted = 0  # (receiver, message) pairs that passed every check, whole run
+        self.fused = 0  # of those, pairs whose sender's window reaches the receiver's
         self._seq = KeyTable()  # vehicle id -> last sequence number sent
 
     def reset(self) -> None:
@@ -160,6 +161,11 @@ class Sharing:
         msgs, accepted = self.receive(state)
         agents = state.agent_rows
         pose = np.column_stack([state.pos[agents], state.yaw[agents]])
+        # decode only what can show in some receiver's window
+        accepted &= self.fusion.reachable(pose, msgs.pose.astype(np.float64))
+        used = accepted.any(axis=0)
+        msgs, accepted = msgs.take(used), accepted[:, used]
+        self.fused += int(accepted.sum())
         layers = decode_layers(msgs.z, msgs.h) if len(msgs) else None
         wp = (msgs.waypoints, msgs.n_waypoints) if self.intentions else (None, None)
         return self.fusion.fuse(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)

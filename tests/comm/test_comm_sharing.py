@@ -189,5 +189,17 @@ def test_each_message_is_decoded_once_for_all_its_receivers(state_factory, world
 
     bev = np.zeros((3, len(CHANNELS), 64, 64), np.uint8)
     out = share.fuse(s, bev, counting)
-    assert calls == [1] and share.accepted == 3
+    assert calls == [1] and share.accepted == share.fused == 3
     assert out[:, SHARED].any(axis=(1, 2)).all()
+
+
+def test_senders_out_of_window_reach_are_not_decoded(state_factory, world_model):
+    # a 100 m range hears a sender 80 m ahead, whose window cannot meet the agent's
+    s = state_factory([[0, 0], [8, 0], [80, 0]], agents=(0,))
+    share = sharing(True)
+    share.send(s, np.array([1, 2]), *latents(world_model, 2, 0), np.array([100.0]))
+    calls = []
+    decode = layer_decoder(world_model, FRAME)
+    bev = np.zeros((1, len(CHANNELS), 64, 64), np.uint8)
+    share.fuse(s, bev, lambda z, h: calls.append(len(z)) or decode(z, h))
+    assert calls == [1] and share.accepted == 2 and share.fused == 1
