@@ -110,7 +110,9 @@ class ModelConfig:
     critic_reg: float = 1.0  # weight of the pull towards the EMA critic
     retnorm_decay: float = 0.99  # EMA decay of the return percentiles
     retnorm_limit: float = 1.0  # floor of the return scale P95 - P5
-    precision: Literal["fp32", "bf16"] = "fp32"  # bf16: autocast matmuls and convs
+    # bf16: autocast matmuls and convs (losses and the GRU state stay float32);
+    # auto: bf16 on CUDA with bf16 and on CPUs with AMX (a measured 2-3x win), else fp32
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
     threads: int = 0  # torch CPU threads; 0 keeps torch's default (one per core)
 
 

@@ -12,12 +12,13 @@ import time
 import numpy as np
 import torch
 
+from callwm.bev.frame import CHANNELS as BEV_CHANNELS
 from callwm.config import ModelConfig
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.trainer import Trainer
 
 ACTIONS = 15  # the paper's discrete action table
-CHANNELS = 7  # BEV mask channels (callwm.bev.frame.CHANNELS)
+CHANNELS = len(BEV_CHANNELS)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--length", type=int, default=64)
     parser.add_argument("--agents", type=int, default=10, help="agents in one policy step")
     parser.add_argument("--updates", type=int, default=3, help="timed updates (after 1 warm-up)")
-    parser.add_argument("--precision", choices=["fp32", "bf16"], default=None)
+    parser.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--params", action="store_true", help="only count parameters")
 
@@ -47,9 +48,9 @@ def _batch(rng: np.random.Generator, b: int, t: int, image: int) -> dict[str, np
 
 
 def run(args: argparse.Namespace) -> dict:
-    cfg = ModelConfig(size=args.size, image=args.image, threads=args.threads)
-    if args.precision:
-        cfg.precision = args.precision
+    cfg = ModelConfig(
+        size=args.size, image=args.image, threads=args.threads, precision=args.precision
+    )
     trainer = Trainer(cfg, CHANNELS, ACTIONS)
     wm, beh = trainer.wm, trainer.behavior
     out = {
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> dict:
         {
             "batch": args.batch,
             "length": args.length,
-            "precision": cfg.precision,
+            "precision": trainer.precision,
             "threads": torch.get_num_threads(),
             "s_per_update": round(per_update, 4),
             "updates_per_s": round(1.0 / per_update, 4),

@@ -47,7 +47,9 @@ class ReturnNorm(nn.Module):
     @torch.no_grad()
     def forward(self, ret: torch.Tensor) -> torch.Tensor:
         """Update with (H, N) returns; return the scale max(limit, P95 - P5)."""
-        q = torch.quantile(ret.float().flatten(), torch.tensor([self.lo, self.hi]))
+        q = torch.quantile(
+            ret.float().flatten(), torch.tensor([self.lo, self.hi], device=ret.device)
+        )
         self.low.mul_(self.decay).add_((1 - self.decay) * q[0])
         self.high.mul_(self.decay).add_((1 - self.decay) * q[1])
         return torch.clamp(self.high - self.low, min=self.limit)

@@ -82,7 +82,8 @@ class RSSM(nn.Module):
     def recurrent(self, prev: State, prev_action: torch.Tensor) -> torch.Tensor:
         """h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); prev_action (B, A) one-hot -> (B, D)."""
         x = self.img_in(torch.cat([prev.z.flatten(-2), prev_action], -1))
-        parts = self.gru_norm(self.gru(torch.cat([x, prev.h], -1)))
+        # the gates and h stay float32 under bf16 autocast: h is summed over many steps
+        parts = self.gru_norm(self.gru(torch.cat([x, prev.h], -1))).float()
         reset, cand, update = parts.split(self.deter, -1)
         cand = torch.tanh(torch.sigmoid(reset) * cand)
         update = torch.sigmoid(update - 1.0)

@@ -34,6 +34,19 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def resolve_precision(name: str, device: torch.device) -> str:
+    """'auto' -> 'bf16' where bf16 matmuls run in hardware (CUDA, CPUs with AMX)."""
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "fp32"
+    return "bf16" if "amx_bf16" in flags else "fp32"
+
+
 def _adam(params, lr: float, eps: float, device: torch.device) -> torch.optim.Adam:
     # fused Adam: one kernel for all parameters (CPU and CUDA since torch 2.4)
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=device.type in ("cpu", "cuda"))
@@ -71,7 +84,8 @@ class Trainer:
         )
         self.generator = torch.Generator(self.device).manual_seed(seed)
         self.updates = 0
-        self.bf16 = cfg.precision == "bf16"
+        self.precision = resolve_precision(cfg.precision, self.device)
+        self.bf16 = self.precision == "bf16"
 
     # ------------------------------------------------------------------ helpers
 
@@ -90,7 +104,6 @@ class Trainer:
         model on prefilled data) one actor-critic update on a replay batch of (B, T)
         slices (see ``world_model`` for the fields)."""
         data = self.to_tensors(batch)
-        self.wm.train()
         with self._autocast():
             wm_loss, post, metrics = self.wm.loss(data, self.generator)
         self.wm_opt.zero_grad(set_to_none=True)
@@ -142,7 +155,6 @@ class Trainer:
         if state is None:
             state = self.wm.initial(obs.shape[0])
             is_first = torch.ones_like(is_first)
-        self.wm.eval()
         with self._autocast():
             state = self.wm.step(obs, state, prev_action, is_first, sample, self.generator)
             action = self.behavior.act(state, sample, self.generator)

@@ -103,13 +103,16 @@ def test_zero_initialised_reward_and_critic_outputs(wm):
     torch.testing.assert_close(wm.twohot.mean(wm.reward(feat)), torch.zeros(5))
 
 
-def test_policy_step_and_trainer_update_shapes():
-    tr = Trainer(ModelConfig(size="XS", image=16, horizon=3), C, A)
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_policy_step_and_trainer_update_shapes(precision):
+    tr = Trainer(ModelConfig(size="XS", image=16, horizon=3, precision=precision), C, A)
+    assert tr.precision == precision
     n = 10
     obs = masks(n, C, 16, 16)
     action, state = tr.policy_step(obs, None, torch.zeros(n, dtype=torch.long), torch.ones(n))
     assert action.shape == (n,) and int(action.max()) < A and int(action.min()) >= 0
     assert state.h.shape == (n, XS.deter) and state.z_indices.shape == (n, 32)
+    assert state.h.dtype == torch.float32
     mode, _ = tr.policy_step(obs, state, action, torch.zeros(n), sample=False)
     assert mode.shape == (n,)
     b, t = 2, 4

@@ -1,0 +1,36 @@
+import json
+
+from callwm.cli import main
+
+
+def run_json(capsys, *args):
+    assert main(["bench", "model", "--json", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_bench_model_params_counts_every_part(capsys):
+    s = run_json(capsys, "--size", "S", "--params")
+    parts = s["params_world_model"] + s["params_actor"] + s["params_critic"]
+    assert s["params_total"] == parts
+    assert s["params_world_model"] > s["params_encoder"] + s["params_rssm"] + s["params_decoder"]
+    large = run_json(capsys, "--size", "L", "--params")
+    assert 70e6 < large["params_total"] < 85e6  # the paper's "77M" for L
+    assert "updates_per_s" not in large
+
+
+def test_bench_model_reports_throughput(capsys):
+    out = run_json(
+        capsys, "--size", "XS", "--image", "16", "--batch", "2", "--length", "4",
+        "--updates", "1", "--agents", "3",
+    )  # fmt: skip
+    for key in ("updates_per_s", "transitions_per_s", "policy_step_ms"):
+        assert out[key] > 0
+    rate = 2 * 4 * out["updates_per_s"]  # batch x length transitions per update
+    assert abs(out["transitions_per_s"] - rate) <= 0.01 * rate + 0.1
+    assert out["policy_agents"] == 3
+
+
+def test_bench_model_bad_image_is_one_line_error(capsys):
+    assert main(["bench", "model", "--image", "48", "--params"]) == 2
+    err = capsys.readouterr().err
+    assert "power of two" in err and err.count("\n") == 1
