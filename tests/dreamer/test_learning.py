@@ -74,7 +74,7 @@ def test_actor_critic_learns_to_act_for_reward():
     before = lamp_rate()
     for _ in range(40):  # the world model first, so the actor is not fit to noise
         trainer.update(replay.sample(8, 8, rng), behavior=False)
-    for _ in range(60):
+    for _ in range(80):
         trainer.update(replay.sample(8, 8, rng))
     after = lamp_rate()
     assert before < 0.5
