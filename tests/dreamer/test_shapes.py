@@ -129,3 +129,15 @@ def test_policy_step_and_trainer_update_shapes(precision):
     after = list(tr.behavior.actor.parameters())
     assert any(not torch.equal(x, y) for x, y in zip(before, after, strict=True))
     assert tr.updates == 1
+
+
+def test_actor_critic_loss_reaches_only_actor_and_critic(wm):
+    beh = Behavior(wm, XS.units, XS.layers, horizon=4)
+    wm.zero_grad(set_to_none=True)
+    start = wm.initial(6)
+    actor_loss, critic_loss, _ = beh.loss(wm, start, torch.ones(6))
+    (actor_loss + critic_loss).backward()
+    assert all(p.grad is None for p in wm.parameters())  # the world model is frozen
+    assert all(p.grad is None for p in beh.slow_critic.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in beh.actor.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in beh.critic.parameters())
