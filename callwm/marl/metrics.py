@@ -1,0 +1,95 @@
+"""The paper's testing metrics, defined once on plain arrays.
+
+All rates are percentages. Inputs are per agent-step records gathered over a fixed number
+of evaluation steps (agents that join and leave contribute the steps they were present).
+
+- success rate: waypoints reached / waypoints planned, over every agent episode (%).
+- collision rate: agent-steps that ended in a collision / agent-steps (%).
+- average TTC: mean time-to-collision over agent-steps (s; the simulator caps TTC, so
+  steps with nothing ahead count at the cap).
+- average return: mean undiscounted return of the agent episodes that ended.
+- bandwidth: mean bytes sent per 0.1 s step over the whole scene, in MB (1e6 bytes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class TestingMetrics:
+    success_rate: float
+    collision_rate: float
+    avg_ttc: float
+    avg_return: float
+    bandwidth_mb: float
+    agent_steps: int
+    episodes: int
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+@dataclass
+class MetricsRecorder:
+    """Collects agent-step and agent-episode records during an evaluation."""
+
+    ttc: list[np.ndarray] = field(default_factory=list)  # per step: (A,) seconds
+    collided: list[np.ndarray] = field(default_factory=list)  # per step: (A,) bool
+    step_bytes: list[float] = field(default_factory=list)  # per step: scene bytes sent
+    returns: list[float] = field(default_factory=list)  # per finished agent episode
+    reached: list[int] = field(default_factory=list)  # waypoints reached, per episode
+    planned: list[int] = field(default_factory=list)  # waypoints planned, per episode
+
+    def add_step(self, ttc: np.ndarray, collided: np.ndarray, sent_bytes: float) -> None:
+        self.ttc.append(np.asarray(ttc, dtype=np.float64).reshape(-1))
+        self.collided.append(np.asarray(collided, dtype=bool).reshape(-1))
+        self.step_bytes.append(float(sent_bytes))
+
+    def add_episode(self, ret: float, reached: int, planned: int) -> None:
+        if planned <= 0 or not 0 <= reached <= planned:
+            raise ValueError(f"waypoints reached {reached} of {planned} is impossible")
+        self.returns.append(float(ret))
+        self.reached.append(int(reached))
+        self.planned.append(int(planned))
+
+    def summary(self) -> TestingMetrics:
+        ttc = np.concatenate(self.ttc) if self.ttc else np.zeros(0)
+        hit = np.concatenate(self.collided) if self.collided else np.zeros(0, bool)
+        steps = int(hit.size)
+        return TestingMetrics(
+            success_rate=100.0 * sum(self.reached) / sum(self.planned) if self.planned else 0.0,
+            collision_rate=100.0 * float(hit.mean()) if steps else 0.0,
+            avg_ttc=float(ttc.mean()) if ttc.size else 0.0,
+            avg_return=float(np.mean(self.returns)) if self.returns else 0.0,
+            bandwidth_mb=float(np.mean(self.step_bytes)) / 1e6 if self.step_bytes else 0.0,
+            agent_steps=steps,
+            episodes=len(self.returns),
+        )
+
+
+def occupancy_iou(pred: np.ndarray, true: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """IoU of predicted against true vehicle occupancy, per leading index.
+
+    pred, true: (..., H, W) in [0, 1]; both are binarised at ``threshold``. An image pair
+    with no occupied pixel in either counts as IoU 1 (nothing to find, nothing invented).
+    Returns (...,).
+    """
+    p = np.asarray(pred) >= threshold
+    t = np.asarray(true) >= threshold
+    inter = np.logical_and(p, t).sum(axis=(-2, -1))
+    union = np.logical_or(p, t).sum(axis=(-2, -1))
+    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+
+
+def pixel_error(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """The paper's BEV prediction error: mean absolute pixel difference, 0-255 scale.
+
+    E = 1/(H W) * sum_ij |P(i,j) - G(i,j)| (appendix "Illustrations of Prediction Error"),
+    averaged over channels too. pred, true: (..., C, H, W) uint8 or [0, 255] floats.
+    Returns (...,).
+    """
+    diff = np.abs(np.asarray(pred, dtype=np.float64) - np.asarray(true, dtype=np.float64))
+    return diff.mean(axis=(-3, -2, -1))
