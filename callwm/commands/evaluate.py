@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.commands import not_implemented
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run directory made by callwm train")
-    parser.add_argument("--map", help="evaluate on another map (held-out generalisation)")
+    parser.add_argument(
+        "--map", help="evaluate on another map (a built-in, imported or .xodr map: held-out roads)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    return not_implemented("evaluate", "the MARL training issue")
+    from pathlib import Path
+
+    from callwm.marl.evaluate import evaluate
+
+    metrics = evaluate(args.run_dir, args.map)
+    out = (
+        Path(args.run_dir)
+        if args.map is None
+        else Path(args.run_dir) / f"eval-{Path(args.map).stem}"
+    )
+    print((out / "metrics.md").read_text())
+    return 0

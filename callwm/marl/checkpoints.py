@@ -1,0 +1,58 @@
+"""Run checkpoints: learner, replay and loop progress saved as one unit.
+
+A checkpoint is a directory ``checkpoints/step-<N>`` written under a temporary name and
+renamed when complete; ``checkpoints/latest`` (written atomically) names the newest one.
+A run killed at any moment therefore resumes from a whole checkpoint, never a mix.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from callwm.dreamer.replay import Replay
+from callwm.dreamer.trainer import Trainer
+from callwm.errors import UserError
+from callwm.io import atomic_write_json, atomic_write_text
+
+KEEP = 2  # complete checkpoints kept on disk
+
+
+def save_checkpoint(
+    run_dir: Path, step: int, trainer: Trainer, replay: Replay, progress: dict[str, Any]
+) -> Path:
+    root = Path(run_dir) / "checkpoints"
+    final = root / f"step-{step:09d}"
+    tmp = root / f".step-{step:09d}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    trainer.save(tmp / "trainer.pt")
+    replay.save(tmp / "replay.npz")
+    atomic_write_json(tmp / "progress.json", progress)
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    atomic_write_text(root / "latest", final.name + "\n")
+    for old in sorted(p for p in root.glob("step-*") if p.is_dir())[:-KEEP]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(run_dir: Path) -> Path:
+    root = Path(run_dir) / "checkpoints"
+    pointer = root / "latest"
+    if not pointer.is_file():
+        raise UserError(f"'{run_dir}' has no checkpoint to resume from (no {pointer})")
+    path = root / pointer.read_text().strip()
+    if not (path / "progress.json").is_file():
+        raise UserError(f"checkpoint '{path}' is incomplete; delete it and its 'latest' entry")
+    return path
+
+
+def load_progress(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads((path / "progress.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None

@@ -1,0 +1,190 @@
+"""``callwm evaluate RUN_DIR``: the paper's testing metrics and prediction accuracy.
+
+Testing metrics (see ``callwm.marl.metrics``) come from ``eval.steps`` steps of the
+trained policy (its mode, no exploration) on a held-out traffic seed.
+
+Prediction accuracy: every agent's observation sequence is recorded; from each start
+(every ``PREDICTION_STRIDE`` steps) the world model filters ``eval.context`` frames, then
+imagines ``max(eval.horizons)`` steps ahead under the actions the agent actually took.
+The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
+compared with the true occupancy of the full-observation BEV at the same step: IoU at
+each horizon, and the paper's pixel error (0-255 scale) at every step 1..K.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from callwm.bev.frame import CHANNEL_INDEX
+from callwm.bev.observer import make_observer
+from callwm.config import Config, load_run_config
+from callwm.dreamer.trainer import Trainer
+from callwm.errors import UserError
+from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from callwm.marl.metrics import MetricsRecorder, occupancy_iou, pixel_error
+from callwm.marl.rollout import resize_bev
+from callwm.marl.runtime import build_runtime
+from callwm.progress import progress_bar
+from callwm.report.tables import markdown_table
+from callwm.sim.dynamics import ACTIONS
+from callwm.sim.env import vehicle_id
+
+PREDICTION_STRIDE = 5  # steps between open-loop prediction starts
+VEHICLES = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
+EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
+
+
+@dataclasses.dataclass
+class Sequence:
+    images: list[np.ndarray] = dataclasses.field(default_factory=list)  # (C, H, W) uint8
+    actions: list[int] = dataclasses.field(default_factory=list)  # action that led here
+    truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
+
+
+def load_trainer(run_dir: Path, cfg: Config, channels: int) -> Trainer:
+    model = run_dir / "model.pt"
+    if not model.is_file():
+        raise UserError(f"'{run_dir}' has no model.pt; train it to the end (or resume) first")
+    trainer = Trainer(cfg.model, channels, len(ACTIONS), seed=cfg.seed)
+    trainer.load(model)
+    return trainer
+
+
+def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
+    """Open-loop predictions from every start of every sequence long enough."""
+    starts = [
+        (s, t)
+        for s, seq in enumerate(seqs)
+        for t in range(context - 1, len(seq.images) - k, PREDICTION_STRIDE)
+    ]
+    if not starts:
+        return {}
+    ious, errors, example = [], [], None
+    device = trainer.device
+    for chunk in range(0, len(starts), 8):
+        part = starts[chunk : chunk + 8]
+        obs = np.stack(
+            [np.stack(seqs[s].images[t - context + 1 : t + 1]) for s, t in part]
+        )  # (B, Tc, C, H, W)
+        prev = np.array([seqs[s].actions[t - context + 1 : t + 1] for s, t in part])
+        first = np.zeros(prev.shape, bool)
+        first[:, 0] = True
+        future = np.array([seqs[s].actions[t + 1 : t + 1 + k] for s, t in part])  # (B, K)
+        truth = np.stack([np.stack(seqs[s].truth[t + 1 : t + 1 + k]) for s, t in part])
+        with torch.inference_mode():
+            out = trainer.wm.open_loop(
+                torch.as_tensor(obs, device=device),
+                torch.as_tensor(prev, device=device),
+                torch.as_tensor(first, device=device),
+                torch.as_tensor(future, device=device),
+            )
+        image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
+        occ = image[:, :, list(VEHICLES)].max(axis=2)  # (B, K, H, W)
+        ious.append(occupancy_iou(occ, truth / 255.0))  # (B, K)
+        errors.append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))  # (B, K)
+        if example is None:
+            example = {"context": obs[0], "predicted": image[0], "truth": truth[0]}
+    return {
+        "iou": np.concatenate(ious),
+        "pixel_error": np.concatenate(errors),
+        "example": example,
+        "starts": len(starts),
+    }
+
+
+def evaluate(run_dir: str | Path, map_name: str | None = None) -> dict[str, Any]:
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    if map_name is not None:
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
+    out_dir = run_dir if map_name is None else run_dir / f"eval-{Path(map_name).stem}"
+    ecfg = cfg.eval
+    k = max(ecfg.horizons)
+    seed = cfg.seed + EVAL_SEED_OFFSET
+
+    probe = make_observer(cfg)
+    trainer = load_trainer(run_dir, cfg, probe.observation_space().shape[0])
+    rt = build_runtime(cfg, seed=seed, trainer=trainer)
+    recorder = MetricsRecorder()
+    rt.rollout.recorder = recorder
+    truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
+    seqs: dict[str, Sequence] = defaultdict(Sequence)
+    cache: dict[str, Any] = {"step": None}
+
+    def truth_of(name: str) -> np.ndarray:
+        state = rt.env.world_state
+        if cache["step"] is None:
+            truth_observer.reset(state)
+        if cache["step"] != state.step:
+            batch = truth_observer.observe(state)
+            cache.update(step=state.step, views=batch)
+        full = cache["views"][vehicle_id(name)][None]
+        return resize_bev(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
+
+    def tap(names, imgs, actions, is_first):
+        for name, img, act in zip(names, imgs, actions, strict=True):
+            seq = seqs[name]
+            seq.images.append(img)
+            seq.actions.append(int(act))
+            seq.truth.append(truth_of(name))
+
+    rt.rollout.tap = tap
+    try:
+        with progress_bar() as bar:
+            task = bar.add_task("evaluate", total=ecfg.steps, status="")
+            for _ in range(ecfg.steps):
+                rt.rollout.step(explore=False, sent_bytes=rt.comm_step())
+                bar.advance(task)
+    finally:
+        rt.close()
+
+    testing = recorder.summary().as_dict()
+    pred = _predict(trainer, list(seqs.values()), ecfg.context, k)
+    metrics: dict[str, Any] = {
+        "run": str(run_dir),
+        "setting": cfg.setting,
+        "map": cfg.sim.map,
+        "eval_seed": seed,
+        "steps": ecfg.steps,
+        **testing,
+        "prediction_starts": pred.get("starts", 0),
+    }
+    if pred:
+        for h in ecfg.horizons:
+            metrics[f"iou@{h}"] = float(pred["iou"][:, h - 1].mean())
+        metrics["pixel_error_curve"] = pred["pixel_error"].mean(axis=0).tolist()
+        atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))
+    atomic_write_json(out_dir / "metrics.json", metrics)
+    atomic_write_text(out_dir / "metrics.md", metrics_markdown(metrics, ecfg.horizons))
+    return metrics
+
+
+def _npz(arrays: dict[str, np.ndarray]) -> bytes:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def metrics_markdown(m: dict[str, Any], horizons) -> str:
+    rows = [
+        ["success rate (% waypoints reached)", m["success_rate"]],
+        ["collision rate (% agent-steps)", m["collision_rate"]],
+        ["average TTC (s)", m["avg_ttc"]],
+        ["average return", m["avg_return"]],
+        ["bandwidth (MB per 0.1 s)", m["bandwidth_mb"]],
+        ["agent-steps", m["agent_steps"]],
+        ["finished agent episodes", m["episodes"]],
+    ]
+    for h in horizons:
+        if f"iou@{h}" in m:
+            rows.append([f"prediction IoU at {h} steps", m[f"iou@{h}"]])
+    head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "
+    head += f"{m['steps']} steps, traffic seed {m['eval_seed']}\n\n"
+    return head + markdown_table(["metric", "value"], rows)

@@ -1,0 +1,213 @@
+"""The ego-centric multi-agent loop: every agent acts from one shared world model.
+
+Agents come and go (an agent that finishes leaves, a new one joins under a new id), but
+the replay has a fixed number of streams, one per agent *slot*: a joining agent takes a
+free slot, and its first step is marked ``is_first`` so that neither the world model's
+recurrent state nor a replayed sequence crosses from one agent's life into another's.
+
+Replay convention (DreamerV3): each entry is an observation, the action that led to it,
+the reward received on arriving at it, and whether it is the first of an episode or
+terminal (collision, off road, destination). A time-limit truncation is not terminal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from callwm.config import Config
+from callwm.dreamer.replay import Replay
+from callwm.dreamer.trainer import Trainer
+from callwm.marl.metrics import MetricsRecorder
+from callwm.sim.env import TrafficEnv, vehicle_id
+
+
+def resize_bev(obs: np.ndarray, size: int) -> np.ndarray:
+    """(N, C, S, S) uint8 -> (N, C, size, size) uint8 by area averaging (no-op if equal)."""
+    if obs.shape[-1] == size:
+        return obs
+    out = np.empty((*obs.shape[:2], size, size), np.uint8)
+    for i, img in enumerate(obs):
+        hwc = np.ascontiguousarray(img.transpose(1, 2, 0))
+        out[i] = (
+            cv2.resize(hwc, (size, size), interpolation=cv2.INTER_AREA)
+            .reshape(size, size, -1)
+            .transpose(2, 0, 1)
+        )
+    return out
+
+
+class AgentSlots:
+    """Live agent names <-> fixed slot indices (replay streams, batch rows)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.of: dict[str, int] = {}
+
+    def assign(self, name: str) -> int:
+        used = set(self.of.values())
+        free = [s for s in range(self.n) if s not in used]
+        if not free:
+            raise RuntimeError(f"more than {self.n} live agents: no slot for {name}")
+        self.of[name] = free[0]
+        return free[0]
+
+    def release(self, name: str) -> int:
+        return self.of.pop(name)
+
+
+@dataclass
+class StepLog:
+    """What one environment step produced, for logging."""
+
+    agents: int
+    rewards: list[float] = field(default_factory=list)
+    reward_terms: dict[str, list[float]] = field(default_factory=dict)
+    episode_returns: list[float] = field(default_factory=list)
+    episode_success: list[float] = field(default_factory=list)
+    collisions: int = 0
+
+
+# names (n,), images (n, C, H, W), the actions that led to them (n,), is_first (n,)
+Tap = Callable[[list[str], np.ndarray, np.ndarray, np.ndarray], None]
+
+
+class Rollout:
+    """Steps one env with all its agents; writes transitions into a replay.
+
+    ``tap``, when set, sees every observation the agents receive (evaluation records
+    sequences through it).
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        env: TrafficEnv,
+        trainer: Trainer,
+        replay: Replay | None,
+        seed: int,
+        recorder: MetricsRecorder | None = None,
+    ):
+        self.cfg, self.env, self.trainer, self.replay = cfg, env, trainer, replay
+        self.recorder = recorder
+        self.tap: Tap | None = None
+        self.n = cfg.sim.agents
+        self.image = cfg.model.image
+        self.rng = np.random.default_rng(seed)
+        self.actions = env.action_space(env.possible_agents[0]).n
+        self.slots = AgentSlots(self.n)
+        c = env.observation_space(env.possible_agents[0]).shape[0]
+        self.obs = np.zeros((self.n, c, self.image, self.image), np.uint8)  # (A, C, H, W)
+        self.prev_action = np.zeros(self.n, np.int64)
+        self.is_first = np.ones(self.n, bool)
+        self.live = np.zeros(self.n, bool)
+        self.ep_return = np.zeros(self.n)
+        self.ep_reached = np.zeros(self.n, np.int64)
+        self.ep_planned = np.zeros(self.n, np.int64)
+        self.state = None  # recurrent model state of every slot
+        self.episode_seed = int(self.rng.integers(2**31 - 1))
+        self.env_steps = 0
+
+    # ------------------------------------------------------------------ episode plumbing
+
+    def reset(self) -> None:
+        obs, _ = self.env.reset(seed=self.episode_seed)
+        self.episode_seed = int(self.rng.integers(2**31 - 1))
+        self.slots = AgentSlots(self.n)
+        self.live[:] = False
+        self._join(obs, list(obs))
+
+    def _join(self, obs: dict[str, np.ndarray], names: list[str]) -> None:
+        if not names:
+            return
+        slots = np.array([self.slots.assign(n) for n in names])
+        imgs = resize_bev(np.stack([obs[n] for n in names]), self.image)
+        self.obs[slots] = imgs
+        self.prev_action[slots] = 0
+        self.is_first[slots] = True
+        self.live[slots] = True
+        self.ep_return[slots] = 0.0
+        self.ep_reached[slots] = 0
+        self.ep_planned[slots] = 0
+        none = np.zeros(len(slots), np.int64)
+        if self.replay is not None:
+            self.replay.add(imgs, none, none.astype(np.float32), none == 0, none != 0, slots)
+        if self.tap is not None:
+            self.tap(names, imgs, none, none == 0)
+
+    # ------------------------------------------------------------------ acting
+
+    def choose(self, explore: bool, random: bool) -> np.ndarray:
+        """(A,) actions of every slot (random, sampled or the policy's mode)."""
+        if random:
+            return self.rng.integers(self.actions, size=self.n)
+        action, self.state = self.trainer.policy_step(
+            self.obs, self.state, self.prev_action, self.is_first, sample=explore
+        )
+        return action.cpu().numpy()
+
+    def step(self, explore: bool = True, random: bool = False, sent_bytes: float = 0.0) -> StepLog:
+        """One env step for all live agents; returns what it produced."""
+        if not self.live.any():
+            self.reset()
+        chosen = self.choose(explore, random)
+        self.is_first[:] = False
+        names = list(self.slots.of)
+        actions = {n: int(chosen[self.slots.of[n]]) for n in names}
+        obs, rewards, term, trunc, infos = self.env.step(actions)
+        self.env_steps += 1
+        log = StepLog(agents=len(names))
+
+        # transitions of the agents that acted
+        acted = [n for n in names if n in rewards]
+        slots = np.array([self.slots.of[n] for n in acted], np.int64)
+        if len(acted):
+            imgs = resize_bev(np.stack([obs[n] for n in acted]), self.image)
+            act = np.array([actions[n] for n in acted], np.int64)
+            rew = np.array([rewards[n] for n in acted])
+            terminal = np.array([term[n] for n in acted])
+            not_first = np.zeros(len(acted), bool)
+            if self.replay is not None:
+                self.replay.add(imgs, act, rew, not_first, terminal, slots)
+            if self.tap is not None:
+                self.tap(acted, imgs, act, not_first)
+            self.obs[slots] = imgs
+            self.prev_action[slots] = act
+            self.ep_return[slots] += rew
+            ttc, hit = [], []
+            for n, s in zip(acted, slots, strict=True):
+                info = infos[n]
+                self.ep_reached[s] += info["waypoints_reached"]
+                self.ep_planned[s] = info["waypoints_total"]
+                ttc.append(info["ttc"])
+                hit.append(info["collision"])
+                for k, v in info["reward_terms"].items():
+                    log.reward_terms.setdefault(k, []).append(v)
+            log.rewards = rew.tolist()
+            log.collisions = int(np.sum(hit))
+            if self.recorder is not None:
+                self.recorder.add_step(np.array(ttc), np.array(hit), sent_bytes)
+
+        # agents whose episode ended leave their slot
+        for n in acted:
+            if term[n] or trunc[n]:
+                s = self.slots.release(n)
+                self.live[s] = False
+                log.episode_returns.append(float(self.ep_return[s]))
+                planned = max(int(self.ep_planned[s]), 1)
+                reached = min(int(self.ep_reached[s]), planned)
+                log.episode_success.append(100.0 * reached / planned)
+                if self.recorder is not None:
+                    self.recorder.add_episode(self.ep_return[s], reached, planned)
+
+        # agents that joined this step take the free slots
+        joined = [n for n in self.env.agents if n not in self.slots.of]
+        self._join(obs, joined)
+        return log
+
+    def live_vehicle_ids(self) -> dict[int, int]:
+        """Vehicle id -> slot of every live agent."""
+        return {vehicle_id(n): s for n, s in self.slots.of.items()}
