@@ -13,15 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from callwm.marl.evaluate import evaluate
 
-    metrics = evaluate(args.run_dir, args.map)
-    out = (
-        Path(args.run_dir)
-        if args.map is None
-        else Path(args.run_dir) / f"eval-{Path(args.map).stem}"
-    )
+    out = evaluate(args.run_dir, args.map)
     print((out / "metrics.md").read_text())
     return 0

@@ -99,7 +99,8 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
     }
 
 
-def evaluate(run_dir: str | Path, map_name: str | None = None) -> dict[str, Any]:
+def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
+    """Evaluate a trained run; returns the directory holding metrics.json and metrics.md."""
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     if map_name is not None:
@@ -163,7 +164,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> dict[str, Any]
         atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))
     atomic_write_json(out_dir / "metrics.json", metrics)
     atomic_write_text(out_dir / "metrics.md", metrics_markdown(metrics, ecfg.horizons))
-    return metrics
+    return out_dir
 
 
 def _npz(arrays: dict[str, np.ndarray]) -> bytes:

@@ -18,7 +18,6 @@ from torch.utils.tensorboard import SummaryWriter
 
 from callwm.config import Config, load_run_config
 from callwm.dreamer.replay import Replay
-from callwm.dreamer.trainer import Trainer
 from callwm.io import atomic_write_json
 from callwm.log import get_logger
 from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
