@@ -143,12 +143,12 @@ class EvalConfig:
     steps: int = 1000
     horizons: tuple[int, ...] = (5, 30, 60)
     context: int = 5
-    seeds: tuple[int, ...] = (0, 1, 2)
 
 
 @dataclass
 class Config:
     seed: int = 0
+    seeds: tuple[int, ...] = (0, 1, 2)  # the seeds compare and sweep train each setting with
     setting: Setting = "lsi"
     preset: str = "default"
     run_root: str = "runs"
@@ -317,6 +317,15 @@ def load_config(
         _merge(cfg, parse_override(text))
     validate(cfg)
     return cfg
+
+
+def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Config:
+    """A validated copy of ``cfg`` with ``key=value`` overrides applied."""
+    out = from_dict(to_dict(cfg))
+    for text in overrides:
+        _merge(out, parse_override(text))
+    validate(out)
+    return out
 
 
 def validate(cfg: Config) -> None:

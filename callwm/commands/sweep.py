@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from callwm.cli import config_arguments
-from callwm.commands import config_from_args, not_implemented
+from callwm.commands import config_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,5 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config_from_args(args)
-    return not_implemented("sweep", "the MARL training issue")
+    from callwm.marl.compare import parse_values, sweep
+
+    out = sweep(config_from_args(args), args.param, parse_values(args.values), args.out)
+    print(f"report: {out / 'report.md'}")
+    return 0

@@ -1,4 +1,5 @@
 # paper: the sizes of the paper's experiments, for a GPU (appendix "Experiments Details").
+seeds: [0, 1, 2]
 sim:
   map: four_lane
   vehicles: 150
@@ -25,4 +26,3 @@ eval:
   steps: 2000
   horizons: [5, 30, 60]
   context: 5
-  seeds: [0, 1, 2]

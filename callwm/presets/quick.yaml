@@ -1,4 +1,5 @@
 # quick: the paper's system end to end on a 2-core CPU in minutes.
+seeds: [0, 1]
 sim:
   map: four_lane
   vehicles: 60
@@ -22,4 +23,3 @@ eval:
   steps: 400
   horizons: [5, 30, 60]
   context: 5
-  seeds: [0, 1]

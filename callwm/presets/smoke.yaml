@@ -1,4 +1,5 @@
 # smoke: seconds, for tests. A short road, few vehicles, a tiny model.
+seeds: [0]
 sim:
   map: four_lane
   vehicles: 20
@@ -25,4 +26,3 @@ eval:
   steps: 40
   horizons: [2, 5, 10]
   context: 3
-  seeds: [0]

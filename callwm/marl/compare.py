@@ -1,0 +1,127 @@
+"""``callwm compare`` and ``callwm sweep``: many training runs under one budget.
+
+``compare`` trains and evaluates every information setting under the same seeds and
+budget and writes the report; ``sweep`` varies one config value (e.g. ``comm.c``) and
+plots return and bandwidth against it. Each run lives in its own directory below the
+output directory, so an interrupted experiment keeps its finished runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from callwm.config import SETTINGS, Config, with_overrides
+from callwm.errors import UserError
+from callwm.io import atomic_write_json, atomic_write_text
+from callwm.log import get_logger
+from callwm.marl.evaluate import evaluate
+from callwm.marl.train import train
+from callwm.report.experiment import write_report
+from callwm.report.plots import save_figure
+from callwm.report.tables import markdown_table
+from callwm.runs import create_run_dir
+
+log = get_logger(__name__)
+
+
+def _run_once(cfg: Config, run_dir: Path) -> Path:
+    """Train and evaluate one configuration (skipped when already finished)."""
+    if (run_dir / "metrics.json").is_file():
+        log.info("%s already done, kept", run_dir)
+        return run_dir
+    if (run_dir / "checkpoints" / "latest").is_file() and not (run_dir / "model.pt").is_file():
+        train(cfg, resume=run_dir)
+    elif not (run_dir / "model.pt").is_file():
+        train(cfg, out=run_dir)
+    evaluate(run_dir)
+    return run_dir
+
+
+def _meta(cfg: Config) -> dict[str, Any]:
+    return {
+        "preset": cfg.preset,
+        "seeds": list(cfg.seeds),
+        "steps": cfg.train.steps,
+        "eval_steps": cfg.eval.steps,
+        "map": cfg.sim.map,
+        "vehicles": cfg.sim.vehicles,
+        "agents": cfg.sim.agents,
+        "horizons": list(cfg.eval.horizons),
+    }
+
+
+def compare(cfg: Config, out: str | Path | None = None, settings=SETTINGS) -> Path:
+    out_dir = create_run_dir(cfg, "compare", out)
+    runs: dict[str, list[Path]] = {}
+    for setting in settings:
+        for seed in cfg.seeds:
+            run_cfg = dataclasses.replace(cfg, setting=setting, seed=seed)
+            log.info("compare: %s, seed %d", setting, seed)
+            path = _run_once(run_cfg, out_dir / "runs" / f"{setting}-seed{seed}")
+            runs.setdefault(setting, []).append(path)
+    report = write_report(out_dir, runs, _meta(cfg))
+    log.info("report: %s", report)
+    return out_dir
+
+
+def sweep(cfg: Config, param: str, values: list[str], out: str | Path | None = None) -> Path:
+    """Train and evaluate ``cfg`` once per value of ``param`` (and per seed)."""
+    trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
+    out_dir = create_run_dir(cfg, f"sweep-{param}", out)
+    rows = []
+    for value, vcfg in trials:
+        returns, bandwidth = [], []
+        for seed in cfg.seeds:
+            run_dir = out_dir / "runs" / f"{param}={value}-seed{seed}"
+            run = _run_once(dataclasses.replace(vcfg, seed=seed), run_dir)
+            m = json.loads((run / "metrics.json").read_text())
+            returns.append(m["avg_return"])
+            bandwidth.append(m["bandwidth_mb"])
+        rows.append((value, returns, bandwidth))
+    _sweep_report(out_dir, param, rows, cfg)
+    return out_dir
+
+
+def _sweep_report(out_dir: Path, param: str, rows, cfg: Config) -> None:
+    import matplotlib.pyplot as plt
+
+    try:
+        x = [float(v) for v, _, _ in rows]
+    except ValueError:  # non-numeric values: evenly spaced, labelled
+        x = list(range(len(rows)))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for ax, idx, label in ((axes[0], 1, "average return"), (axes[1], 2, "MB per 0.1 s")):
+        mean = np.array([np.mean(r[idx]) for r in rows])
+        std = np.array([np.std(r[idx]) for r in rows])
+        ax.errorbar(x, mean, yerr=std, marker="o", capsize=3)
+        ax.set_xlabel(param)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Return and bandwidth against {param} (setting {cfg.setting})")
+    save_figure(fig, out_dir / "sweep.png")
+    table = markdown_table(
+        [param, "avg return", "bandwidth (MB / 0.1 s)"],
+        [[v, float(np.mean(r)), float(np.mean(b))] for v, r, b in rows],
+        digits=4,
+    )
+    atomic_write_json(
+        out_dir / "sweep.json",
+        [{"value": v, "returns": r, "bandwidth_mb": b} for v, r, b in rows],
+    )
+    atomic_write_text(
+        out_dir / "report.md",
+        f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`\n\n"
+        f"{table}\n![sweep](sweep.png)\n",
+    )
+
+
+def parse_values(text: str) -> list[str]:
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    if not values:
+        raise UserError("--values needs at least one value, e.g. --values 0,10,30")
+    return values
