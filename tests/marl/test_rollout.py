@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+from callwm.dreamer.replay import Replay
+from callwm.marl.rollout import AgentSlots, resize_bev
+from callwm.marl.runtime import build_runtime
+
+
+def test_slots_reuse_freed_streams():
+    slots = AgentSlots(2)
+    assert slots.assign("agent_0") == 0
+    assert slots.assign("agent_1") == 1
+    with pytest.raises(RuntimeError):
+        slots.assign("agent_2")
+    assert slots.release("agent_0") == 0
+    assert slots.assign("agent_2") == 0
+
+
+def test_resize_bev_keeps_coverage():
+    img = np.zeros((1, 2, 8, 8), np.uint8)
+    img[0, 0, :4, :4] = 255
+    small = resize_bev(img, 4)
+    assert small.shape == (1, 2, 4, 4)
+    assert (small[0, 0, :2, :2] == 255).all() and small[0, 0, 2:].max() == 0
+    assert resize_bev(img, 8) is img
+
+
+def test_rollout_streams_respect_agent_lives(smoke_cfg):
+    cfg = smoke_cfg
+    rt = build_runtime(cfg, seed=3)
+    replay = Replay(cfg.sim.agents, 4000, rt.rollout.obs.shape[1:])
+    rt.rollout.replay = replay
+    taps = []
+    rt.rollout.tap = lambda names, imgs, acts, first: taps.extend(first.tolist())
+    ended = 0
+    try:
+        for _ in range(120):  # crosses the 100-step time limit once
+            ended += len(rt.rollout.step(random=True).episode_returns)
+    finally:
+        rt.close()
+    n = int(replay.count.max())
+    firsts = replay.data["is_first"][:, :n]
+    terminal = replay.data["is_terminal"][:, :n]
+    assert firsts[:, 0].all()  # every stream starts with a first step
+    for s in range(cfg.sim.agents):
+        k = int(replay.count[s])
+        after_end = np.flatnonzero(terminal[s, : k - 1]) + 1
+        assert firsts[s, after_end].all()  # a new life after every terminal step
+        assert not (firsts[s, :k] & terminal[s, :k]).any()
+    assert int(replay.count.sum()) == len(taps)  # every observation went to replay once
+    assert int(firsts.sum()) == sum(taps)
+    # lives started = lives ended (incl. the time-limit truncation) + lives still running
+    assert sum(taps) == ended + int(rt.rollout.live.sum())
+    assert ended >= cfg.sim.agents  # at least the truncation at the time limit
