@@ -30,7 +30,7 @@ VARS = (
     tc.VAR_ROUTE_INDEX, tc.VAR_SIGNALS, tc.VAR_LANEPOSITION_LAT,
 )  # fmt: skip
 SIZE = (5.0, 1.8)  # m, SUMO's default passenger car (length, width)
-CHAIN_STEP = 1.0  # m between points of a cached lane chain
+CHAIN_STEP = 0.25  # m between points of a cached lane chain
 LANE_CHANGE_TIME = 3.0  # s, as --lanechange.duration in session.py
 BLINKER_RIGHT, BLINKER_LEFT = 1, 2  # bits of SUMO's vehicle signal state
 
@@ -52,9 +52,19 @@ class Traffic:
     def __init__(
         self, session: SumoSession, net: Network, rng: np.random.Generator, ids: count,
         vehicles: int, connected_rate: float, waypoints: int, spacing: float,
+        subscribe: bool = True,
     ) -> None:  # fmt: skip
         self.s, self.net, self.rng, self._ids = session, net, rng, ids
         self.target = vehicles
+        # libsumo: plain getters, one call per vehicle and variable, cost nothing inside
+        # SUMO's step and beat subscriptions several times over; traci: subscriptions, as
+        # every getter would be a socket round trip. False: SUMO alone (benchmark floor).
+        self.subscribe = subscribe and session.backend == "traci"
+        names = (
+            "getPosition", "getAngle", "getSpeed", "getLaneID", "getLanePosition",
+            "getRouteIndex", "getSignals", "getLateralLanePosition",
+        )  # fmt: skip
+        self._getters = tuple(_getter(session, name) for name in names)  # the order of VARS
         self.connected_rate = connected_rate
         self.offsets = spacing * np.arange(1, waypoints + 1)  # (W,)
         self.all_edges = sorted(net.edges)
@@ -120,9 +130,10 @@ class Traffic:
 
     def after_step(self) -> None:
         """Subscribe to vehicles that entered; replace those that left."""
-        for vid in self.s.simulation.getDepartedIDList():
-            if vid in self._connected:
-                self.s.vehicle.subscribe(vid, VARS)
+        if self.subscribe:
+            for vid in self.s.simulation.getDepartedIDList():
+                if vid in self._connected:
+                    self.s.vehicle.subscribe(vid, VARS)
         for vid in self.s.simulation.getArrivedIDList():
             if self._connected.pop(vid, None) is not None:
                 del self._route_of[vid]
@@ -130,36 +141,48 @@ class Traffic:
 
     # ------------------------------------------------------------ reading
 
-    def read(self) -> Background:
-        res = self.s.vehicle.getAllSubscriptionResults()
-        vids = [v for v in res if v in self._connected]
-        n = len(vids)
-        if n == 0:
-            w = len(self.offsets)
-            e = np.zeros(0)
-            return Background(
-                np.zeros(0, np.int64),
-                np.zeros((0, 2)),
-                e,
-                e,
-                e.astype(bool),
-                np.zeros((0, w, 2)),
-                np.zeros((0, w), bool),
+    def _present(self) -> list[str]:
+        if self.s.backend == "libsumo":
+            return [v for v in self.s.vehicle.getIDList() if v in self._connected]
+        self._res = self.s.vehicle.getAllSubscriptionResults()
+        return [v for v in self._res if v in self._connected]
+
+    def _columns(self, vids: list[str], first: int, last: int) -> list:
+        """Values of VARS[first:last] for ``vids``: one sequence per variable."""
+        if self.s.backend == "libsumo":
+            return [[g(v) for v in vids] for g in self._getters[first:last]]
+        get = itemgetter(*VARS[first:last])
+        return list(zip(*(get(self._res[v]) for v in vids), strict=True)) or [()] * (last - first)
+
+    def read(self, near: np.ndarray | None = None, radius: float = np.inf) -> Background:
+        """The background vehicles now. Intentions are computed for the vehicles within
+        ``radius`` of one of the (K, 2) ``near`` points (all when ``near`` is None); the
+        others' waypoints are marked invalid."""
+        vids = self._present()
+        n, w = len(vids), len(self.offsets)
+        front, angle, speed = self._columns(vids, 0, 3)
+        ids = np.array(vids, dtype=np.int64).reshape(n)
+        yaw = np.radians(90.0 - np.array(angle, dtype=np.float64).reshape(n))
+        speed = np.array(speed, dtype=np.float64).reshape(n)
+        heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        pos = np.array(front, dtype=np.float64).reshape(n, 2) - heading * SIZE[0] / 2
+        connected = np.array([self._connected[v] for v in vids], dtype=bool).reshape(n)
+        if near is None:
+            rows = np.arange(n)
+        elif len(near) == 0 or n == 0:
+            rows = np.zeros(0, np.int64)
+        else:
+            d2 = ((pos[:, None, :] - near[None, :, :]) ** 2).sum(-1).min(axis=1)  # (N,)
+            rows = np.flatnonzero(d2 <= radius**2)
+        wps, valid = np.zeros((n, w, 2)), np.zeros((n, w), bool)
+        if len(rows):
+            sub = [vids[i] for i in rows.tolist()]
+            lane, lane_pos, r_index, signals, lat = self._columns(sub, 3, 8)
+            keys = zip(lane, (self._route_of[v] for v in sub), r_index, strict=True)
+            chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (R, 3)
+            wps[rows], valid[rows] = self._intentions(
+                chains, speed[rows], np.array(lane_pos), np.array(lat), np.array(signals, np.int64)
             )
-        get = itemgetter(*VARS)
-        front, angle, speed, lane, lane_pos, r_index, signals, lat = zip(
-            *(get(res[v]) for v in vids), strict=True
-        )
-        ids = np.array(vids, dtype=np.int64)
-        yaw = np.radians(90.0 - np.array(angle))
-        speed = np.array(speed)
-        pos = np.array(front) - np.stack([np.cos(yaw), np.sin(yaw)], axis=-1) * SIZE[0] / 2
-        connected = np.array([self._connected[v] for v in vids])
-        keys = zip(lane, (self._route_of[v] for v in vids), r_index, strict=True)
-        chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (N, 3)
-        wps, valid = self._intentions(
-            chains, speed, np.array(lane_pos), np.array(lat), np.array(signals, np.int64)
-        )
         return Background(ids, pos, yaw, speed, connected, wps, valid)
 
     def _new_chain(self, key: tuple[str, str, int]) -> tuple[int, int, int]:
@@ -185,24 +208,20 @@ class Traffic:
         )
         s = lane_pos * self._scale[lane_i]  # (N,) metres along the chain
         along = s[:, None] + self.offsets[None, :]  # (N, W)
-        x = along / CHAIN_STEP
-        i0 = np.clip(np.floor(x).astype(np.int64), 0, length[:, None] - 2)
-        f = np.clip(x - i0, 0.0, 1.0)[..., None]
-        g = start[:, None] + i0
-        centre = (1 - f) * self._buf_pts[g] + f * self._buf_pts[g + 1]  # (N, W, 2)
-        normal = (1 - f) * self._buf_nrm[g] + f * self._buf_nrm[g + 1]
-        blend = np.clip(self.offsets[None, :] / dist[:, None], 0.0, 1.0)
+        i = np.minimum(np.rint(along * (1 / CHAIN_STEP)).astype(np.int64), length[:, None] - 1)
+        g = start[:, None] + i  # nearest chain point, within CHAIN_STEP / 2
+        blend = np.minimum(self.offsets[None, :] / dist[:, None], 1.0)
         d = lat[:, None] + (target - lat)[:, None] * blend  # (N, W)
         valid = along <= (length[:, None] - 1) * CHAIN_STEP
-        return centre + normal * d[..., None], valid
+        return self._buf_pts[g] + self._buf_nrm[g] * d[..., None], valid
 
     def _build_chain(self, lane_id: str, route_id: str, route_index: int) -> tuple[int, int, int]:
         """Cache the lane chain ahead of a lane on a route: (lane index, start, length)."""
         net = self.net
         upcoming = list(self._route_edges.get(route_id, ())[route_index + 1 :])
         lane = net.lanes[lane_id]
-        need = polyline.arc_length(lane.shape)[-1] + self.offsets[-1] + 2 * CHAIN_STEP
-        shapes, total, cur = [lane.shape], polyline.arc_length(lane.shape)[-1], lane_id
+        need = lane.shape_length + self.offsets[-1] + 2 * CHAIN_STEP
+        shapes, total, cur = [lane.shape], lane.shape_length, lane_id
         while total < need:
             nexts = net.next_lanes(cur, upcoming[0]) if upcoming else []
             nexts = nexts or net.next_lanes(cur)
@@ -213,7 +232,7 @@ class Traffic:
             if not nxt.internal and upcoming and nxt.edge == upcoming[0]:
                 upcoming.pop(0)
             shapes.append(nxt.shape)
-            total += polyline.arc_length(nxt.shape)[-1]
+            total += nxt.shape_length
         pts = np.concatenate(shapes)
         keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
         pts = pts[keep]
@@ -225,3 +244,10 @@ class Traffic:
         self._pts.append(dense)
         self._nrm.append(polyline.normals(dense))
         return self._lane_index.get(lane_id, 0), start, len(dense)
+
+
+def _getter(session: SumoSession, name: str):
+    """libsumo's compiled getter without its Python wrapper (half the cost per call),
+    or the wrapper where the compiled module does not have it."""
+    compiled = getattr(session.api, "_libsumo", None)
+    return getattr(compiled, f"vehicle_{name}", None) or getattr(session.vehicle, name)

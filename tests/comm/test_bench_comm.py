@@ -1,0 +1,82 @@
+import argparse
+
+import pytest
+
+from callwm.bench import comm
+
+
+def _args(scene="highway", time_decoder=True, **kw):
+    kw["scene"] = scene
+    parser = argparse.ArgumentParser()
+    comm.add_arguments(parser)
+    argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
+    return parser.parse_args(argv + (["--time-decoder"] if time_decoder else []))
+
+
+def bench(scene="highway", **kw):
+    return comm.run(_args(scene, time_decoder=False, **kw))
+
+
+def test_bench_counts_bytes_per_setting_from_encoded_messages():
+    out = bench(vehicles=40, agents=4, steps=3, model_size="XS", range=25)
+    for setting in ("local", "lss", "lsi", "full"):
+        assert {"bytes_by_field", "message_bytes", "mb_per_step"} <= set(out[setting])
+    assert out["local"]["mb_per_step"] == 0
+    lss, lsi, full = out["lss"], out["lsi"], out["full"]
+    assert lss["bytes_by_field"]["h"] == 2 * 256 and lss["bytes_by_field"]["z"] == 20
+    assert lss["bytes_by_field"]["waypoints"] == 1  # states only: an empty waypoint list
+    assert lsi["bytes_by_field"]["waypoints"] > 1
+    for s in (lss, lsi, full):
+        assert abs(sum(s["bytes_by_field"].values()) - s["message_bytes"]) < 1e-6
+        assert abs(s["mb_per_step"] - s["message_bytes"] * s["messages_per_step"] / 1e6) < 1e-9
+    assert lss["messages_per_step"] == lsi["messages_per_step"] < 40
+    assert full["messages_per_step"] == 40
+    assert full["message_bytes"] > 20 * lsi["message_bytes"]
+    assert out["fuse_ms_per_step"] > 0
+    assert out["decodes_per_agent_step"] == out["lsi"]["links_fused_per_step"] / 4
+    assert "decode_ms_per_message" not in out
+
+
+def test_wider_range_and_h_precision_change_bandwidth():
+    narrow = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10)
+    wide = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=40)
+    assert narrow["lsi"]["mb_per_step"] < wide["lsi"]["mb_per_step"]
+    f32 = bench(vehicles=40, agents=4, steps=2, model_size="XS", range=10, h_dtype="float32")
+    assert f32["lsi"]["bytes_by_field"]["h"] == 4 * 256
+
+
+def test_decoder_timing_adds_the_receivers_own_decodes():
+    out = bench(vehicles=20, agents=2, steps=2, model_size="XS", range=25, bev_size=64, image=32)
+    timed = comm.run(
+        _args(vehicles=20, agents=2, steps=2, model_size="XS", range=25, bev_size=64, image=32)
+    )
+    assert out["lsi"]["mb_per_step"] == timed["lsi"]["mb_per_step"]
+    assert timed["decode_ms_per_message"] > 0
+    extra = timed["receiver_ms_per_agent_step"] - timed["fuse_ms_per_agent_step"]
+    assert abs(extra - timed["decodes_per_agent_step"] * timed["decode_ms_per_message"]) < 1e-9
+
+
+@pytest.mark.parametrize("scene", ["highway", "sumo"])
+def test_penetration_rate_limits_senders(scene):
+    all_ = bench(scene=scene, vehicles=40, agents=4, steps=3, model_size="XS", range=60)
+    half = bench(
+        scene=scene, vehicles=40, agents=4, steps=3, model_size="XS", range=60, connected_rate=0.3
+    )
+    assert half["lsi"]["messages_per_step"] < 0.7 * all_["lsi"]["messages_per_step"]
+    assert half["full"]["messages_per_step"] < 0.7 * all_["full"]["messages_per_step"]
+
+
+def test_bench_on_sumo_traffic():
+    out = bench(scene="sumo", vehicles=30, agents=3, steps=3, model_size="XS", range=40)
+    assert 0 < out["vehicles_present"] <= 30
+    assert out["full"]["messages_per_step"] == out["vehicles_present"]
+    assert 0 < out["lsi"]["messages_per_step"] <= out["vehicles_present"]
+    assert out["lsi"]["bytes_by_field"]["z"] == 20
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    from callwm.cli import main
+
+    assert main(["bench", "comm", "--vehicles", "5", "--agents", "9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--agents" in err[0]
