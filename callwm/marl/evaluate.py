@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNEL_INDEX
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.config import Config, load_run_config
 from callwm.dreamer.trainer import Trainer
@@ -110,8 +110,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     k = max(ecfg.horizons)
     seed = cfg.seed + EVAL_SEED_OFFSET
 
-    probe = make_observer(cfg)
-    trainer = load_trainer(run_dir, cfg, probe.observation_space().shape[0])
+    trainer = load_trainer(run_dir, cfg, len(CHANNELS))
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
     recorder = MetricsRecorder()
     rt.rollout.recorder = recorder
@@ -141,7 +140,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
         with progress_bar() as bar:
             task = bar.add_task("evaluate", total=ecfg.steps, status="")
             for _ in range(ecfg.steps):
-                rt.rollout.step(explore=False, sent_bytes=rt.comm_step())
+                rt.rollout.step(explore=False)
                 bar.advance(task)
     finally:
         rt.close()

@@ -22,6 +22,7 @@ from callwm.config import Config
 from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
 from callwm.marl.metrics import MetricsRecorder
+from callwm.marl.sharing import NoSharing, prediction_errors
 from callwm.sim.env import TrafficEnv, vehicle_id
 
 
@@ -64,6 +65,8 @@ class StepLog:
     """What one environment step produced, for logging."""
 
     agents: int
+    sent_bytes: float = 0.0  # what the scene sent on the channel this step
+    comm: dict[str, float] = field(default_factory=dict)  # range, prediction error, ...
     rewards: list[float] = field(default_factory=list)
     reward_terms: dict[str, list[float]] = field(default_factory=dict)
     episode_returns: list[float] = field(default_factory=list)
@@ -90,9 +93,11 @@ class Rollout:
         replay: Replay | None,
         seed: int,
         recorder: MetricsRecorder | None = None,
+        sharing: NoSharing | None = None,
     ):
         self.cfg, self.env, self.trainer, self.replay = cfg, env, trainer, replay
         self.recorder = recorder
+        self.sharing = sharing if sharing is not None else NoSharing()
         self.tap: Tap | None = None
         self.n = cfg.sim.agents
         self.image = cfg.model.image
@@ -114,6 +119,7 @@ class Rollout:
     # ------------------------------------------------------------------ episode plumbing
 
     def reset(self) -> None:
+        self.sharing.reset()
         obs, _ = self.env.reset(seed=self.episode_seed)
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self.slots = AgentSlots(self.n)
@@ -147,9 +153,17 @@ class Rollout:
         action, self.state = self.trainer.policy_step(
             self.obs, self.state, self.prev_action, self.is_first, sample=explore
         )
+        live = np.flatnonzero(self.live)
+        name_of = {s: n for n, s in self.slots.of.items()}
+        ids = np.array([vehicle_id(name_of[s]) for s in live], np.int64)
+        errors = prediction_errors(
+            self.trainer.wm, self.state.index(live), self.obs[live], self.sharing.measure
+        )
+        errors[self.is_first[live]] = np.nan  # nothing was predicted for a first step
+        self.sharing.observe_errors(ids, errors)
         return action.cpu().numpy()
 
-    def step(self, explore: bool = True, random: bool = False, sent_bytes: float = 0.0) -> StepLog:
+    def step(self, explore: bool = True, random: bool = False) -> StepLog:
         """One env step for all live agents; returns what it produced."""
         if not self.live.any():
             self.reset()
@@ -157,9 +171,11 @@ class Rollout:
         self.is_first[:] = False
         names = list(self.slots.of)
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}
+        self.sharing.set_actions({vehicle_id(n): a for n, a in actions.items()})
         obs, rewards, term, trunc, infos = self.env.step(actions)
         self.env_steps += 1
-        log = StepLog(agents=len(names))
+        log = StepLog(agents=len(names), sent_bytes=self.sharing.step_bytes(self.env.world_state))
+        log.comm = self.sharing.metrics()
 
         # transitions of the agents that acted
         acted = [n for n in names if n in rewards]
@@ -189,7 +205,7 @@ class Rollout:
             log.rewards = rew.tolist()
             log.collisions = int(np.sum(hit))
             if self.recorder is not None:
-                self.recorder.add_step(np.array(ttc), np.array(hit), sent_bytes)
+                self.recorder.add_step(np.array(ttc), np.array(hit), log.sent_bytes)
 
         # agents whose episode ended leave their slot
         for n in acted:
@@ -207,7 +223,3 @@ class Rollout:
         joined = [n for n in self.env.agents if n not in self.slots.of]
         self._join(obs, joined)
         return log
-
-    def live_vehicle_ids(self) -> dict[int, int]:
-        """Vehicle id -> slot of every live agent."""
-        return {vehicle_id(n): s for n, s in self.slots.of.items()}

@@ -2,18 +2,22 @@
 
 ``local``, ``full`` and ``oracle`` draw their BEVs from ground truth; ``lss`` and
 ``lsi`` (CALL) fill the shared channels from neighbours' decoded latents through
-``callwm.comm``.
+``callwm.comm.LatentFusion``, whose world model is the learner's own.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from callwm.bev.frame import CHANNELS
 from callwm.bev.observer import BevObserver, make_observer
+from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
 from callwm.dreamer.trainer import Trainer
-from callwm.errors import UserError
 from callwm.marl.rollout import Rollout
+from callwm.marl.sharing import LatentSharing, NoSharing, RawBevSharing
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
 
@@ -26,28 +30,23 @@ class Runtime:
     trainer: Trainer
     rollout: Rollout
 
-    def comm_step(self) -> float:
-        """Bytes the scene sends on the channel this step (0 without communication)."""
-        return 0.0
-
-    def comm_metrics(self) -> dict[str, float]:
-        """Per-step communication scalars (range, prediction error) for the logs."""
-        return {}
-
     def close(self) -> None:
         self.env.close()
 
 
 def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Runtime:
-    if cfg.setting in ("lss", "lsi"):
-        raise UserError(
-            f"setting '{cfg.setting}' needs the communication pipeline, which this build "
-            "does not wire into training yet; use local, full or oracle"
-        )
-    observer = make_observer(cfg)
-    env = make_env(cfg, observer=observer, seed=seed)
-    channels = observer.observation_space().shape[0]
     if trainer is None:
-        trainer = Trainer(cfg.model, channels, len(ACTIONS), seed=seed)
-    rollout = Rollout(cfg, env, trainer, None, seed=seed)
+        trainer = Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed)
+    fusion = None
+    if cfg.setting in ("lss", "lsi"):
+        secret = f"callwm-run-{seed}".encode()  # per-vehicle keys derive from it
+        fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7), secret=secret)
+        sharing: NoSharing = LatentSharing(cfg, fusion)
+    elif cfg.setting == "full":
+        sharing = RawBevSharing(cfg, len(CHANNELS))
+    else:
+        sharing = NoSharing()
+    observer = make_observer(cfg, fusion=fusion)
+    env = make_env(cfg, observer=observer, seed=seed)
+    rollout = Rollout(cfg, env, trainer, None, seed=seed, sharing=sharing)
     return Runtime(cfg, env, observer, trainer, rollout)

@@ -59,11 +59,10 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
         run_dir = Path(resume)
         cfg = load_run_config(run_dir)
         ckpt = latest_checkpoint(run_dir)
-    else:
+    rt = build_runtime(cfg, seed=cfg.seed)  # bad maps or settings fail before any file
+    if resume is None:
         run_dir = create_run_dir(cfg, f"train-{cfg.setting}", out)
         ckpt = None
-
-    rt = build_runtime(cfg, seed=cfg.seed)
     trainer, rollout = rt.trainer, rt.rollout
     replay = Replay(
         cfg.sim.agents, cfg.train.replay_capacity, rollout.obs.shape[1:], max_bytes=8 * 2**30
@@ -93,15 +92,14 @@ def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None 
             task = bar.add_task(f"train {cfg.setting}", total=tcfg.steps, completed=step, status="")
             while step < tcfg.steps:
                 prefill = step < tcfg.prefill
-                sent = rt.comm_step()
-                out_log = rollout.step(explore=True, random=prefill, sent_bytes=sent)
+                out_log = rollout.step(explore=True, random=prefill)
                 step += 1
                 window.add("train/return", out_log.episode_returns)
                 window.add("train/success_rate", out_log.episode_success)
                 window.add("train/step_reward", out_log.rewards)
                 window.add("train/collisions", [out_log.collisions])
-                window.add("comm/bandwidth_mb", [sent / 1e6])
-                for k, v in rt.comm_metrics().items():
+                window.add("comm/bandwidth_mb", [out_log.sent_bytes / 1e6])
+                for k, v in out_log.comm.items():
                     window.add(k, [v])
                 for k, v in out_log.reward_terms.items():
                     window.add(f"reward/{k}", v)
