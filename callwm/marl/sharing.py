@@ -50,6 +50,9 @@ def prediction_errors(wm: WorldModel, state: State, obs: np.ndarray, measure: st
 class NoSharing:
     measure = "latent"
 
+    def __init__(self) -> None:
+        self.last_errors = np.zeros(0)  # (A,) the latest prediction errors
+
     def reset(self) -> None:
         """A new episode starts (called before the env resets)."""
 
@@ -63,14 +66,14 @@ class NoSharing:
         return 0.0
 
     def metrics(self) -> dict[str, float]:
-        errors = getattr(self, "last_errors", None)
-        if errors is None or not len(errors):
+        if not np.isfinite(self.last_errors).any():
             return {}
-        return {"comm/pred_error": float(np.nanmean(errors))}
+        return {"comm/pred_error": float(np.nanmean(self.last_errors))}
 
 
 class LatentSharing(NoSharing):
     def __init__(self, cfg: Config, fusion: LatentFusion):
+        super().__init__()
         self.fusion = fusion
         self.measure = cfg.comm.error
         self._on_air = 0
@@ -103,6 +106,7 @@ class LatentSharing(NoSharing):
 
 class RawBevSharing(NoSharing):
     def __init__(self, cfg: Config, channels: int):
+        super().__init__()
         b = cfg.bev
         self.codec = BevCodec((channels, b.size, b.size), keyring=None)
         self.message = sum(self.codec.sizes.values())

@@ -104,8 +104,15 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
     ]
     lines += ["## Finding", "", finding(metrics, horizons), ""]
 
+    # the paper's learning curve is the episode return; a run too short for any agent
+    # episode to end (smoke) shows the mean reward per step instead
+    has_return = bool(_series(runs, "train/return"))
     figures = {
-        "learning_curves.png": ("train/return", "episode return", "Learning curves"),
+        "learning_curves.png": (
+            ("train/return", "episode return", "Learning curves")
+            if has_return
+            else ("train/step_reward", "mean reward per step", "Learning curves")
+        ),
         "bandwidth_over_time.png": ("comm/bandwidth_mb", "MB per 0.1 s", "Bandwidth"),
         "range_over_time.png": ("comm/range", "communication range (m)", "Communication range"),
         "prediction_error_training.png": (

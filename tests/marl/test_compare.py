@@ -1,0 +1,36 @@
+import json
+
+import pytest
+
+from callwm.config import with_overrides
+from callwm.errors import ConfigError
+from callwm.marl.compare import compare, sweep
+
+
+@pytest.mark.slow
+def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
+    out = compare(smoke_cfg, tmp_path / "cmp", settings=("local", "lsi"))
+    report = (out / "report.md").read_text()
+    for heading in ("## Testing results", "## Bandwidth and prediction accuracy", "## Finding"):
+        assert heading in report
+    assert "| Local obs. |" in report and "| LSI (CALL) |" in report
+    assert "LSI beats local" in report or "LSI does not beat local" in report
+    for fig in ("learning_curves.png", "prediction_error.png", "prediction_strip_lsi.png"):
+        assert (out / "figures" / fig).read_bytes()[:4] == b"\x89PNG"
+    for setting in ("local", "lsi"):
+        run = out / "runs" / f"{setting}-seed0"
+        m = json.loads((run / "metrics.json").read_text())
+        assert m["setting"] == setting
+        assert 0.0 <= m["iou@5"] <= 1.0
+        assert len(m["pixel_error_curve"]) == max(smoke_cfg.eval.horizons)
+        assert (run / "config.yaml").is_file() and (run / "versions.json").is_file()
+        assert any((run / "tb").iterdir())  # TensorBoard events
+    lsi = json.loads((out / "runs" / "lsi-seed0" / "curves.jsonl").read_text().splitlines()[-1])
+    assert "comm/range" in lsi and "comm/pred_error" in lsi
+
+
+def test_sweep_rejects_a_bad_value_before_running(smoke_cfg, tmp_path):
+    with pytest.raises(ConfigError, match="comm.c"):
+        sweep(smoke_cfg, "comm.c", ["10", "abc"], tmp_path / "sw")
+    assert not (tmp_path / "sw").exists()
+    assert with_overrides(smoke_cfg, ["comm.c=10"]).comm.c == 10.0
