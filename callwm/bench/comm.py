@@ -19,7 +19,9 @@ import time
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNELS, BevFrame
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
+from callwm.bev.observer import make_observer
+from callwm.bev.visibility import visible
 from callwm.comm.auth import Keyring
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
@@ -71,6 +73,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also time the world model's decoder (--model-size, --image) per message",
     )
     parser.add_argument("--image", type=int, default=64, help="model resolution for --time-decoder")
+    parser.add_argument(
+        "--quality",
+        action="store_true",
+        help="also score lsi with perfect decoding against the oracle view (at --drop)",
+    )
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -149,7 +156,7 @@ def _latent_run(args, states, fmt, rng, intentions):
     share = Sharing(cfg, frame, fmt, rng, intentions, secret=b"bench", dt=DT)
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
-    encode_s = fuse_s = 0.0
+    send_s = fuse_s = 0.0
     for s in states:
         n_agents = len(s.agent_rows)
         ranges = np.full(n_agents, args.range)
@@ -162,11 +169,12 @@ def _latent_run(args, states, fmt, rng, intentions):
         bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
         share.fuse(s, bev, lambda z, h: pool[: len(z)])
         fuse_s += time.perf_counter() - t1
-        encode_s += t1 - t0
+        send_s += t1 - t0
     out = _summary(share.meter)
-    out["links_fused_per_step"] = share.accepted / args.steps
+    out["links_accepted_per_step"] = share.accepted / args.steps
+    out["links_fused_per_step"] = share.fused / args.steps  # within window reach
     out["dropped"] = dict(share.rejected)
-    return out, 1000 * encode_s / args.steps, 1000 * fuse_s / args.steps
+    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps
 
 
 def _full_run(args, states, rng, packed):
@@ -204,6 +212,44 @@ def _decode_ms_per_message(args, fmt: LatentFormat, batch: int = 16) -> float:
     return 1000 * best / batch
 
 
+def _quality(args, states: list[WorldState]) -> dict:
+    """Shared-channel recall and precision of ``lsi`` against the ``oracle`` view when
+    decoding is perfect: each message's "latent" names its sender, whose true vehicle
+    layer (itself and what it sees) is drawn by the BEV rasteriser."""
+    overrides = [f"bev.size={args.bev_size}", f"comm.fixed_range={args.range}"]
+    oracle = make_observer(load_config("quick", overrides=[*overrides, "setting=oracle"]))
+    local = make_observer(load_config("quick", overrides=[*overrides, "setting=local"]))
+    local.reset(states[0])
+    fmt = LatentFormat(deter=1, max_waypoints=args.waypoints)
+    frame = local.frame
+    share = Sharing(
+        CommConfig(drop_prob=args.drop), frame, fmt, np.random.default_rng(args.seed), True, b"q"
+    )
+    shared = CHANNEL_INDEX["shared"]
+    hits = truth = drawn = 0
+    for s in states:
+        rows = np.flatnonzero(within_reach(s, args.range))
+        none = np.zeros((len(rows), s.n), bool)
+        views = local.rasteriser.render(s, rows, visible(s, rows, local.sensor), none, none)
+        layers = np.zeros((s.n, frame.size, frame.size), np.uint8)
+        layers[rows] = np.maximum(views[:, CHANNEL_INDEX["ego"]], views[:, CHANNEL_INDEX["seen"]])
+        z = np.zeros((len(rows), fmt.groups), np.int64)
+        z[:, 0], z[:, 1] = np.divmod(rows, fmt.classes)
+        share.send(
+            s, rows, z, np.zeros((len(rows), 1), np.float32), np.full(len(s.agent_rows), args.range)
+        )
+        fused = share.fuse(
+            s, local.batch(s).rasters, lambda z, h, v=layers: v[z[:, 0] * 32 + z[:, 1]]
+        )
+        want, got = oracle.batch(s).rasters[:, shared] > 0, fused[:, shared] > 0
+        hits, truth, drawn = hits + (got & want).sum(), truth + want.sum(), drawn + got.sum()
+    return {
+        "shared_recall": hits / max(truth, 1),
+        "shared_precision": hits / max(drawn, 1),
+        "oracle_shared_px_per_step": truth / len(states),
+    }
+
+
 def _summary(meter: BandwidthMeter) -> dict:
     s = meter.summary()
     return {
@@ -212,6 +258,8 @@ def _summary(meter: BandwidthMeter) -> dict:
         "messages_per_step": s["messages_per_step"],
         "mb_per_step": s["mb_per_step"],
         "delivered_mb_per_step": s["delivered_bytes_per_step"] / 1e6,
+        "received_mb_per_agent_step": s["received_bytes_per_agent_step"] / 1e6,
+        "max_received_mb_per_agent_step": s["max_received_bytes_per_agent_step"] / 1e6,
     }
 
 
@@ -228,16 +276,18 @@ def run(args: argparse.Namespace) -> dict:
     )
     local = {"bytes_by_field": {}, "message_bytes": 0, "messages_per_step": 0, "mb_per_step": 0.0}
     lss, _, _ = _latent_run(args, states, fmt, np.random.default_rng(args.seed), intentions=False)
-    lsi, encode_ms, fuse_ms = _latent_run(
+    lsi, send_ms, fuse_ms = _latent_run(
         args, states, fmt, np.random.default_rng(args.seed), intentions=True
     )
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
+    agents = float(np.mean([len(s.agent_rows) for s in states]))  # SUMO lets agents join
     out = {
         "scene": args.scene,
         "vehicles": args.vehicles,
         "vehicles_present": float(np.mean([s.n for s in states])),
         "agents": args.agents,
+        "agents_present": agents,
         "range_m": args.range,
         "steps": args.steps,
         "model_size": args.model_size,
@@ -251,14 +301,16 @@ def run(args: argparse.Namespace) -> dict:
         "lsi": lsi,
         "full": full,
         "full_packed": full_packed,
-        "encode_ms_per_step": encode_ms,
+        "send_ms_per_step": send_ms,  # encode, sign, transmit and meter
         "fuse_ms_per_step": fuse_ms,
         # what one receiving vehicle pays per step without the shared decode: its own
         # fusion share and one decode per message it accepted
-        "fuse_ms_per_agent_step": fuse_ms / args.agents,
-        "decodes_per_agent_step": lsi["links_fused_per_step"] / args.agents,
+        "fuse_ms_per_agent_step": fuse_ms / agents,
+        "decodes_per_agent_step": lsi["links_fused_per_step"] / agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
+    if args.quality:
+        out["lsi_perfect_decoding"] = _quality(args, states)
     if args.time_decoder:
         ms = _decode_ms_per_message(args, fmt)
         out["decode_ms_per_message"] = ms

@@ -23,6 +23,7 @@ from callwm.comm.codec import Codec
 from callwm.comm.fusion import Fusion
 from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
+from callwm.comm.table import KeyTable
 from callwm.config import CommConfig
 from callwm.errors import UserError
 from callwm.sim.world_state import WorldState
@@ -66,8 +67,9 @@ class Sharing:
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
         self.rejected: Counter = Counter()
-        self.accepted = 0  # (receiver, message) pairs fused, whole run
-        self._seq: dict[int, int] = {}
+        self.accepted = 0  # (receiver, message) pairs that passed every check, whole run
+        self.fused = 0  # of those, pairs whose sender's window reaches the receiver's
+        self._seq = KeyTable()  # vehicle id -> last sequence number sent
 
     def reset(self) -> None:
         self.channel.reset()
@@ -78,9 +80,8 @@ class Sharing:
     ) -> Messages:
         """The messages of the vehicles at ``rows`` (S,), with z (S, G) and h (S, D)."""
         ids = state.ids[rows]
-        seq = np.empty(len(rows), np.int64)
-        for i, vid in enumerate(ids.tolist()):
-            seq[i] = self._seq[vid] = self._seq.get(vid, -1) + 1
+        seq = self._seq.get(ids, -1) + 1  # (S,) per-sender counters
+        self._seq.set(ids, seq)
         pose = np.column_stack([state.pos[rows], state.yaw[rows]])  # (S, 3)
         w = self.fmt.max_waypoints
         cells, n = np.zeros((len(rows), w, 2), np.int64), np.zeros(len(rows), np.int64)
@@ -160,6 +161,11 @@ class Sharing:
         msgs, accepted = self.receive(state)
         agents = state.agent_rows
         pose = np.column_stack([state.pos[agents], state.yaw[agents]])
+        # decode only what can show in some receiver's window
+        accepted &= self.fusion.reachable(pose, msgs.pose.astype(np.float64))
+        used = accepted.any(axis=0)
+        msgs, accepted = msgs.take(used), accepted[:, used]
+        self.fused += int(accepted.sum())
         layers = decode_layers(msgs.z, msgs.h) if len(msgs) else None
         wp = (msgs.waypoints, msgs.n_waypoints) if self.intentions else (None, None)
         return self.fusion.fuse(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)

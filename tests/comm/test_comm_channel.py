@@ -1,6 +1,8 @@
 from collections import Counter
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from callwm.comm.admission import Admission
 from callwm.comm.channel import Channel
@@ -66,6 +68,8 @@ def test_meter_counts_broadcast_once_and_each_delivered_copy():
     assert s["bytes_per_step"] == sizes[0] + sizes[1] + sizes[2]
     assert s["delivered_bytes_per_step"] == sizes[1] + sizes[2] + sizes[0] + sizes[1]
     assert meter.per_agent == {100: sizes[1] + sizes[2], 1: sizes[0] + sizes[1]}
+    assert s["received_bytes_per_agent_step"] == s["delivered_bytes_per_step"] / 2
+    assert s["max_received_bytes_per_agent_step"] == sizes[1] + sizes[2]
     assert s["mb_per_step"] == s["bytes_per_step"] / 1e6
     assert s["message_bytes"] == (sizes[0] + sizes[1] + sizes[2]) / 3
     assert np.isclose(s["mb_per_second"], s["mb_per_step"] * 10)
@@ -117,3 +121,44 @@ def test_meter_splits_transmitted_payloads_by_field():
     fields = meter.summary()["bytes_by_field"]
     assert fields["head"] == 2
     assert fields["rest"] == np.mean([len(p) - 2 for p in payloads[:3]])
+
+
+step_batches = st.lists(
+    st.tuples(
+        st.lists(st.tuples(st.integers(0, 3), st.integers(0, 6)), min_size=0, max_size=8),
+        st.integers(0, 2**24 - 1),
+    ),
+    max_size=6,
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(step_batches)
+def test_replay_check_matches_a_sequential_reference(batches):
+    """Pairs are taken receiver by receiver, in message order, across calls."""
+    adm, last = Admission(max_age_ms=10**6), {}
+    receivers = np.array([1, 2, 3])
+    for items, bits in batches:
+        m = msgs([s for s, _ in items], [q for _, q in items], [0] * len(items), [0.0] * len(items))
+        mask = (bits >> np.arange(3 * len(items)) & 1).reshape(3, len(items)).astype(bool)
+        ok, refused = adm.admit(0, receivers, np.zeros((3, 2)), np.full(3, 10.0), m, mask)
+        want = np.zeros_like(mask)
+        for a, j in zip(*np.nonzero(mask), strict=True):
+            key = (receivers[a], items[j][0])
+            if items[j][1] > last.get(key, -1):
+                want[a, j], last[key] = True, items[j][1]
+        assert np.array_equal(ok, want)
+        assert refused.get("replay", 0) == int((mask & ~want).sum())
+
+
+def test_per_agent_figures_count_only_the_steps_an_agent_listened():
+    meter = BandwidthMeter()
+    ch = Channel(np.random.default_rng(0), meter=meter)
+    ids, pos = line_of_senders(3)
+    payloads = [bytes(100)] * 3
+    ch.send(0, payloads, ids, pos, np.array([1, 2]), np.zeros((2, 2)), np.array([15.0, 15.0]))
+    ch.send(1, payloads, ids, pos, np.array([1]), np.zeros((1, 2)), np.array([15.0]))
+    s = meter.summary()
+    # each listening agent-step hears senders at 0 and 10 m: 200 B
+    assert s["received_bytes_per_agent_step"] == 200
+    assert meter.agent_steps == {1: 2, 2: 1}

@@ -9,7 +9,9 @@ def _args(scene="highway", time_decoder=True, **kw):
     kw["scene"] = scene
     parser = argparse.ArgumentParser()
     comm.add_arguments(parser)
-    argv = [x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))]
+    flags = [f"--{k}" for k, v in kw.items() if v == ""]  # store_true options
+    argv = [x for k, v in kw.items() if v != "" for x in (f"--{k.replace('_', '-')}", str(v))]
+    argv += flags
     return parser.parse_args(argv + (["--time-decoder"] if time_decoder else []))
 
 
@@ -33,6 +35,7 @@ def test_bench_counts_bytes_per_setting_from_encoded_messages():
     assert full["messages_per_step"] == 40
     assert full["message_bytes"] > 20 * lsi["message_bytes"]
     assert out["fuse_ms_per_step"] > 0
+    assert out["agents_present"] == 4  # the synthetic road has all agents from the start
     assert out["decodes_per_agent_step"] == out["lsi"]["links_fused_per_step"] / 4
     assert "decode_ms_per_message" not in out
 
@@ -80,3 +83,12 @@ def test_bad_arguments_are_one_line_errors(capsys):
     assert main(["bench", "comm", "--vehicles", "5", "--agents", "9"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--agents" in err[0]
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.5])
+def test_quality_with_perfect_decoding_matches_the_oracle(drop):
+    out = bench(vehicles=60, agents=4, steps=3, model_size="XS", range=30, quality="", drop=drop)
+    q = out["lsi_perfect_decoding"]
+    assert q["oracle_shared_px_per_step"] > 100
+    assert q["shared_precision"] > 0.9
+    assert q["shared_recall"] > (0.9 if drop == 0 else 0.5)

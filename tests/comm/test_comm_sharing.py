@@ -172,3 +172,34 @@ def test_latency_delays_fusion_and_old_messages_go_stale(
         got.append(bool(step(share, s, world_model, [20.0])[0, SHARED].any()))
     assert got == [False, False, fused, fused]
     assert share.rejected == ({} if fused else {"stale": 2})
+
+
+def test_each_message_is_decoded_once_for_all_its_receivers(state_factory, world_model):
+    # three agents around one sender: one decode, three fused copies
+    s = state_factory([[0, 0], [10, 0], [5, 3.5], [5, -3.5]], agents=(0, 2, 3))
+    share = sharing(False)
+    rows = np.array([1])
+    share.send(s, rows, *latents(world_model, 1, 0), np.full(3, 20.0))
+    calls = []
+    decode = layer_decoder(world_model, FRAME)
+
+    def counting(z, h):
+        calls.append(len(z))
+        return decode(z, h)
+
+    bev = np.zeros((3, len(CHANNELS), 64, 64), np.uint8)
+    out = share.fuse(s, bev, counting)
+    assert calls == [1] and share.accepted == share.fused == 3
+    assert out[:, SHARED].any(axis=(1, 2)).all()
+
+
+def test_senders_out_of_window_reach_are_not_decoded(state_factory, world_model):
+    # a 100 m range hears a sender 80 m ahead, whose window cannot meet the agent's
+    s = state_factory([[0, 0], [8, 0], [80, 0]], agents=(0,))
+    share = sharing(True)
+    share.send(s, np.array([1, 2]), *latents(world_model, 2, 0), np.array([100.0]))
+    calls = []
+    decode = layer_decoder(world_model, FRAME)
+    bev = np.zeros((1, len(CHANNELS), 64, 64), np.uint8)
+    share.fuse(s, bev, lambda z, h: calls.append(len(z)) or decode(z, h))
+    assert calls == [1] and share.accepted == 2 and share.fused == 1
