@@ -29,7 +29,7 @@ from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.marl.metrics import MetricsRecorder, occupancy_iou, pixel_error
-from callwm.marl.rollout import resize_bev
+from callwm.marl.rollout import model_view
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
 from callwm.report.tables import markdown_table
@@ -126,7 +126,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
             batch = truth_observer.observe(state)
             cache.update(step=state.step, views=batch)
         full = cache["views"][vehicle_id(name)][None]
-        return resize_bev(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
+        return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
 
     def tap(names, imgs, actions, is_first):
         for name, img, act in zip(names, imgs, actions, strict=True):

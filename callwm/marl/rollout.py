@@ -15,9 +15,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
+from callwm.comm.latent_view import model_input
 from callwm.config import Config
 from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
@@ -26,19 +26,10 @@ from callwm.marl.sharing import NoSharing, prediction_errors
 from callwm.sim.env import TrafficEnv, vehicle_id
 
 
-def resize_bev(obs: np.ndarray, size: int) -> np.ndarray:
-    """(N, C, S, S) uint8 -> (N, C, size, size) uint8 by area averaging (no-op if equal)."""
-    if obs.shape[-1] == size:
-        return obs
-    out = np.empty((*obs.shape[:2], size, size), np.uint8)
-    for i, img in enumerate(obs):
-        hwc = np.ascontiguousarray(img.transpose(1, 2, 0))
-        out[i] = (
-            cv2.resize(hwc, (size, size), interpolation=cv2.INTER_AREA)
-            .reshape(size, size, -1)
-            .transpose(2, 0, 1)
-        )
-    return out
+def model_view(obs: np.ndarray, size: int) -> np.ndarray:
+    """(N, C, S, S) BEV masks at the model's resolution (N, C, size, size): the same
+    downsampling senders use before encoding (``callwm.comm.latent_view.model_input``)."""
+    return model_input(obs, size).numpy()
 
 
 class AgentSlots:
@@ -130,7 +121,7 @@ class Rollout:
         if not names:
             return
         slots = np.array([self.slots.assign(n) for n in names])
-        imgs = resize_bev(np.stack([obs[n] for n in names]), self.image)
+        imgs = model_view(np.stack([obs[n] for n in names]), self.image)
         self.obs[slots] = imgs
         self.prev_action[slots] = 0
         self.is_first[slots] = True
@@ -181,7 +172,7 @@ class Rollout:
         acted = [n for n in names if n in rewards]
         slots = np.array([self.slots.of[n] for n in acted], np.int64)
         if len(acted):
-            imgs = resize_bev(np.stack([obs[n] for n in acted]), self.image)
+            imgs = model_view(np.stack([obs[n] for n in acted]), self.image)
             act = np.array([actions[n] for n in acted], np.int64)
             rew = np.array([rewards[n] for n in acted])
             terminal = np.array([term[n] for n in acted])

@@ -6,9 +6,11 @@ sim:
   agents: 2
   max_steps: 100
 bev:
-  size: 64
+  size: 32  # rendered at the model resolution: no resize
   meters: 32.0
   ego_offset: 12.0
+comm:
+  eval_every: 5  # range decisions within a short run
 model:
   size: XS
   image: 32

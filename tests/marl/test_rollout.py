@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from callwm.dreamer.replay import Replay
-from callwm.marl.rollout import AgentSlots, resize_bev
+from callwm.marl.rollout import AgentSlots, model_view
 from callwm.marl.runtime import build_runtime
 
 
@@ -16,13 +16,15 @@ def test_slots_reuse_freed_streams():
     assert slots.assign("agent_2") == 0
 
 
-def test_resize_bev_keeps_coverage():
+def test_model_view_keeps_masks_binary():
     img = np.zeros((1, 2, 8, 8), np.uint8)
     img[0, 0, :4, :4] = 255
-    small = resize_bev(img, 4)
-    assert small.shape == (1, 2, 4, 4)
+    img[0, 1, 0, 0] = 255  # a quarter of one output pixel: below half, dropped
+    small = model_view(img, 4)
+    assert small.shape == (1, 2, 4, 4) and small.dtype == np.uint8
     assert (small[0, 0, :2, :2] == 255).all() and small[0, 0, 2:].max() == 0
-    assert resize_bev(img, 8) is img
+    assert small[0, 1].max() == 0
+    assert np.array_equal(model_view(img, 8), img)
 
 
 def test_rollout_streams_respect_agent_lives(smoke_cfg):
