@@ -15,17 +15,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import json
+
     from rich.console import Console
     from rich.table import Table
 
+    from callwm.errors import UserError
     from callwm.marl.train import summary_rows, train
 
     if args.resume:
-        run_dir = train(None, resume=args.resume)  # the run's own saved config
+        if args.overrides or args.config or args.out:
+            raise UserError(
+                "--resume continues with the run's saved config and directory; "
+                "drop --set, --config and --out"
+            )
+        run_dir = train(None, resume=args.resume)
     else:
         run_dir = train(config_from_args(args), out=args.out)
-    import json
-
     summary = json.loads((run_dir / "train_summary.json").read_text())
     table = Table(title=f"callwm train: {run_dir}")
     table.add_column("metric")

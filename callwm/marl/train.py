@@ -18,7 +18,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from callwm.config import Config, load_run_config
 from callwm.dreamer.replay import Replay
-from callwm.io import atomic_write_json
+from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger
 from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
 from callwm.marl.runtime import build_runtime
@@ -50,7 +50,7 @@ def _truncate_curves(path: Path, step: int) -> None:
     if not path.is_file():
         return
     keep = [line for line in path.read_text().splitlines() if json.loads(line)["step"] <= step]
-    path.write_text("".join(line + "\n" for line in keep))
+    atomic_write_text(path, "".join(line + "\n" for line in keep))
 
 
 def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None = None) -> Path:

@@ -1,23 +1,26 @@
-# quick: the paper's system end to end on a 2-core CPU in minutes.
-seeds: [0, 1]
+# quick: the paper's system end to end on a 2-core CPU in about half an hour
+# (callwm compare --preset quick). Small model and resolution, chosen by measurement:
+# an XS update at 32x32 with batch 8x16 costs ~0.4 s here, a 64x64 one several seconds.
+seeds: [0]
 sim:
   map: four_lane
   vehicles: 60
   agents: 4
   max_steps: 400
 bev:
-  size: 64
+  size: 32  # rendered at the model resolution (1 px per metre)
 model:
   size: XS
-  image: 64
+  image: 32
+  threads: 1  # measured: 2 threads on 2 shared cores stall each other (25x slower)
 train:
-  steps: 3000
+  steps: 2000
   batch: 8
-  length: 32
-  prefill: 300
-  train_ratio: 16.0
-  replay_capacity: 100000
-  log_every: 100
+  length: 16
+  prefill: 200
+  train_ratio: 8.0
+  replay_capacity: 20000
+  log_every: 50
   checkpoint_every: 1000
 eval:
   steps: 400

@@ -15,6 +15,7 @@ model:
   size: XS
   image: 32
   horizon: 5
+  threads: 1
 train:
   steps: 60
   batch: 4
