@@ -1,17 +1,21 @@
 # smoke: seconds, for tests. A short road, few vehicles, a tiny model.
+seeds: [0]
 sim:
   map: four_lane
   vehicles: 20
   agents: 2
   max_steps: 100
 bev:
-  size: 64
+  size: 32  # rendered at the model resolution: no resize
   meters: 32.0
   ego_offset: 12.0
+comm:
+  eval_every: 5  # range decisions within a short run
 model:
   size: XS
   image: 32
   horizon: 5
+  threads: 1
 train:
   steps: 60
   batch: 4
@@ -25,4 +29,3 @@ eval:
   steps: 40
   horizons: [2, 5, 10]
   context: 3
-  seeds: [0]

@@ -1,0 +1,52 @@
+"""Everything one run needs, wired for its information setting.
+
+``local``, ``full`` and ``oracle`` draw their BEVs from ground truth; ``lss`` and
+``lsi`` (CALL) fill the shared channels from neighbours' decoded latents through
+``callwm.comm.LatentFusion``, whose world model is the learner's own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from callwm.bev.frame import CHANNELS
+from callwm.bev.observer import BevObserver, make_observer
+from callwm.comm.latent_fusion import LatentFusion
+from callwm.config import Config
+from callwm.dreamer.trainer import Trainer
+from callwm.marl.rollout import Rollout
+from callwm.marl.sharing import LatentSharing, NoSharing, RawBevSharing
+from callwm.sim.dynamics import ACTIONS
+from callwm.sim.env import TrafficEnv, make_env
+
+
+@dataclass
+class Runtime:
+    cfg: Config
+    env: TrafficEnv
+    observer: BevObserver
+    trainer: Trainer
+    rollout: Rollout
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Runtime:
+    if trainer is None:
+        trainer = Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed)
+    fusion = None
+    if cfg.setting in ("lss", "lsi"):
+        secret = f"callwm-run-{seed}".encode()  # per-vehicle keys derive from it
+        fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7), secret=secret)
+        sharing: NoSharing = LatentSharing(cfg, fusion)
+    elif cfg.setting == "full":
+        sharing = RawBevSharing(cfg, len(CHANNELS))
+    else:
+        sharing = NoSharing()
+    observer = make_observer(cfg, fusion=fusion)
+    env = make_env(cfg, observer=observer, seed=seed)
+    rollout = Rollout(cfg, env, trainer, None, seed=seed, sharing=sharing)
+    return Runtime(cfg, env, observer, trainer, rollout)
