@@ -6,7 +6,7 @@ sim:
   agents: 2
   max_steps: 100
 bev:
-  size: 32  # rendered at the model resolution: no resize
+  size: 64
   meters: 32.0
   ego_offset: 12.0
 comm:
