@@ -88,7 +88,7 @@ class CommConfig:
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
-    c: float = 45.0  # prediction-error threshold, in the unit of `error` (README "Communication")
+    c: float = 3.0  # prediction-error threshold, in the unit of `error` (README "Communication")
     error: Literal["latent", "bev"] = "latent"  # measure behind c: ||X_hat - X|| or BEV pixel MAE
     window: int = 5  # K: steps of prediction error kept
     eval_every: int = 20  # steps between range decisions

@@ -20,8 +20,7 @@ train:
   log_every: 1000
   checkpoint_every: 10000
 comm:
-  c: 45.0
-  eval_every: 2000
+  eval_every: 2000  # the paper evaluates the range every 2k steps
 eval:
   steps: 2000
   horizons: [5, 30, 60]

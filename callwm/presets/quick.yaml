@@ -12,6 +12,7 @@ bev:
 model:
   size: XS
   image: 32
+  wm_lr: 3.0e-4  # 3x the paper's 1e-4: a short CPU run needs the world model to learn fast
   threads: 1  # measured: 2 threads on 2 shared cores stall each other (25x slower)
 train:
   steps: 2000
