@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from callwm.comm.auth import Keyring
+from callwm.comm.codec import HEADER_BYTES
 
 VERSION = 1
 
@@ -20,14 +21,7 @@ class BevCodec:
         self.keyring = keyring
         self.packed = packed
         raster = int(np.prod(shape))
-        self.sizes = {
-            "header": 1,
-            "sender": 4,
-            "seq": 4,
-            "timestamp": 4,
-            "pose": 12,
-            "bev": (raster + 7) // 8 if packed else raster,
-        }
+        self.sizes = {**HEADER_BYTES, "bev": (raster + 7) // 8 if packed else raster}
         self.tag_bytes = 0 if keyring is None else keyring.tag_bytes
 
     def encode(

@@ -48,6 +48,10 @@ def _from_be(data: np.ndarray, dtype: str) -> np.ndarray:
     return np.ascontiguousarray(data).view(dtype).astype(np.dtype(dtype).newbyteorder("="))
 
 
+# the fields every message starts with, latent or raw BEV: bytes on the air
+HEADER_BYTES = {"header": 1, "sender": 4, "seq": 4, "timestamp": 4, "pose": 12}
+
+
 class Codec:
     """Encodes and decodes batches of ``Messages`` for one latent format."""
 
@@ -56,11 +60,7 @@ class Codec:
         self.keyring = keyring
         self.tag_bytes = 0 if keyring is None else keyring.tag_bytes
         self.sizes = {
-            "header": 1,
-            "sender": 4,
-            "seq": 4,
-            "timestamp": 4,
-            "pose": 12,
+            **HEADER_BYTES,
             "z": packed_bytes(fmt.groups, fmt.z_bits),
             "h": _h_bytes(fmt),
         }
