@@ -142,6 +142,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
             for _ in range(ecfg.steps):
                 rt.rollout.step(explore=False)
                 bar.advance(task)
+        rt.rollout.close_open_episodes()
     finally:
         rt.close()
 
@@ -180,7 +181,7 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
         ["average return", m["avg_return"]],
         ["bandwidth (MB per 0.1 s)", m["bandwidth_mb"]],
         ["agent-steps", m["agent_steps"]],
-        ["finished agent episodes", m["episodes"]],
+        ["agent episodes", m["episodes"]],
     ]
     for h in horizons:
         if f"iou@{h}" in m:

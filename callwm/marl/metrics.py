@@ -7,7 +7,10 @@ of evaluation steps (agents that join and leave contribute the steps they were p
 - collision rate: agent-steps that ended in a collision / agent-steps (%).
 - average TTC: mean time-to-collision over agent-steps (s; the simulator caps TTC, so
   steps with nothing ahead count at the cap).
-- average return: mean undiscounted return of the agent episodes that ended.
+- average return: mean undiscounted return per agent episode.
+
+Agent episodes still running when the evaluation ends count too, with the return and
+the waypoints reached so far.
 - bandwidth: mean bytes sent per 0.1 s step over the whole scene, in MB (1e6 bytes).
 """
 

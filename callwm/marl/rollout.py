@@ -203,14 +203,24 @@ class Rollout:
             if term[n] or trunc[n]:
                 s = self.slots.release(n)
                 self.live[s] = False
-                log.episode_returns.append(float(self.ep_return[s]))
-                planned = max(int(self.ep_planned[s]), 1)
-                reached = min(int(self.ep_reached[s]), planned)
-                log.episode_success.append(100.0 * reached / planned)
-                if self.recorder is not None:
-                    self.recorder.add_episode(self.ep_return[s], reached, planned)
+                self._end_episode(s, log)
 
         # agents that joined this step take the free slots
         joined = [n for n in self.env.agents if n not in self.slots.of]
         self._join(obs, joined)
         return log
+
+    def _end_episode(self, slot: int, log: StepLog | None) -> None:
+        planned = max(int(self.ep_planned[slot]), 1)
+        reached = min(int(self.ep_reached[slot]), planned)
+        if log is not None:
+            log.episode_returns.append(float(self.ep_return[slot]))
+            log.episode_success.append(100.0 * reached / planned)
+        if self.recorder is not None:
+            self.recorder.add_episode(self.ep_return[slot], reached, planned)
+
+    def close_open_episodes(self) -> None:
+        """Record the agents still driving as episodes (evaluation over a fixed number of
+        steps counts every agent, not only those whose episode happened to end)."""
+        for slot in np.flatnonzero(self.live & (self.ep_planned > 0)):
+            self._end_episode(int(slot), None)

@@ -5,6 +5,7 @@ import pytest
 from callwm.config import with_overrides
 from callwm.errors import ConfigError
 from callwm.marl.compare import compare, sweep
+from callwm.marl.evaluate import evaluate
 
 
 @pytest.mark.slow
@@ -27,6 +28,12 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
         assert any((run / "tb").iterdir())  # TensorBoard events
     lsi = json.loads((out / "runs" / "lsi-seed0" / "curves.jsonl").read_text().splitlines()[-1])
     assert "comm/range" in lsi and "comm/pred_error" in lsi
+
+    # held-out road: the model trained on four_lane evaluates on the crossroad
+    held_out = evaluate(out / "runs" / "local-seed0", "crossroad")
+    m = json.loads((held_out / "metrics.json").read_text())
+    assert held_out.name == "eval-crossroad" and m["map"] == "crossroad"
+    assert m["agent_steps"] > 0 and m["episodes"] >= smoke_cfg.sim.agents
 
 
 def test_sweep_rejects_a_bad_value_before_running(smoke_cfg, tmp_path):
