@@ -105,7 +105,6 @@ class Rollout:
         self.ep_planned = np.zeros(self.n, np.int64)
         self.state = None  # recurrent model state of every slot
         self.episode_seed = int(self.rng.integers(2**31 - 1))
-        self.env_steps = 0
 
     # ------------------------------------------------------------------ episode plumbing
 
@@ -164,7 +163,6 @@ class Rollout:
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}
         self.sharing.set_actions({vehicle_id(n): a for n, a in actions.items()})
         obs, rewards, term, trunc, infos = self.env.step(actions)
-        self.env_steps += 1
         log = StepLog(agents=len(names), sent_bytes=self.sharing.step_bytes(self.env.world_state))
         log.comm = self.sharing.metrics()
 

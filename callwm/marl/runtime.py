@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from callwm.bev.frame import CHANNELS
-from callwm.bev.observer import BevObserver, make_observer
+from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
 from callwm.dreamer.trainer import Trainer
@@ -24,9 +24,7 @@ from callwm.sim.env import TrafficEnv, make_env
 
 @dataclass
 class Runtime:
-    cfg: Config
     env: TrafficEnv
-    observer: BevObserver
     trainer: Trainer
     rollout: Rollout
 
@@ -49,4 +47,4 @@ def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Run
     observer = make_observer(cfg, fusion=fusion)
     env = make_env(cfg, observer=observer, seed=seed)
     rollout = Rollout(cfg, env, trainer, None, seed=seed, sharing=sharing)
-    return Runtime(cfg, env, observer, trainer, rollout)
+    return Runtime(env, trainer, rollout)
