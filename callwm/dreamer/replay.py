@@ -19,7 +19,7 @@ from callwm.errors import UserError
 from callwm.io import atomic_write_bytes
 
 FORMAT = "callwm-replay"
-VERSION = 1
+VERSION = 2  # 2: only the filled part is stored, with the ring length
 FIELDS = ("image", "action", "reward", "is_first", "is_terminal")
 
 
@@ -118,14 +118,17 @@ class Replay:
     # ------------------------------------------------------------------ save / restore
 
     def save(self, path: str | Path) -> Path:
+        """Write the filled part only: until a stream wraps, its steps are [0, count)."""
+        used = int(self.count.max())
         buf = io.BytesIO()
         np.savez(
             buf,
             format=np.array(FORMAT),
             version=np.array(VERSION),
+            length=np.array(self.length),
             pos=self.pos,
             count=self.count,
-            **self.data,
+            **{k: v[:, :used] for k, v in self.data.items()},
         )
         return atomic_write_bytes(path, buf.getvalue())
 
@@ -146,10 +149,10 @@ class Replay:
                 f"replay file '{path}' has format version {int(arrays['version'])}; "
                 f"this callwm reads version {VERSION}"
             )
-        image = arrays["image"]
-        replay = cls(image.shape[0], image.shape[0] * image.shape[1], image.shape[2:], max_bytes)
+        image, length = arrays["image"], int(arrays["length"])
+        replay = cls(image.shape[0], image.shape[0] * length, image.shape[2:], max_bytes)
         for k in FIELDS:
-            replay.data[k][...] = arrays[k]
+            replay.data[k][:, : arrays[k].shape[1]] = arrays[k]
         replay.pos[...] = arrays["pos"]
         replay.count[...] = arrays["count"]
         return replay

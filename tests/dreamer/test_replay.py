@@ -86,3 +86,16 @@ def test_save_and_restore(tmp_path):
     with pytest.raises(UserError, match="corrupt"):
         Replay.load(tmp_path / "bad.npz")
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_save_stores_only_the_filled_part(tmp_path):
+    big = Replay(streams=2, capacity=2000, image_shape=SHAPE)
+    fill(big, 7)
+    back = Replay.load(big.save(tmp_path / "partial.npz"))
+    assert back.length == 1000 and list(back.count) == [7, 7]
+    for k in big.data:
+        np.testing.assert_array_equal(back.data[k], big.data[k])
+    full = Replay(streams=2, capacity=2000, image_shape=SHAPE)
+    fill(full, 1000)
+    full_size = full.save(tmp_path / "full.npz").stat().st_size
+    assert (tmp_path / "partial.npz").stat().st_size * 20 < full_size
