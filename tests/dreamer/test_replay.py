@@ -13,7 +13,7 @@ def fill(replay, steps, episode=5):
     for t in range(steps):
         img = np.zeros((s, *SHAPE), np.uint8)
         img[:, 0, 0, 0] = np.arange(s)
-        img[:, 0, 0, 1] = t
+        img[:, 0, 0, 1] = t % 256
         replay.add(
             img,
             np.full(s, t),
