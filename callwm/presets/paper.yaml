@@ -16,7 +16,7 @@ train:
   length: 64
   prefill: 5000
   train_ratio: 512.0
-  replay_capacity: 1000000
+  replay_capacity: 70000  # 7 x 128 x 128 uint8 frames: ~7.5 GiB, under the 8 GiB replay bound
   log_every: 1000
   checkpoint_every: 10000
 comm:
