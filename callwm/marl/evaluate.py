@@ -8,7 +8,9 @@ Prediction accuracy: every agent's observation sequence is recorded; from each s
 imagines ``max(eval.horizons)`` steps ahead under the actions the agent actually took.
 The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
 compared with the true occupancy of the full-observation BEV at the same step: IoU at
-each horizon, and the paper's pixel error (0-255 scale) at every step 1..K.
+each horizon, pooled over all predictions (intersections summed over unions summed, so
+that frames with no vehicle do not count as perfect), and the paper's pixel error (0-255
+scale) at every step 1..K.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from callwm.config import Config, load_run_config
 from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from callwm.marl.metrics import MetricsRecorder, occupancy_iou, pixel_error
+from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
 from callwm.marl.rollout import model_view
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
@@ -66,7 +68,7 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
     ]
     if not starts:
         return {}
-    ious, errors, example = [], [], None
+    inter, union, errors, example = 0, 0, [], None
     device = trainer.device
     for chunk in range(0, len(starts), 8):
         part = starts[chunk : chunk + 8]
@@ -87,12 +89,13 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
             )
         image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
         occ = image[:, :, list(VEHICLES)].max(axis=2)  # (B, K, H, W)
-        ious.append(occupancy_iou(occ, truth / 255.0))  # (B, K)
+        i, u = occupancy_overlap(occ, truth / 255.0)  # (K,) pixel counts
+        inter, union = inter + i, union + u
         errors.append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))  # (B, K)
         if example is None:
             example = {"context": obs[0], "predicted": image[0], "truth": truth[0]}
     return {
-        "iou": np.concatenate(ious),
+        "iou": pooled_iou(inter, union),  # (K,)
         "pixel_error": np.concatenate(errors),
         "example": example,
         "starts": len(starts),
@@ -159,7 +162,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     }
     if pred:
         for h in ecfg.horizons:
-            metrics[f"iou@{h}"] = float(pred["iou"][:, h - 1].mean())
+            metrics[f"iou@{h}"] = float(pred["iou"][h - 1])
         metrics["pixel_error_curve"] = pred["pixel_error"].mean(axis=0).tolist()
         atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))
     atomic_write_json(out_dir / "metrics.json", metrics)

@@ -73,17 +73,26 @@ class MetricsRecorder:
         )
 
 
-def occupancy_iou(pred: np.ndarray, true: np.ndarray, threshold: float = 0.5) -> np.ndarray:
-    """IoU of predicted against true vehicle occupancy, per leading index.
+def occupancy_overlap(
+    pred: np.ndarray, true: np.ndarray, threshold: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Occupied pixels predicted AND true, and predicted OR true, summed over images.
 
-    pred, true: (..., H, W) in [0, 1]; both are binarised at ``threshold``. An image pair
-    with no occupied pixel in either counts as IoU 1 (nothing to find, nothing invented).
-    Returns (...,).
+    pred, true: (B, K, H, W) in [0, 1], binarised at ``threshold``. Returns the
+    intersection and union counts per horizon, (K,) each.
     """
     p = np.asarray(pred) >= threshold
     t = np.asarray(true) >= threshold
-    inter = np.logical_and(p, t).sum(axis=(-2, -1))
-    union = np.logical_or(p, t).sum(axis=(-2, -1))
+    return np.logical_and(p, t).sum(axis=(0, 2, 3)), np.logical_or(p, t).sum(axis=(0, 2, 3))
+
+
+def pooled_iou(inter: np.ndarray, union: np.ndarray) -> np.ndarray:
+    """IoU pooled over all predictions: sum of intersections / sum of unions.
+
+    Pooling (rather than averaging per image) keeps images with no vehicle at all from
+    counting as perfect predictions. With nothing occupied anywhere the IoU is 1.
+    """
+    inter, union = np.asarray(inter, np.float64), np.asarray(union, np.float64)
     return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from callwm.marl.metrics import MetricsRecorder, occupancy_iou, pixel_error
+from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
 
 
 def test_known_collision_count_gives_known_rate():
@@ -41,14 +41,19 @@ def test_success_rate_counts_waypoints_not_episodes():
         rec.add_episode(0.0, reached=5, planned=4)
 
 
-def test_iou_and_pixel_error():
-    true = np.zeros((2, 8, 8))
-    true[:, 2:4, 2:4] = 1  # 4 pixels
-    pred = np.zeros((2, 8, 8))
-    pred[0, 2:4, 2:4] = 1  # exact
-    pred[1, 2:4, 3:5] = 1  # half overlap: inter 2, union 6
-    assert np.allclose(occupancy_iou(pred, true), [1.0, 2 / 6])
-    assert occupancy_iou(np.zeros((8, 8)), np.zeros((8, 8))) == 1.0
+def test_pooled_iou_and_pixel_error():
+    true = np.zeros((3, 1, 8, 8))
+    true[:2, :, 2:4, 2:4] = 1  # 4 pixels in images 0 and 1; image 2 is empty
+    pred = np.zeros((3, 1, 8, 8))
+    pred[0, :, 2:4, 2:4] = 1  # exact
+    pred[1, :, 2:4, 3:5] = 1  # half overlap: inter 2, union 6
+    inter, union = occupancy_overlap(pred, true)
+    assert inter.tolist() == [6] and union.tolist() == [10]
+    assert pooled_iou(inter, union)[0] == pytest.approx(0.6)
+    # an empty image predicted empty adds nothing: predicting nothing scores 0, not 1/3
+    i0, u0 = occupancy_overlap(np.zeros_like(true), true)
+    assert pooled_iou(i0, u0)[0] == 0.0
+    assert pooled_iou(np.zeros(1), np.zeros(1))[0] == 1.0
     a = np.zeros((1, 2, 4, 4), np.uint8)
     b = a.copy()
     b[0, 0, 0, 0] = 255
