@@ -180,17 +180,18 @@ def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
     """One paragraph: does LSI beat local on prediction accuracy, by how much, at what cost."""
     if "lsi" not in metrics or "local" not in metrics:
         return "LSI and local were not both run; no comparison."
-    parts = []
+    parts, best = [], 0.0
     for h in horizons:
         key = f"iou@{h}"
         a = [m[key] for m in metrics["lsi"] if key in m]
         b = [m[key] for m in metrics["local"] if key in m]
         if a and b:
             diff = float(np.mean(a) - np.mean(b))
-            verdict = "beats" if diff > 0 else "does not beat"
+            best = max(best, float(np.mean(a)), float(np.mean(b)))
+            verdict = "LSI better" if diff > 0 else "LSI not better"
             parts.append(
-                f"at {h} steps LSI {verdict} local by {diff:+.3f} IoU "
-                f"({np.mean(a):.3f} vs {np.mean(b):.3f})"
+                f"at {h} steps LSI {np.mean(a):.3f} vs local {np.mean(b):.3f} "
+                f"({verdict}, {diff:+.3f})"
             )
     seeds = sorted({m.get("eval_seed") for m in metrics["lsi"]})
     bw = np.mean([m["bandwidth_mb"] for m in metrics["lsi"]])
@@ -200,8 +201,15 @@ def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
         cost += f" against {np.mean(full_bw):.4f} MB with full sharing"
     if not parts:
         return cost + "; no prediction-accuracy numbers were available."
-    return (
+    text = (
         "Vehicle-occupancy prediction IoU, mean over seeds: "
         + "; ".join(parts)
         + f". {cost} (evaluation traffic seeds {seeds})."
     )
+    if best == 0.0:
+        text += (
+            " Neither world model predicts any vehicle pixel at this training budget, so"
+            " this run cannot tell the settings apart; train longer (train.steps) or"
+            " with a larger model."
+        )
+    return text
