@@ -128,11 +128,12 @@ class Rollout:
         self.ep_return[slots] = 0.0
         self.ep_reached[slots] = 0
         self.ep_planned[slots] = 0
-        none = np.zeros(len(slots), np.int64)
+        k = len(slots)
+        no_action, first = np.zeros(k, np.int64), np.ones(k, bool)
         if self.replay is not None:
-            self.replay.add(imgs, none, none.astype(np.float32), none == 0, none != 0, slots)
+            self.replay.add(imgs, no_action, np.zeros(k, np.float32), first, ~first, slots)
         if self.tap is not None:
-            self.tap(names, imgs, none, none == 0)
+            self.tap(names, imgs, no_action, first)
 
     # ------------------------------------------------------------------ acting
 
