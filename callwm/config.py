@@ -13,6 +13,7 @@ type raises ``ConfigError`` with a one-line message naming the key and the valid
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import types
 import typing
@@ -210,6 +211,9 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     elif tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
+        if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
+            with contextlib.suppress(ValueError):
+                return float(value)
     elif tp is str:
         if isinstance(value, str):
             return value

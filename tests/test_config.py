@@ -39,6 +39,15 @@ def test_int_widens_to_float_but_not_back():
         load_config("smoke", overrides=["train.steps=1.5"])
 
 
+def test_exponent_without_dot_is_a_float():
+    # YAML 1.1 reads 1e-3 as a string; a float key still takes it, a string key keeps it
+    cfg = load_config("smoke", overrides=["model.wm_lr=1e-3", "sim.map=1e3"])
+    assert cfg.model.wm_lr == 0.001
+    assert cfg.sim.map == "1e3"
+    with pytest.raises(ConfigError, match="model.wm_lr"):
+        load_config("smoke", overrides=["model.wm_lr=fast"])
+
+
 @pytest.mark.parametrize(
     "override, words",
     [
