@@ -130,6 +130,9 @@ class ModelConfig:
     # auto: bf16 on CUDA with bf16 and on CPUs with AMX (a measured 2-3x win), else fp32
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     threads: int = 0  # torch CPU threads; 0 keeps torch's default (one per core)
+    # image-loss weight of occupied pixels in the vehicle channels (seen, shared); 1 is the
+    # exact likelihood, more trades calibration for recall of the ~2% vehicle pixels
+    vehicle_weight: float = 1.0
 
 
 @dataclass
@@ -352,6 +355,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError("bev.size and model.image must be positive")
     if cfg.train.steps <= 0:
         raise ConfigError(f"train.steps must be positive, got {cfg.train.steps}")
+    if cfg.model.vehicle_weight <= 0:
+        raise ConfigError(f"model.vehicle_weight must be positive, got {cfg.model.vehicle_weight}")
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

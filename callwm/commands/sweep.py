@@ -6,6 +6,7 @@ import argparse
 
 from callwm.cli import config_arguments
 from callwm.commands import config_from_args
+from callwm.commands.compare import check_jobs, jobs_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,11 +14,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", required=True, help="config key to sweep, e.g. comm.c")
     parser.add_argument("--values", required=True, help="comma-separated values, e.g. 0,10,30")
     parser.add_argument("--out", metavar="DIR", help="output directory (default: new in runs/)")
+    jobs_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from callwm.marl.compare import parse_values, sweep
 
-    out = sweep(config_from_args(args), args.param, parse_values(args.values), args.out)
+    check_jobs(args.jobs)
+    cfg = config_from_args(args)
+    out = sweep(cfg, args.param, parse_values(args.values), args.out, jobs=args.jobs)
     print(f"report: {out / 'report.md'}")
     return 0

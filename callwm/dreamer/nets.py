@@ -128,9 +128,15 @@ class Decoder(nn.Module):
         return self.net(x.contiguous(memory_format=torch.channels_last))  # (N, C, H, W) logits
 
 
-def bce_sum(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """(N, C, H, W) logits, uint8 0/255 targets -> (N,) summed per-pixel BCE."""
+def bce_sum(
+    logits: torch.Tensor, target: torch.Tensor, pos_weight: torch.Tensor | None = None
+) -> torch.Tensor:
+    """(N, C, H, W) logits, uint8 0/255 targets -> (N,) summed per-pixel BCE.
+
+    ``pos_weight`` (C, 1, 1) scales the loss of occupied pixels per channel (1: the exact
+    likelihood)."""
     logits = logits.float()
     y = torch.empty_like(logits)  # same memory layout as the logits: a fast elementwise op
     y.copy_(target > 127)
-    return F.binary_cross_entropy_with_logits(logits, y, reduction="none").sum((1, 2, 3))
+    loss = F.binary_cross_entropy_with_logits(logits, y, reduction="none", pos_weight=pos_weight)
+    return loss.sum((1, 2, 3))

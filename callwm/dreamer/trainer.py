@@ -7,6 +7,7 @@ policy run batched over every agent at once.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,14 @@ def _adam(params, lr: float, eps: float, device: torch.device) -> torch.optim.Ad
 
 
 class Trainer:
-    def __init__(self, cfg: ModelConfig, channels: int, actions: int, seed: int = 0):
+    def __init__(
+        self,
+        cfg: ModelConfig,
+        channels: int,
+        actions: int,
+        seed: int = 0,
+        pos_weight: Sequence[float] | None = None,  # (C,) see WorldModel
+    ):
         self.cfg = cfg
         self.device = resolve_device(cfg.device)
         if cfg.threads > 0:
@@ -68,7 +76,7 @@ class Trainer:
         torch.manual_seed(seed)
         self.wm = WorldModel(
             size, channels, cfg.image, actions, cfg.unimix, cfg.free_nats, cfg.dyn_scale,
-            cfg.rep_scale,
+            cfg.rep_scale, pos_weight,
         ).to(self.device, memory_format=torch.channels_last)  # fmt: skip
         self.behavior = Behavior(
             self.wm, size.units, size.layers, cfg.horizon, cfg.discount_horizon,

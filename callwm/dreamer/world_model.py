@@ -7,9 +7,14 @@ Data convention (the replay's too): frame ``t`` comes with the action that led t
 The image loss is a per-pixel Bernoulli log-likelihood (BCE on logits, summed over
 pixels), the exact likelihood of binary masks; DreamerV3's MSE on [0, 1] pixels would
 treat them as Gaussian and its gradient vanishes for confident wrong pixels.
+``pos_weight`` optionally weights the occupied pixels of sparse channels (a vehicle
+covers ~2% of a BEV): it trades calibration for recall, so that a small model trained
+briefly still marks vehicles instead of predicting empty roads.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -32,6 +37,7 @@ class WorldModel(nn.Module):
         free_nats: float = 1.0,
         dyn_scale: float = 0.5,
         rep_scale: float = 0.1,
+        pos_weight: Sequence[float] | None = None,  # (C,) weight of occupied pixels
     ):
         super().__init__()
         self.channels, self.image, self.actions = channels, image, actions
@@ -43,6 +49,11 @@ class WorldModel(nn.Module):
         self.reward = MLP(feat, 255, size.units, size.layers, zero_out=True)
         self.cont = MLP(feat, 1, size.units, size.layers)
         self.twohot = TwoHot(255)
+        weight = torch.ones(channels) if pos_weight is None else torch.tensor(pos_weight)
+        if weight.shape != (channels,):
+            raise ValueError(f"pos_weight needs one weight per channel ({channels})")
+        # not persistent: a loss setting, not a parameter (checkpoints stay comparable)
+        self.register_buffer("pos_weight", weight.float().view(channels, 1, 1), persistent=False)
 
     # ------------------------------------------------------------------ inference API
 
@@ -152,7 +163,7 @@ class WorldModel(nn.Module):
             generator,
         )
         feat = post.feat().reshape(b * t, -1)  # (B*T, F)
-        recon = bce_sum(self.decoder(feat), image.reshape(b * t, *image.shape[2:]))
+        recon = bce_sum(self.decoder(feat), image.reshape(b * t, *image.shape[2:]), self.pos_weight)
         reward = -self.twohot.log_prob(self.reward(feat), batch["reward"].reshape(-1))
         cont_target = 1.0 - batch["is_terminal"].reshape(-1).float()
         cont = F.binary_cross_entropy_with_logits(

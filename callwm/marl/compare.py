@@ -4,12 +4,19 @@
 budget and writes the report; ``sweep`` varies one config value (e.g. ``comm.c``) and
 plots return and bandwidth against it. Each run lives in its own directory below the
 output directory, so an interrupted experiment keeps its finished runs.
+
+Runs are independent (own seed, own SUMO world, own model), so ``jobs`` of them train at
+once in separate processes (libsumo holds one simulation per process); results do not
+depend on ``jobs``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +25,10 @@ import numpy as np
 from callwm.config import SETTINGS, Config, with_overrides
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
-from callwm.log import get_logger
+from callwm.log import get_logger, setup_logging
 from callwm.marl.evaluate import evaluate
 from callwm.marl.train import train
+from callwm.progress import progress_bar
 from callwm.report.experiment import write_report
 from callwm.report.plots import save_figure
 from callwm.report.tables import markdown_table
@@ -42,6 +50,40 @@ def _run_once(cfg: Config, run_dir: Path) -> Path:
     return run_dir
 
 
+def default_jobs(cfg: Config) -> int:
+    """Runs at once: one per ``model.threads`` cores when the threads are pinned, else 1
+    (torch's default already uses every core)."""
+    if cfg.model.threads <= 0:
+        return 1
+    return max(1, (os.cpu_count() or 1) // cfg.model.threads)
+
+
+def _run_quietly(cfg: Config, run_dir: Path) -> Path:
+    setup_logging(-1)  # a worker process: no progress bars of its own
+    return _run_once(cfg, run_dir)
+
+
+def _run_all(jobs: list[tuple[Config, Path]], workers: int, what: str) -> None:
+    """Train and evaluate every (config, run directory), ``workers`` at a time."""
+    if workers <= 1:
+        for cfg, run_dir in jobs:
+            log.info("%s: %s", what, run_dir.name)
+            _run_once(cfg, run_dir)
+        return
+    log.info("%s: %d runs, %d at a time", what, len(jobs), workers)
+    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: one libsumo each
+    with (
+        ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool,
+        progress_bar() as bar,
+    ):
+        task = bar.add_task(what, total=len(jobs), status="")
+        futures = {pool.submit(_run_quietly, cfg, run_dir): run_dir for cfg, run_dir in jobs}
+        for future in as_completed(futures):
+            future.result()  # a failed run stops the experiment with its own error
+            bar.advance(task)
+            bar.update(task, status=f"done {futures[future].name}")
+
+
 def _meta(cfg: Config) -> dict[str, Any]:
     return {
         "preset": cfg.preset,
@@ -55,31 +97,45 @@ def _meta(cfg: Config) -> dict[str, Any]:
     }
 
 
-def compare(cfg: Config, out: str | Path | None = None, settings=SETTINGS) -> Path:
+def compare(
+    cfg: Config, out: str | Path | None = None, settings=SETTINGS, jobs: int | None = None
+) -> Path:
+    """Every setting under every seed; ``jobs`` runs at once (default ``default_jobs``)."""
     out_dir = create_run_dir(cfg, "compare", out)
     runs: dict[str, list[Path]] = {}
+    todo = []
     for setting in settings:
         for seed in cfg.seeds:
-            run_cfg = dataclasses.replace(cfg, setting=setting, seed=seed)
-            log.info("compare: %s, seed %d", setting, seed)
-            path = _run_once(run_cfg, out_dir / "runs" / f"{setting}-seed{seed}")
+            path = out_dir / "runs" / f"{setting}-seed{seed}"
+            todo.append((dataclasses.replace(cfg, setting=setting, seed=seed), path))
             runs.setdefault(setting, []).append(path)
+    _run_all(todo, default_jobs(cfg) if jobs is None else jobs, "compare")
     report = write_report(out_dir, runs, _meta(cfg))
     log.info("report: %s", report)
     return out_dir
 
 
-def sweep(cfg: Config, param: str, values: list[str], out: str | Path | None = None) -> Path:
+def sweep(
+    cfg: Config,
+    param: str,
+    values: list[str],
+    out: str | Path | None = None,
+    jobs: int | None = None,
+) -> Path:
     """Train and evaluate ``cfg`` once per value of ``param`` (and per seed)."""
     trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
     out_dir = create_run_dir(cfg, f"sweep-{param}", out)
+
+    def run_dir(value: str, seed: int) -> Path:
+        return out_dir / "runs" / f"{param}={value}-seed{seed}"
+
+    todo = [(dataclasses.replace(v, seed=s), run_dir(k, s)) for k, v in trials for s in cfg.seeds]
+    _run_all(todo, default_jobs(cfg) if jobs is None else jobs, f"sweep {param}")
     rows = []
-    for value, vcfg in trials:
+    for value, _ in trials:
         returns, bandwidth = [], []
         for seed in cfg.seeds:
-            run_dir = out_dir / "runs" / f"{param}={value}-seed{seed}"
-            run = _run_once(dataclasses.replace(vcfg, seed=seed), run_dir)
-            m = json.loads((run / "metrics.json").read_text())
+            m = json.loads((run_dir(value, seed) / "metrics.json").read_text())
             returns.append(m["avg_return"])
             bandwidth.append(m["bandwidth_mb"])
         rows.append((value, returns, bandwidth))

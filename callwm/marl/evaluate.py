@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
+from callwm.bev.frame import CHANNEL_INDEX
 from callwm.bev.observer import make_observer
 from callwm.config import Config, load_run_config
 from callwm.dreamer.trainer import Trainer
@@ -32,14 +32,12 @@ from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
 from callwm.marl.rollout import model_view
-from callwm.marl.runtime import build_runtime
+from callwm.marl.runtime import VEHICLE_CHANNELS, build_runtime, make_trainer
 from callwm.progress import progress_bar
 from callwm.report.tables import markdown_table
-from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import vehicle_id
 
 PREDICTION_STRIDE = 5  # steps between open-loop prediction starts
-VEHICLES = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
 EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
 
 
@@ -50,11 +48,11 @@ class Sequence:
     truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
 
 
-def load_trainer(run_dir: Path, cfg: Config, channels: int) -> Trainer:
+def load_trainer(run_dir: Path, cfg: Config) -> Trainer:
     model = run_dir / "model.pt"
     if not model.is_file():
         raise UserError(f"'{run_dir}' has no model.pt; train it to the end (or resume) first")
-    trainer = Trainer(cfg.model, channels, len(ACTIONS), seed=cfg.seed)
+    trainer = make_trainer(cfg, seed=cfg.seed)
     trainer.load(model)
     return trainer
 
@@ -88,7 +86,7 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
                 torch.as_tensor(future, device=device),
             )
         image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
-        occ = image[:, :, list(VEHICLES)].max(axis=2)  # (B, K, H, W)
+        occ = image[:, :, list(VEHICLE_CHANNELS)].max(axis=2)  # (B, K, H, W)
         i, u = occupancy_overlap(occ, truth / 255.0)  # (K,) pixel counts
         inter, union = inter + i, union + u
         errors.append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))  # (B, K)
@@ -113,7 +111,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     k = max(ecfg.horizons)
     seed = cfg.seed + EVAL_SEED_OFFSET
 
-    trainer = load_trainer(run_dir, cfg, len(CHANNELS))
+    trainer = load_trainer(run_dir, cfg)
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
     recorder = MetricsRecorder()
     rt.rollout.recorder = recorder

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from callwm.bev.frame import CHANNELS
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
@@ -32,9 +32,19 @@ class Runtime:
         self.env.close()
 
 
+VEHICLE_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])  # the predicted occupancy
+
+
+def make_trainer(cfg: Config, seed: int) -> Trainer:
+    """The shared agent for BEV observations and the discrete action table."""
+    weight = np.ones(len(CHANNELS))
+    weight[list(VEHICLE_CHANNELS)] = cfg.model.vehicle_weight
+    return Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed, pos_weight=weight.tolist())
+
+
 def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Runtime:
     if trainer is None:
-        trainer = Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed)
+        trainer = make_trainer(cfg, seed)
     fusion = None
     if cfg.setting in ("lss", "lsi"):
         secret = f"callwm-run-{seed}".encode()  # per-vehicle keys derive from it

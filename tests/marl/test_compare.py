@@ -10,7 +10,7 @@ from callwm.marl.evaluate import evaluate
 
 @pytest.mark.slow
 def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
-    out = compare(smoke_cfg, tmp_path / "cmp", settings=("local", "lsi"))
+    out = compare(smoke_cfg, tmp_path / "cmp", settings=("local", "lsi"), jobs=2)
     report = (out / "report.md").read_text()
     for heading in ("## Testing results", "## Bandwidth and prediction accuracy", "## Finding"):
         assert heading in report
@@ -34,6 +34,14 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     m = json.loads((held_out / "metrics.json").read_text())
     assert held_out.name == "eval-crossroad" and m["map"] == "crossroad"
     assert m["agent_steps"] > 0 and m["episodes"] >= smoke_cfg.sim.agents
+
+    # the same run trained in this process, alone, gives the same numbers
+    alone = compare(smoke_cfg, tmp_path / "alone", settings=("local",), jobs=1)
+    a, b = (
+        json.loads((d / "runs" / "local-seed0" / "metrics.json").read_text()) for d in (alone, out)
+    )
+    a.pop("run"), b.pop("run")
+    assert a == b
 
 
 def test_sweep_rejects_a_bad_value_before_running(smoke_cfg, tmp_path):
