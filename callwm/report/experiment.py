@@ -177,23 +177,29 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
 
 
 def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
-    """One paragraph: does LSI beat local on prediction accuracy, by how much, at what cost."""
+    """One paragraph: does LSI beat local on prediction accuracy, by how much (per seed,
+    runs paired by their evaluation traffic seed), at what bandwidth."""
     if "lsi" not in metrics or "local" not in metrics:
         return "LSI and local were not both run; no comparison."
+    lsi = {m["eval_seed"]: m for m in metrics["lsi"]}
+    local = {m["eval_seed"]: m for m in metrics["local"]}
+    seeds = sorted(set(lsi) & set(local))
     parts, best = [], 0.0
     for h in horizons:
         key = f"iou@{h}"
-        a = [m[key] for m in metrics["lsi"] if key in m]
-        b = [m[key] for m in metrics["local"] if key in m]
-        if a and b:
-            diff = float(np.mean(a) - np.mean(b))
-            best = max(best, float(np.mean(a)), float(np.mean(b)))
-            verdict = "LSI better" if diff > 0 else "LSI not better"
-            parts.append(
-                f"at {h} steps LSI {np.mean(a):.3f} vs local {np.mean(b):.3f} "
-                f"({verdict}, {diff:+.3f})"
-            )
-    seeds = sorted({m.get("eval_seed") for m in metrics["lsi"]})
+        pairs = [(lsi[s][key], local[s][key]) for s in seeds if key in lsi[s] and key in local[s]]
+        if not pairs:
+            continue
+        a, b = np.array(pairs).T
+        diffs = a - b
+        best = max(best, float(a.max()), float(b.max()))
+        verdict = "LSI better" if diffs.mean() > 0 else "LSI not better"
+        per_seed = ", ".join(f"{d:+.3f}" for d in diffs)
+        parts.append(
+            f"at {h} steps LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, "
+            f"{diffs.mean():+.3f}; LSI ahead in {int((diffs > 0).sum())} of {len(diffs)} "
+            f"seeds: {per_seed})"
+        )
     bw = np.mean([m["bandwidth_mb"] for m in metrics["lsi"]])
     full_bw = [m["bandwidth_mb"] for m in metrics.get("full", [])]
     cost = f"LSI sends {bw:.4f} MB per 0.1 s"

@@ -1,0 +1,27 @@
+"""The report's one-paragraph finding on LSI against local."""
+
+from callwm.report.experiment import finding
+
+
+def _m(seed, iou5, bw=0.01):
+    return {"eval_seed": seed, "iou@5": iou5, "bandwidth_mb": bw}
+
+
+def test_finding_pairs_runs_by_seed_and_counts_wins():
+    metrics = {
+        "lsi": [_m(10001, 0.30), _m(10000, 0.25)],  # listed out of order on purpose
+        "local": [_m(10000, 0.20), _m(10001, 0.32)],
+        "full": [_m(10000, 0.5, bw=2.0)],
+    }
+    text = finding(metrics, [5])
+    # means 0.275 vs 0.260; seed 10000 +0.050, seed 10001 -0.020
+    assert "LSI 0.275 vs local 0.260 (LSI better, +0.015" in text
+    assert "LSI ahead in 1 of 2 seeds: +0.050, -0.020" in text
+    assert "against 2.0000 MB with full sharing" in text
+    assert "Neither world model" not in text
+
+
+def test_finding_says_when_no_model_predicts_vehicles():
+    text = finding({"lsi": [_m(1, 0.0)], "local": [_m(1, 0.0)]}, [5])
+    assert "LSI not better" in text and "Neither world model predicts" in text
+    assert finding({"lsi": [_m(1, 0.1)]}, [5]).startswith("LSI and local were not both run")
