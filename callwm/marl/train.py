@@ -4,6 +4,10 @@ Each environment step every live agent acts from the shared model (one batched p
 step); its transition goes to its own replay stream. The learner then does as many
 updates as the train ratio asks: ``train_ratio`` replayed transitions per environment
 transition, each update replaying ``batch x length`` of them.
+
+The loop is in two halves: the rollout (here one in-process ``Rollout``; with
+``train.workers`` > 0, Ray workers, ``callwm.marl.distributed``) and the ``Learner``
+(replay, updates, curves, checkpoints), which both paths share.
 """
 
 from __future__ import annotations
@@ -14,13 +18,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.progress import Progress, TaskID
 from torch.utils.tensorboard import SummaryWriter
 
 from callwm.config import Config, load_run_config
 from callwm.dreamer.replay import Replay
+from callwm.dreamer.trainer import Trainer
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger
 from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
+from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
 from callwm.runs import create_run_dir
@@ -53,95 +60,149 @@ def _truncate_curves(path: Path, step: int) -> None:
     atomic_write_text(path, "".join(line + "\n" for line in keep))
 
 
-def train(cfg: Config, out: str | Path | None = None, resume: str | Path | None = None) -> Path:
-    """Train (or resume) a run; returns its directory."""
+def open_run(cfg: Config, out: str | Path | None, resume: str | Path | None) -> Path:
+    """The run's directory: the resumed one, or a fresh one holding the config."""
     if resume is not None:
-        run_dir = Path(resume)
-        cfg = load_run_config(run_dir)
-        ckpt = latest_checkpoint(run_dir)
-    rt = build_runtime(cfg, seed=cfg.seed)  # bad maps or settings fail before any file
-    if resume is None:
-        run_dir = create_run_dir(cfg, f"train-{cfg.setting}", out)
-        ckpt = None
-    trainer, rollout = rt.trainer, rt.rollout
-    replay = Replay(
-        cfg.sim.agents, cfg.train.replay_capacity, rollout.obs.shape[1:], max_bytes=8 * 2**30
-    )
-    rollout.replay = replay
-    step, owed = 0, 0.0
-    rng = np.random.default_rng(cfg.seed + 1)
-    if ckpt is not None:
-        trainer.load(ckpt / "trainer.pt")
-        replay = Replay.load(ckpt / "replay.npz")
-        rollout.replay = replay
-        progress = load_progress(ckpt)
-        step, owed = progress["step"], progress["owed"]
-        rng.bit_generator.state = progress["rng"]
-        rollout.rng.bit_generator.state = progress["rollout_rng"]
-        rollout.episode_seed = progress["episode_seed"]
-        _truncate_curves(run_dir / CURVES, step)
-        log.info("resuming %s from step %d (%s)", run_dir, step, ckpt.name)
+        return Path(resume)
+    return create_run_dir(cfg, f"train-{cfg.setting}", out)
 
-    tcfg = cfg.train
-    writer = SummaryWriter(str(run_dir / "tb"), purge_step=step if ckpt else None)
-    window = _Window()
-    per_update = tcfg.batch * tcfg.length
-    last: dict[str, float] = {}
-    try:
-        with progress_bar() as bar:
-            task = bar.add_task(f"train {cfg.setting}", total=tcfg.steps, completed=step, status="")
-            while step < tcfg.steps:
-                prefill = step < tcfg.prefill
-                out_log = rollout.step(explore=True, random=prefill)
-                step += 1
-                window.add("train/return", out_log.episode_returns)
-                window.add("train/success_rate", out_log.episode_success)
-                window.add("train/step_reward", out_log.rewards)
-                window.add("train/collisions", [out_log.collisions])
-                window.add("comm/bandwidth_mb", [out_log.sent_bytes / 1e6])
-                for k, v in out_log.comm.items():
+
+class Learner:
+    """The learner half of a run: the replay, the updates the train ratio owes, curves,
+    TensorBoard and checkpoints. ``step`` counts environment steps (summed over workers)."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        run_dir: Path,
+        trainer: Trainer,
+        replay: Replay,
+        ckpt: Path | None,
+    ):
+        self.cfg, self.run_dir, self.trainer, self.replay = cfg, run_dir, trainer, replay
+        self.tcfg = cfg.train
+        self.step, self.owed = 0, 0.0
+        self.rng = np.random.default_rng(cfg.seed + 1)
+        self.progress: dict[str, Any] = {}  # the resumed checkpoint's progress record
+        if ckpt is not None:
+            trainer.load(ckpt / "trainer.pt")
+            self.replay = Replay.load(ckpt / "replay.npz")
+            self.progress = load_progress(ckpt)
+            self.step, self.owed = self.progress["step"], self.progress["owed"]
+            self.rng.bit_generator.state = self.progress["rng"]
+            _truncate_curves(run_dir / CURVES, self.step)
+            log.info("resuming %s from step %d (%s)", run_dir, self.step, ckpt.name)
+        self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=self.step if ckpt else None)
+        self.window = _Window()
+        self.last: dict[str, float] = {}
+
+    def __enter__(self) -> Learner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.writer.close()
+
+    @property
+    def prefill(self) -> bool:
+        """Whether the next environment step is still in the random prefill."""
+        return self.step < self.tcfg.prefill
+
+    def add_step(self, out_log: StepLog) -> None:
+        """Count one environment step (its transitions are in the replay already): log
+        what it produced, then do the updates it owes."""
+        prefill = self.prefill
+        self.step += 1
+        window = self.window
+        window.add("train/return", out_log.episode_returns)
+        window.add("train/success_rate", out_log.episode_success)
+        window.add("train/step_reward", out_log.rewards)
+        window.add("train/collisions", [out_log.collisions])
+        window.add("comm/bandwidth_mb", [out_log.sent_bytes / 1e6])
+        for k, v in out_log.comm.items():
+            window.add(k, [v])
+        for k, v in out_log.reward_terms.items():
+            window.add(f"reward/{k}", v)
+        tcfg = self.tcfg
+        if not prefill and self.replay.can_sample(tcfg.length):
+            self.owed += tcfg.train_ratio * out_log.agents / (tcfg.batch * tcfg.length)
+            while self.owed >= 1.0:
+                batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
+                for k, v in self.trainer.update(batch).items():
                     window.add(k, [v])
-                for k, v in out_log.reward_terms.items():
-                    window.add(f"reward/{k}", v)
-                if not prefill and replay.can_sample(tcfg.length):
-                    owed += tcfg.train_ratio * out_log.agents / per_update
-                    while owed >= 1.0:
-                        batch = replay.sample(tcfg.batch, tcfg.length, rng)
-                        for k, v in trainer.update(batch).items():
-                            window.add(k, [v])
-                        owed -= 1.0
-                if step % tcfg.log_every == 0 or step == tcfg.steps:
-                    last = window.means()
-                    record = {"step": step, "updates": trainer.updates, **last}
-                    for k, v in last.items():
-                        writer.add_scalar(k, v, step)
-                    with open(run_dir / CURVES, "a") as f:
-                        f.write(json.dumps(record) + "\n")
-                    ret = last.get("train/return")
-                    status = f"return {ret:.1f}" if ret is not None else ""
-                    bar.update(task, status=status)
-                if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
-                    save_checkpoint(
-                        run_dir,
-                        step,
-                        trainer,
-                        replay,
-                        {
-                            "step": step,
-                            "owed": owed,
-                            "rng": rng.bit_generator.state,
-                            "rollout_rng": rollout.rng.bit_generator.state,
-                            "episode_seed": rollout.episode_seed,
-                        },
-                    )
-                bar.update(task, completed=step)
+                self.owed -= 1.0
+
+    def end_step(
+        self,
+        bar: Progress,
+        task: TaskID,
+        progress: dict[str, Any],
+        record: dict[str, float] | None = None,
+    ) -> None:
+        """Write the log line and the checkpoint when due. ``progress``: what the rollout
+        side needs to resume; ``record``: values every log line carries as they are."""
+        step, tcfg = self.step, self.tcfg
+        if step % tcfg.log_every == 0 or step == tcfg.steps:
+            self.last = {**self.window.means(), **(record or {})}
+            line = {"step": step, "updates": self.trainer.updates, **self.last}
+            for k, v in self.last.items():
+                self.writer.add_scalar(k, v, step)
+            with open(self.run_dir / CURVES, "a") as f:
+                f.write(json.dumps(line) + "\n")
+            ret = self.last.get("train/return")
+            bar.update(task, status=f"return {ret:.1f}" if ret is not None else "")
+        if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
+            own = {"step": step, "owed": self.owed, "rng": self.rng.bit_generator.state}
+            save_checkpoint(self.run_dir, step, self.trainer, self.replay, {**own, **progress})
+        bar.update(task, completed=step)
+
+    def finish(self, extra: dict[str, Any] | None = None) -> Path:
+        """The final model and ``train_summary.json``; returns the run directory."""
+        self.trainer.save(self.run_dir / "model.pt")
+        summary = {"steps": self.step, "updates": self.trainer.updates, **self.last}
+        atomic_write_json(self.run_dir / "train_summary.json", {**summary, **(extra or {})})
+        return self.run_dir
+
+
+def train(
+    cfg: Config | None,
+    out: str | Path | None = None,
+    resume: str | Path | None = None,
+    ray_address: str | None = None,
+) -> Path:
+    """Train (or resume) a run; returns its directory. With ``train.workers`` > 0 the
+    rollouts run on that many Ray workers (``ray_address``: an existing cluster)."""
+    ckpt = None
+    if resume is not None:
+        cfg = load_run_config(resume)
+        ckpt = latest_checkpoint(Path(resume))
+    if cfg.train.workers > 0:
+        from callwm.marl.distributed import train_on_ray
+
+        return train_on_ray(cfg, out, resume, ckpt, ray_address)
+    rt = build_runtime(cfg, seed=cfg.seed)  # bad maps or settings fail before any file
+    run_dir = open_run(cfg, out, resume)
+    rollout = rt.rollout
+    replay = Replay(cfg.sim.agents, cfg.train.replay_capacity, rollout.obs.shape[1:])
+    try:
+        with Learner(cfg, run_dir, rt.trainer, replay, ckpt) as learner, progress_bar() as bar:
+            rollout.replay = learner.replay
+            if ckpt is not None:
+                rollout.rng.bit_generator.state = learner.progress["rollout_rng"]
+                rollout.episode_seed = learner.progress["episode_seed"]
+            total = cfg.train.steps
+            task = bar.add_task(
+                f"train {cfg.setting}", total=total, completed=learner.step, status=""
+            )
+            while learner.step < total:
+                learner.add_step(rollout.step(explore=True, random=learner.prefill))
+                progress = {
+                    "rollout_rng": rollout.rng.bit_generator.state,
+                    "episode_seed": rollout.episode_seed,
+                }
+                learner.end_step(bar, task, progress)
     finally:
-        writer.close()
         rt.close()
-    trainer.save(run_dir / "model.pt")
-    summary = {"steps": step, "updates": trainer.updates, **last}
-    atomic_write_json(run_dir / "train_summary.json", summary)
-    return run_dir
+    return learner.finish()
 
 
 def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
@@ -149,6 +210,8 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
     keys = [
         "steps",
         "updates",
+        "workers",
+        "restarts",
         "train/return",
         "train/success_rate",
         "train/collisions",
