@@ -146,6 +146,8 @@ class TrainConfig:
     log_every: int = 250
     checkpoint_every: int = 2000
     workers: int = 0  # 0: in-process rollouts; N>0: N Ray rollout workers
+    broadcast_every: int = 10  # learner updates between weight broadcasts to the Ray workers
+    chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
 
 
 @dataclass
@@ -357,6 +359,11 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"train.steps must be positive, got {cfg.train.steps}")
     if cfg.model.vehicle_weight <= 0:
         raise ConfigError(f"model.vehicle_weight must be positive, got {cfg.model.vehicle_weight}")
+    if cfg.train.workers < 0:
+        raise ConfigError(f"train.workers must be >= 0, got {cfg.train.workers}")
+    for key in ("broadcast_every", "chunk"):
+        if getattr(cfg.train, key) < 1:
+            raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg.train, key)}")
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -12,6 +12,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     config_arguments(parser)
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new one in runs/)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="resume a run from its last checkpoint")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="collect experience on N Ray rollout workers (train.workers; 0: in-process)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join this Ray cluster (e.g. ray://head:10001); default: start a local Ray",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -24,14 +35,16 @@ def run(args: argparse.Namespace) -> int:
     from callwm.marl.train import summary_rows, train
 
     if args.resume:
-        if args.overrides or args.config or args.out:
+        if args.overrides or args.config or args.out or args.workers is not None:
             raise UserError(
-                "--resume continues with the run's saved config and directory; "
-                "drop --set, --config and --out"
+                "--resume continues with the run's saved config (workers included) and "
+                "directory; drop --set, --config, --out and --workers"
             )
-        run_dir = train(None, resume=args.resume)
+        run_dir = train(None, resume=args.resume, ray_address=args.ray_address)
     else:
-        run_dir = train(config_from_args(args), out=args.out)
+        if args.workers is not None:
+            args.overrides.append(f"train.workers={args.workers}")
+        run_dir = train(config_from_args(args), out=args.out, ray_address=args.ray_address)
     summary = json.loads((run_dir / "train_summary.json").read_text())
     table = Table(title=f"callwm train: {run_dir}")
     table.add_column("metric")

@@ -24,6 +24,7 @@ from torch.utils.tensorboard import SummaryWriter
 from callwm.config import Config, load_run_config
 from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
+from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger
 from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
@@ -179,6 +180,8 @@ def train(
         from callwm.marl.distributed import train_on_ray
 
         return train_on_ray(cfg, out, resume, ckpt, ray_address)
+    if ray_address is not None:
+        raise UserError("a Ray address is for rollout workers: add --workers N (N > 0)")
     rt = build_runtime(cfg, seed=cfg.seed)  # bad maps or settings fail before any file
     run_dir = open_run(cfg, out, resume)
     rollout = rt.rollout

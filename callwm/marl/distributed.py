@@ -1,0 +1,339 @@
+"""Rollouts on Ray: N workers, each one SUMO world (libsumo is one simulation per process)
+and a copy of the policy; the learner (``callwm.marl.train.Learner``) runs in the driver.
+
+The driver keeps one ``collect`` call in flight per worker: the moment a worker's chunk of
+env steps arrives it is sent for the next one, and the driver learns from the arrived
+chunk while all workers collect. A chunk is replayed into the learner step by step, in the
+order the worker recorded it, and each step is counted as the in-process loop counts it,
+so the train ratio, the prefill and the log and checkpoint steps keep their meaning;
+``train.steps`` counts env steps summed over the workers. Worker w's agent slot s writes
+replay stream ``w * agents + s``. World-model and actor weights go to every worker each
+``train.broadcast_every`` updates.
+
+A worker that dies (process killed, node lost) loses only the chunk it was collecting:
+the driver starts a new worker in its place with the latest weights and a fresh episode,
+whose first steps are ``is_first``, so no replayed sequence crosses the restart; the
+experience already in the replay is untouched. Restarts are counted in ``dist/restarts``.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from callwm.bev.frame import CHANNELS
+from callwm.config import Config, with_overrides
+from callwm.dreamer.replay import Replay
+from callwm.dreamer.trainer import Trainer
+from callwm.errors import UserError
+from callwm.log import get_logger
+from callwm.marl.checkpoints import load_progress
+from callwm.marl.rollout import StepLog
+from callwm.marl.runtime import build_runtime, make_trainer
+from callwm.marl.train import Learner, open_run
+from callwm.progress import progress_bar
+
+log = get_logger(__name__)
+
+START_TIMEOUT = 300.0  # s for the workers to be placed and build their worlds
+FAILURES = 3  # a worker slot that dies this many times running without a chunk: give up
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise UserError(
+            "train.workers > 0 (--workers) runs rollouts on Ray, which is not installed: "
+            "pip install -e '.[ray]'"
+        ) from None
+    return ray
+
+
+def policy_weights(trainer: Trainer) -> dict[str, dict[str, Any]]:
+    """What acting needs: the world model and the actor, on the CPU."""
+    nets = {"wm": trainer.wm, "actor": trainer.behavior.actor}
+    return {k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()}
+
+
+def load_policy_weights(trainer: Trainer, weights: dict[str, dict[str, Any]]) -> None:
+    trainer.wm.load_state_dict(weights["wm"])
+    trainer.behavior.actor.load_state_dict(weights["actor"])
+
+
+class _Buffer:
+    """Stands in for the replay in a worker's Rollout: keeps every ``add`` call, with
+    the index of the env step it belongs to."""
+
+    def __init__(self) -> None:
+        self.step = 0
+        self.calls: list[tuple] = []
+
+    def add(self, image, action, reward, is_first, is_terminal, streams) -> None:
+        self.calls.append((self.step, image, action, reward, is_first, is_terminal, streams))
+
+
+@dataclass
+class Chunk:
+    """k env steps of one worker."""
+
+    # each Rollout replay.add as (step, image (n,C,H,W), action, reward, is_first,
+    # is_terminal, slots (n,)), in the order made; steps count 0..k-1 within the chunk
+    calls: list[tuple]
+    logs: list[StepLog]  # (k,)
+    version: int  # learner updates behind the weights the chunk was collected with
+    seconds: float  # spent collecting
+
+
+class RolloutWorker:
+    """One SUMO world and a copy of the policy; runs as a Ray actor."""
+
+    def __init__(self, cfg: Config, seed: int):
+        self.rt = build_runtime(cfg, seed=seed)
+        self.buffer = _Buffer()
+        self.rt.rollout.replay = self.buffer
+        self.version = -1
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def set_weights(self, version: int, weights: dict[str, dict[str, Any]]) -> None:
+        load_policy_weights(self.rt.trainer, weights)
+        self.version = version
+
+    def weights(self) -> dict[str, dict[str, Any]]:
+        return policy_weights(self.rt.trainer)
+
+    def collect(self, k: int, random_steps: int) -> Chunk:
+        """k env steps, the first ``random_steps`` of them with random actions (prefill)."""
+        t0 = time.perf_counter()
+        logs = []
+        for i in range(k):
+            self.buffer.step = i
+            logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
+        calls, self.buffer.calls = self.buffer.calls, []
+        return Chunk(calls, logs, self.version, time.perf_counter() - t0)
+
+
+def _start_error(ray, exc: Exception) -> Exception:
+    """A worker that could not start (a bad map, say) is an error, not a death to restart."""
+    if isinstance(exc, ray.exceptions.RayActorError) and exc.actor_init_failed:
+        cause = getattr(exc.args[0], "cause", None) if exc.args else None  # __init__'s error
+        if isinstance(cause, UserError):
+            return UserError(str(cause))
+        return RuntimeError(f"a rollout worker failed to start: {exc}")
+    return exc
+
+
+class WorkerPool:
+    """``cfg.train.workers`` RolloutWorker actors, each with at most one chunk in flight.
+
+    ``start_step`` (the learner's step) enters the workers' seeds, so a resumed run does
+    not replay the traffic of its first part.
+    """
+
+    def __init__(self, ray, cfg: Config, start_step: int = 0):
+        self.ray = ray
+        self.cfg = with_overrides(cfg, ["model.device=cpu"])  # acting is cheap; GPUs learn
+        self.n = cfg.train.workers
+        self.start_step = start_step
+        self.actor_class = ray.remote(RolloutWorker).options(num_cpus=1)
+        self.spawned = 0  # workers started so far, restarts included: each its own seed
+        self.restarts = 0
+        self.failures = np.zeros(self.n, np.int64)  # deaths in a row, per worker slot
+        self.weights: tuple[int, Any] | None = None  # (version, object ref)
+        self.pending: dict[int, tuple[Any, int]] = {}  # worker -> (chunk ref, k)
+        self.actors = [self._spawn() for _ in range(self.n)]
+        try:
+            ray.get([a.pid.remote() for a in self.actors], timeout=START_TIMEOUT)
+        except ray.exceptions.GetTimeoutError:
+            self.close()
+            raise UserError(
+                f"Ray placed no {self.n} rollout workers (1 CPU each) within "
+                f"{START_TIMEOUT:.0f} s; does the cluster have the CPUs?"
+            ) from None
+        except Exception as exc:
+            self.close()
+            raise _start_error(ray, exc) from None
+
+    def _spawn(self):
+        seq = np.random.SeedSequence([self.cfg.seed, self.start_step, self.spawned])
+        self.spawned += 1
+        actor = self.actor_class.remote(self.cfg, int(seq.generate_state(1)[0] >> 1))
+        if self.weights is not None:
+            actor.set_weights.remote(*self.weights)
+        return actor
+
+    def broadcast(self, trainer: Trainer) -> None:
+        """Send the learner's weights to every worker (queued behind its current chunk)."""
+        self.weights = (trainer.updates, self.ray.put(policy_weights(trainer)))
+        for actor in self.actors:
+            actor.set_weights.remote(*self.weights)
+
+    def submit(self, w: int, k: int, random_steps: int) -> None:
+        self.pending[w] = (self.actors[w].collect.remote(k, max(random_steps, 0)), k)
+
+    def next(self) -> tuple[int, Chunk | None, int]:
+        """The next chunk to arrive as (worker, chunk, k); chunk is None when its worker
+        died, and a new one (with the latest weights) already stands in its place."""
+        by_ref = {ref: w for w, (ref, _) in self.pending.items()}
+        [ready], _ = self.ray.wait(list(by_ref), num_returns=1)
+        w = by_ref[ready]
+        _, k = self.pending.pop(w)
+        try:
+            chunk = self.ray.get(ready)
+        except self.ray.exceptions.RayActorError as exc:
+            err = _start_error(self.ray, exc)
+            if err is not exc:
+                raise err from None
+            self.failures[w] += 1
+            if self.failures[w] >= FAILURES:
+                raise RuntimeError(f"rollout worker {w} died {FAILURES} times running") from None
+            log.warning("rollout worker %d died (%s); starting a new one", w, exc.error_msg)
+            self.ray.kill(self.actors[w], no_restart=True)
+            self.actors[w] = self._spawn()
+            self.restarts += 1
+            return w, None, k
+        self.failures[w] = 0
+        return w, chunk, k
+
+    def close(self) -> None:
+        for actor in self.actors:
+            self.ray.kill(actor, no_restart=True)
+
+
+def _drive(
+    learner: Learner,
+    pool: WorkerPool,
+    bar,
+    task,
+    on_chunk: Callable[[Learner, WorkerPool], None] | None,
+) -> dict[str, float]:
+    """The driver loop; returns its timings for the summary."""
+    tcfg, agents, trainer = learner.tcfg, learner.cfg.sim.agents, learner.trainer
+    issued = learner.step  # env steps handed out: learned, in flight, or lost and re-issued
+    first_step, sent_at = learner.step, trainer.updates
+    first_updates = trainer.updates
+    waited = collecting = 0.0
+
+    def submit(w: int) -> None:
+        nonlocal issued
+        k = min(tcfg.chunk, tcfg.steps - issued)
+        if k > 0:
+            pool.submit(w, k, random_steps=tcfg.prefill - issued)
+            issued += k
+
+    t0 = time.perf_counter()
+    for w in range(pool.n):
+        submit(w)
+    while pool.pending:
+        t = time.perf_counter()
+        w, chunk, k = pool.next()
+        waited += time.perf_counter() - t
+        if chunk is None:
+            issued -= k  # lost with its worker: collect those steps again
+        submit(w)  # the worker collects its next chunk while the learner learns from this one
+        if chunk is None:
+            continue
+        collecting += chunk.seconds
+        learner.window.add("dist/policy_lag", [trainer.updates - chunk.version])
+        calls = iter(chunk.calls)
+        call = next(calls, None)
+        for i, out_log in enumerate(chunk.logs):
+            while call is not None and call[0] == i:
+                *fields, slots = call[1:]
+                learner.replay.add(*fields, streams=w * agents + slots)
+                call = next(calls, None)
+            learner.add_step(out_log)
+            progress = {"workers": pool.n, "restarts": pool.restarts}
+            learner.end_step(bar, task, progress, {"dist/restarts": pool.restarts})
+            if trainer.updates - sent_at >= tcfg.broadcast_every:
+                pool.broadcast(trainer)
+                sent_at = trainer.updates
+        if on_chunk is not None:
+            on_chunk(learner, pool)
+    seconds = time.perf_counter() - t0
+    steps, updates = learner.step - first_step, trainer.updates - first_updates
+    return {
+        "dist/seconds": seconds,
+        "dist/env_steps_per_s": steps / seconds,
+        "dist/updates_per_s": updates / seconds,
+        "dist/worker_step_ms": 1000.0 * collecting / max(steps, 1),  # per env step, per worker
+        "dist/learner_busy": 1.0 - waited / seconds,  # share of the loop not waiting on workers
+    }
+
+
+def train_on_ray(
+    cfg: Config,
+    out: str | Path | None = None,
+    resume: str | Path | None = None,
+    ckpt: Path | None = None,
+    address: str | None = None,
+    on_chunk: Callable[[Learner, WorkerPool], None] | None = None,
+) -> Path:
+    """``callwm.marl.train.train`` with ``cfg.train.workers`` Ray rollout workers.
+
+    ``address`` joins a running Ray cluster; without it (and without a Ray already
+    initialised in this process) a local one starts and is shut down at the end.
+    ``on_chunk`` is called after each chunk is learned (tests inject faults there).
+    """
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        _init(ray, address, cfg.train.workers)
+    try:
+        start_step = load_progress(ckpt)["step"] if ckpt is not None else 0
+        pool = WorkerPool(ray, cfg, start_step)  # bad maps or settings fail before any file
+        try:
+            run_dir = open_run(cfg, out, resume)
+            shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
+            streams = cfg.train.workers * cfg.sim.agents
+            replay = Replay(streams, cfg.train.replay_capacity, shape)
+            trainer = make_trainer(cfg, cfg.seed)
+            with Learner(cfg, run_dir, trainer, replay, ckpt) as learner, progress_bar() as bar:
+                pool.restarts = int(learner.progress.get("restarts", 0))
+                pool.broadcast(trainer)
+                task = bar.add_task(
+                    f"train {cfg.setting} on {pool.n} workers",
+                    total=cfg.train.steps,
+                    completed=learner.step,
+                    status="",
+                )
+                timings = _drive(learner, pool, bar, task, on_chunk)
+        finally:
+            pool.close()
+    finally:
+        if started:
+            ray.shutdown()
+    return learner.finish({"workers": pool.n, "restarts": pool.restarts, **timings})
+
+
+def _init(ray, address: str | None, workers: int) -> None:
+    quiet = {"log_to_driver": False, "configure_logging": False}
+    if address is None:
+        cpus = max(os.cpu_count() or 1, workers)  # room for every worker, even oversubscribed
+        ray.init(num_cpus=cpus, include_dashboard=False, **quiet)
+        return
+    _probe(address)
+    try:
+        ray.init(address=address, **quiet)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
+
+
+def _probe(address: str) -> None:
+    """Fail fast on a HOST:PORT nobody listens on (Ray itself retries for minutes)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and other forms Ray resolves itself
+    try:
+        socket.create_connection((host, int(port)), timeout=10).close()
+    except OSError as exc:
+        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
