@@ -18,10 +18,11 @@ experience already in the replay is untouched. Restarts are counted in ``dist/re
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -221,7 +222,8 @@ def _drive(
     issued = learner.step  # env steps handed out: learned, in flight, or lost and re-issued
     first_step, sent_at = learner.step, trainer.updates
     first_updates = trainer.updates
-    waited = collecting = 0.0
+    waited = collecting = learning = 0.0
+    agent_steps = 0
 
     def submit(w: int) -> None:
         nonlocal issued
@@ -251,7 +253,10 @@ def _drive(
                 *fields, slots = call[1:]
                 learner.replay.add(*fields, streams=w * agents + slots)
                 call = next(calls, None)
+            t = time.perf_counter()
             learner.add_step(out_log)
+            learning += time.perf_counter() - t
+            agent_steps += out_log.agents
             progress = {"workers": pool.n, "restarts": pool.restarts}
             learner.end_step(bar, task, progress, {"dist/restarts": pool.restarts})
             if trainer.updates - sent_at >= tcfg.broadcast_every:
@@ -264,8 +269,10 @@ def _drive(
     return {
         "dist/seconds": seconds,
         "dist/env_steps_per_s": steps / seconds,
+        "dist/agent_steps_per_s": agent_steps / seconds,
         "dist/updates_per_s": updates / seconds,
         "dist/worker_step_ms": 1000.0 * collecting / max(steps, 1),  # per env step, per worker
+        "dist/update_ms": 1000.0 * learning / max(updates, 1),  # the learner's time per update
         "dist/learner_busy": 1.0 - waited / seconds,  # share of the loop not waiting on workers
     }
 
@@ -284,11 +291,7 @@ def train_on_ray(
     initialised in this process) a local one starts and is shut down at the end.
     ``on_chunk`` is called after each chunk is learned (tests inject faults there).
     """
-    ray = import_ray()
-    started = not ray.is_initialized()
-    if started:
-        _init(ray, address, cfg.train.workers)
-    try:
+    with ray_session(address, cfg.train.workers) as ray:
         start_step = load_progress(ckpt)["step"] if ckpt is not None else 0
         pool = WorkerPool(ray, cfg, start_step)  # bad maps or settings fail before any file
         try:
@@ -309,17 +312,29 @@ def train_on_ray(
                 timings = _drive(learner, pool, bar, task, on_chunk)
         finally:
             pool.close()
-    finally:
-        if started:
-            ray.shutdown()
     return learner.finish({"workers": pool.n, "restarts": pool.restarts, **timings})
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None, workers: int) -> Iterator[Any]:
+    """The ``ray`` module, initialised: the Ray this process already runs, else the cluster
+    at ``address``, else a new local one; what is started here is shut down on exit."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    _init(ray, address, workers)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
 
 
 def _init(ray, address: str | None, workers: int) -> None:
     quiet = {"log_to_driver": False, "configure_logging": False}
     if address is None:
         cpus = max(os.cpu_count() or 1, workers)  # room for every worker, even oversubscribed
-        ray.init(num_cpus=cpus, include_dashboard=False, **quiet)
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
         return
     _probe(address)
     try:
