@@ -59,7 +59,8 @@ def import_ray():
 
 
 def policy_weights(trainer: Trainer) -> dict[str, dict[str, Any]]:
-    """What acting needs: the world model and the actor, on the CPU."""
+    """What acting needs: the world model and the actor, on the CPU (for a CPU learner
+    these are its live tensors: serialise them, as ``ray.put`` does, before it updates)."""
     nets = {"wm": trainer.wm, "actor": trainer.behavior.actor}
     return {k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()}
 
@@ -91,6 +92,17 @@ class Chunk:
     logs: list[StepLog]  # (k,)
     version: int  # learner updates behind the weights the chunk was collected with
     seconds: float  # spent collecting
+
+    def steps(self) -> Iterator[tuple[list[tuple], StepLog]]:
+        """Per env step: its replay adds (without the step index) and its log."""
+        calls = iter(self.calls)
+        call = next(calls, None)
+        for i, out_log in enumerate(self.logs):
+            adds = []
+            while call is not None and call[0] == i:
+                adds.append(call[1:])
+                call = next(calls, None)
+            yield adds, out_log
 
 
 class RolloutWorker:
@@ -246,13 +258,9 @@ def _drive(
             continue
         collecting += chunk.seconds
         learner.window.add("dist/policy_lag", [trainer.updates - chunk.version])
-        calls = iter(chunk.calls)
-        call = next(calls, None)
-        for i, out_log in enumerate(chunk.logs):
-            while call is not None and call[0] == i:
-                *fields, slots = call[1:]
+        for adds, out_log in chunk.steps():
+            for *fields, slots in adds:
                 learner.replay.add(*fields, streams=w * agents + slots)
-                call = next(calls, None)
             t = time.perf_counter()
             learner.add_step(out_log)
             learning += time.perf_counter() - t
