@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> dict:
             cfg = load_config(args.preset, overrides=overrides)
             run_dir = train_on_ray(cfg, out=Path(tmp) / f"workers-{n}")
             s = json.loads((run_dir / "train_summary.json").read_text())
+            update_ms = s["dist/update_ms"]  # None when the run did no update
             runs.append(
                 {
                     "workers": n,
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> dict:
                     "updates": s["updates"],
                     "seconds": round(s["dist/seconds"], 2),
                     "worker_step_ms": round(s["dist/worker_step_ms"], 2),
-                    "update_ms": round(s["dist/update_ms"], 2),
+                    "update_ms": None if update_ms is None else round(update_ms, 2),
                     "learner_busy": round(s["dist/learner_busy"], 3),
                 }
             )

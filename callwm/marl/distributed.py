@@ -228,7 +228,7 @@ def _drive(
     bar,
     task,
     on_chunk: Callable[[Learner, WorkerPool], None] | None,
-) -> dict[str, float]:
+) -> dict[str, float | None]:
     """The driver loop; returns its timings for the summary."""
     tcfg, agents, trainer = learner.tcfg, learner.cfg.sim.agents, learner.trainer
     issued = learner.step  # env steps handed out: learned, in flight, or lost and re-issued
@@ -280,7 +280,8 @@ def _drive(
         "dist/agent_steps_per_s": agent_steps / seconds,
         "dist/updates_per_s": updates / seconds,
         "dist/worker_step_ms": 1000.0 * collecting / max(steps, 1),  # per env step, per worker
-        "dist/update_ms": 1000.0 * learning / max(updates, 1),  # the learner's time per update
+        # the learner's time per update (replay adds and logging included)
+        "dist/update_ms": 1000.0 * learning / updates if updates else None,
         "dist/learner_busy": 1.0 - waited / seconds,  # share of the loop not waiting on workers
     }
 
