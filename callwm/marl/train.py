@@ -88,6 +88,12 @@ class Learner:
         if ckpt is not None:
             trainer.load(ckpt / "trainer.pt")
             self.replay = Replay.load(ckpt / "replay.npz")
+            if self.replay.streams != replay.streams:
+                raise UserError(
+                    f"checkpoint '{ckpt}' holds {self.replay.streams} replay streams, the "
+                    f"run's config makes {replay.streams} (train.workers x sim.agents); "
+                    f"was its config.yaml edited?"
+                )
             self.progress = load_progress(ckpt)
             self.step, self.owed = self.progress["step"], self.progress["owed"]
             self.rng.bit_generator.state = self.progress["rng"]

@@ -144,6 +144,15 @@ def test_distributed_run_resumes_with_its_workers(two_workers, tmp_path):
     assert _final_replay(run_dir).streams == 4
 
 
+def test_resume_with_another_worker_count_is_a_clear_error(two_workers, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(two_workers[0], run_dir)
+    config = run_dir / "config.yaml"
+    config.write_text(config.read_text().replace("workers: 2", "workers: 0"))
+    with pytest.raises(UserError, match="4 replay streams"):
+        train(None, resume=run_dir)
+
+
 def test_bad_map_in_a_worker_is_a_user_error(ray, smoke_cfg, tmp_path):
     cfg = with_overrides(smoke_cfg, ["train.workers=1", "sim.map=no_such_map"])
     with pytest.raises(UserError, match="no_such_map"):
@@ -185,6 +194,7 @@ def test_workers_without_ray_say_how_to_install_it(monkeypatch, capsys, tmp_path
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_bench_train_reports_each_worker_count(ray, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     args = ["bench", "train", "--workers", "1,2", "--steps", "24", "--json"]
