@@ -83,7 +83,7 @@ def _sumo_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
     try:
         traffic = Traffic(
             session, net, np.random.default_rng(seed), count(), cfg.vehicles + cfg.agents,
-            cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing, cfg.dt, subscribe=False,
+            cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing, cfg.dt, read=False,
         )  # fmt: skip
         traffic.populate()
         for _ in range(cfg.warmup_steps):

@@ -16,7 +16,7 @@ import numpy as np
 from callwm.sim import dynamics
 from callwm.sim.routes import Route
 
-WINDOW = (-4, 40)  # route points searched around the last progress point
+WINDOW = np.arange(-4, 40)  # route points searched around the last progress point
 
 
 @dataclass
@@ -45,7 +45,7 @@ class Fleet:
 
     @property
     def pos(self) -> np.ndarray:
-        return np.stack([self.x, self.y], axis=-1)  # (A, 2)
+        return np.array([self.x, self.y]).T  # (A, 2)
 
     def add(self, vid: int, route: Route, speed: float) -> None:
         p, h = route.path[0], route.heading[0]
@@ -79,19 +79,22 @@ class Fleet:
         self._pack()
 
     def _pack(self) -> None:
-        """Padded route arrays for vectorised lookups: (A, Qmax, 2), (A, Qmax), (A, Jmax, 2)."""
+        """Padded route arrays for vectorised lookups: (A, Qmax) x and y, (A, Qmax) heading,
+        (A, Jmax, 2) waypoints."""
         q = max((len(r.path) for r in self.routes), default=1)
-        self.paths = np.zeros((len(self), q, 2))
+        self.path_x, self.path_y = np.zeros((len(self), q)), np.zeros((len(self), q))
         self.path_heading = np.zeros((len(self), q))
         self.path_len = np.array([len(r.path) for r in self.routes], np.int64)
         self.step_len = np.array([r.step for r in self.routes])
+        self._end = (self.path_len - 1) * self.step_len  # (A,) route length
+        self._rows = np.arange(len(self))
         n_wp = [max(int(r.length // self.spacing), 1) for r in self.routes]
         self.n_wp = np.array(n_wp, np.int64)  # waypoints 1..n_wp; the last one is the end
         j = max(n_wp, default=1) + self.horizon + 1
         self.wps = np.zeros((len(self), j, 2))
         for i, r in enumerate(self.routes):
-            self.paths[i, : len(r.path)] = r.path
-            self.paths[i, len(r.path) :] = r.path[-1]
+            self.path_x[i, : len(r.path)], self.path_y[i, : len(r.path)] = r.path.T
+            self.path_x[i, len(r.path) :], self.path_y[i, len(r.path) :] = r.path[-1]
             self.path_heading[i, : len(r.path)] = r.heading
             self.path_heading[i, len(r.path) :] = r.heading[-1]
             s = np.minimum(np.arange(j) * self.spacing, r.length)
@@ -109,29 +112,26 @@ class Fleet:
 
     def track(self) -> Events:
         """Update progress and waypoint counts after ``drive``."""
-        a = len(self)
-        rows = np.arange(a)[:, None]
-        cand = np.clip(
-            self.idx[:, None] + np.arange(*WINDOW)[None, :], 0, self.path_len[:, None] - 1
-        )
-        d2 = ((self.paths[rows, cand] - self.pos[:, None, :]) ** 2).sum(-1)  # (A, K)
-        best = cand[np.arange(a), d2.argmin(axis=1)]
+        a, rows, pos = len(self), self._rows, self.pos
+        cand = np.minimum(np.maximum(self.idx[:, None] + WINDOW, 0), self.path_len[:, None] - 1)
+        dx = self.path_x[rows[:, None], cand] - self.x[:, None]  # (A, K)
+        dy = self.path_y[rows[:, None], cand] - self.y[:, None]
+        d2 = dx * dx + dy * dy
+        k = d2.argmin(axis=1)
+        best = cand[rows, k]
         progress = (best - self.idx) * self.step_len
         self.idx = best
-        route_distance = np.sqrt(d2.min(axis=1))
-        heading_error = dynamics.wrap(self.yaw - self.path_heading[np.arange(a), best])
+        route_distance = np.sqrt(d2[rows, k])
+        heading_error = dynamics.wrap(self.yaw - self.path_heading[rows, best])
         s_now = best * self.step_len
         reached = np.zeros(a, np.int64)
         missed = np.zeros(a, np.int64)
+        last = self.wps.shape[1] - 1
         while True:  # usually one pass: a 0.1 s step rarely goes by two waypoints
             pending = self.next_wp <= self.n_wp
-            wp = self.wps[np.arange(a), np.minimum(self.next_wp, self.wps.shape[1] - 1)]
-            near = pending & (np.linalg.norm(wp - self.pos, axis=1) < self.radius)
-            s_wp = np.where(
-                self.next_wp >= self.n_wp,
-                (self.path_len - 1) * self.step_len,
-                self.next_wp * self.spacing,
-            )
+            d = self.wps[rows, np.minimum(self.next_wp, last)] - pos
+            near = pending & (np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < self.radius)
+            s_wp = np.where(self.next_wp >= self.n_wp, self._end, self.next_wp * self.spacing)
             gone = pending & ~near & (s_now > s_wp + self.radius)
             reached += near
             missed += gone

@@ -33,13 +33,14 @@ def distance(
     in [0, vmax]; returns (distance, new speed). All arrays (A,)."""
     v1 = v + accel * dt
     d = (v + v1) / 2 * dt
-    a = np.where(accel == 0, 1.0, np.abs(accel))
     stop = v1 < 0  # brakes to a halt within the step
-    d = np.where(stop, v * v / (2 * a), d)
     cap = v1 > vmax  # reaches the speed limit within the step
-    t1 = np.where(cap, (vmax - v) / a, 0.0)
-    d = np.where(cap, (v + vmax) / 2 * t1 + vmax * (dt - t1), d)
-    return d, np.clip(v1, 0.0, vmax)
+    if (stop | cap).any():
+        a = np.where(accel == 0, 1.0, np.abs(accel))
+        d = np.where(stop, v * v / (2 * a), d)
+        t1 = np.where(cap, (vmax - v) / a, 0.0)
+        d = np.where(cap, (v + vmax) / 2 * t1 + vmax * (dt - t1), d)
+    return d, np.minimum(np.maximum(0.0, v1), vmax)  # np.clip, without its overhead
 
 
 def step(
@@ -54,8 +55,9 @@ def step(
     turn = kappa * d
     small = np.abs(turn) < 1e-9
     k = np.where(small, 1.0, kappa)
-    dx = np.where(small, d * np.cos(theta), (np.sin(theta + turn) - np.sin(theta)) / k)
-    dy = np.where(small, d * np.sin(theta), (np.cos(theta) - np.cos(theta + turn)) / k)
+    c, s, end = np.cos(theta), np.sin(theta), theta + turn
+    dx = np.where(small, d * c, (np.sin(end) - s) / k)
+    dy = np.where(small, d * s, (c - np.cos(end)) / k)
     return x + dx, y + dy, wrap(yaw + turn), v1
 
 

@@ -34,9 +34,9 @@ def reward_terms(
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """Weighted terms, each (A,); their sum over keys is the reward."""
     close = leader_gap < cfg.close_leader_distance
-    speeding = np.clip((speed - cfg.speed_limit) / cfg.speed_limit, 0.0, 1.0)
+    speeding = _unit((speed - cfg.speed_limit) / cfg.speed_limit)
     raw = {
-        "safety": -np.clip(1.0 - ttc / cfg.ttc_threshold, 0.0, 1.0),
+        "safety": -_unit(1.0 - ttc / cfg.ttc_threshold),
         "comfort": -(np.abs(accel) / 2.0 + np.abs(accel - prev_accel) / 4.0) / 2.0,
         "time": -np.ones_like(speed),
         "velocity": -np.where(close, speeding, 0.0),
@@ -47,3 +47,8 @@ def reward_terms(
     out["collision"] = -cfg.collision * collided.astype(np.float64)
     out["offroad"] = -cfg.offroad * offroad.astype(np.float64)
     return out
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    """``np.clip(x, 0, 1)`` without its Python overhead (the same values, signed zeros too)."""
+    return np.minimum(np.maximum(0.0, x), 1.0)

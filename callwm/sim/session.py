@@ -108,6 +108,12 @@ class SumoSession:
         self.route = self.api.route
         self.closed = False
 
+    def compiled(self, name: str):
+        """``vehicle.<name>``: libsumo's compiled function without its Python wrapper (half
+        the cost per call), or traci's method."""
+        compiled = getattr(self.api, "_libsumo", None)
+        return getattr(compiled, f"vehicle_{name}", None) or getattr(self.vehicle, name)
+
     def step(self) -> None:
         self.api.simulationStep()
 

@@ -14,6 +14,8 @@ current lateral offset.
 
 from __future__ import annotations
 
+from bisect import insort
+from collections.abc import Iterator
 from dataclasses import dataclass
 from itertools import chain, count
 from operator import itemgetter
@@ -45,30 +47,32 @@ class Background:
     yaw: np.ndarray  # (N,)
     speed: np.ndarray  # (N,)
     connected: np.ndarray  # (N,) bool
-    waypoints: np.ndarray  # (N, W, 2)
-    waypoints_valid: np.ndarray  # (N, W)
 
 
 class Traffic:
     def __init__(
         self, session: SumoSession, net: Network, rng: np.random.Generator, ids: count,
         vehicles: int, connected_rate: float, waypoints: int, spacing: float, dt: float,
-        subscribe: bool = True,
+        read: bool = True,
     ) -> None:  # fmt: skip
         self.s, self.net, self.rng, self._ids = session, net, rng, ids
         self.target = vehicles
         self._reads = 0
         self._recent = LANE_CHANGE_TIME / dt  # reads
-        self._lanes: dict[str, tuple[str, int]] = {}  # vid -> (lane, read of its last change)
+        self._lane_of: dict[str, str] = {}  # vid -> its lane at the last intention read
+        self._changed_at: dict[str, int] = {}  # vid -> the read it last changed lane at
         # libsumo: plain getters, one call per vehicle and variable, cost nothing inside
-        # SUMO's step and beat subscriptions several times over; traci: subscriptions, as
-        # every getter would be a socket round trip. False: SUMO alone (benchmark floor).
-        self.subscribe = subscribe and session.backend == "traci"
+        # SUMO's step and beat subscriptions (and context subscriptions) several times
+        # over; traci: subscriptions, as every getter would be a socket round trip.
+        # read=False: SUMO alone, nothing tracked or read (the benchmark floor).
+        self.tracking = read
+        self._present: list[str] = []  # libsumo: background vehicles in the network, by id
         names = (
             "getPosition", "getAngle", "getSpeed", "getLaneID", "getLanePosition",
             "getRouteIndex", "getSignals", "getLateralLanePosition",
         )  # fmt: skip
-        self._getters = tuple(_getter(session, name) for name in names)  # the order of VARS
+        self._getters = tuple(session.compiled(name) for name in names)  # the order of VARS
+        self._res: dict | None = None  # traci's subscription results of the last read
         self.connected_rate = connected_rate
         self.offsets = spacing * np.arange(1, waypoints + 1)  # (W,)
         self.all_edges = sorted(net.edges)
@@ -77,13 +81,15 @@ class Traffic:
         self._routes: dict[tuple[str, str], str | None] = {}
         self._route_edges: dict[str, tuple[str, ...]] = {}
         self._connected: dict[str, bool] = {}
+        self._number: dict[str, int] = {}  # SUMO id -> our id
         self._route_of: dict[str, str] = {}
-        self._chains: dict[tuple, tuple[int, int, int]] = {}
-        self._pts: list[np.ndarray] = []
-        self._nrm: list[np.ndarray] = []
-        self._buf_pts = np.zeros((0, 2))
-        self._buf_nrm = np.zeros((0, 2))
-        self._buf_len = 0
+        # lane chains, one per (lane, route, route index) met: columns of _chain_table
+        # (lane index, first point in _chain_buf, point count); _chain_buf (4, P) holds the
+        # points' x, y and left normals, rebuilt from _chain_pts when a chain was added
+        self._chains: dict[tuple[str, str, int], int] = {}
+        self._chain_table = np.zeros((3, 0), np.int64)
+        self._chain_pts: list[np.ndarray] = []
+        self._chain_buf = np.zeros((4, 0))
         lane_ids = list(net.lanes)
         self._lane_index = {lid: i for i, lid in enumerate(lane_ids)}
         self._scale = np.array([net.lanes[i].scale for i in lane_ids])
@@ -123,6 +129,7 @@ class Traffic:
         vid = str(next(self._ids))
         self.s.vehicle.add(vid, rid, departLane="random", departPos=depart_pos, departSpeed="max")
         self._connected[vid] = bool(self.rng.random() < self.connected_rate)
+        self._number[vid] = int(vid)
         self._route_of[vid] = rid
 
     def populate(self) -> None:
@@ -131,117 +138,136 @@ class Traffic:
             self._add(self.all_edges, "random_free")
 
     def after_step(self) -> None:
-        """Subscribe to vehicles that entered; replace those that left."""
-        if self.subscribe:
+        """Note (traci: subscribe to) the vehicles that entered; replace those that left.
+
+        ``_present`` is kept in SUMO's ``getIDList`` order (by id string), so the rows are
+        those of ``getIDList`` without building and filtering that list every step."""
+        if self.tracking:
             for vid in self.s.simulation.getDepartedIDList():
                 if vid in self._connected:
-                    self.s.vehicle.subscribe(vid, VARS)
+                    if self.s.backend == "traci":
+                        self.s.vehicle.subscribe(vid, VARS)
+                    else:
+                        insort(self._present, vid)
         for vid in self.s.simulation.getArrivedIDList():
             if self._connected.pop(vid, None) is not None:
+                if self.tracking and self.s.backend == "libsumo":
+                    self._present.remove(vid)
+                del self._number[vid]
                 del self._route_of[vid]
-                self._lanes.pop(vid, None)
+                self._lane_of.pop(vid, None)
+                self._changed_at.pop(vid, None)
                 self._add(self.sources, "base")
 
     # ------------------------------------------------------------ reading
 
-    def _present(self) -> list[str]:
-        if self.s.backend == "libsumo":
-            return [v for v in self.s.vehicle.getIDList() if v in self._connected]
-        self._res = self.s.vehicle.getAllSubscriptionResults()
-        return [v for v in self._res if v in self._connected]
+    def _values(self, k: int, vids: list[str]) -> Iterator:
+        """Variable ``VARS[k]`` of each of ``vids``, lazily: libsumo's getters (one call
+        each), or traci's subscription results of the last ``read``."""
+        if self._res is None:
+            return map(self._getters[k], vids)
+        return map(itemgetter(VARS[k]), map(self._res.__getitem__, vids))
 
-    def _columns(self, vids: list[str], first: int, last: int) -> list:
-        """Values of VARS[first:last] for ``vids``: one sequence per variable."""
+    def read(self) -> Background:
+        """The background vehicles now (their intentions: ``intentions``)."""
         if self.s.backend == "libsumo":
-            return [list(map(g, vids)) for g in self._getters[first:last]]
-        get = itemgetter(*VARS[first:last])
-        return list(zip(*(get(self._res[v]) for v in vids), strict=True)) or [()] * (last - first)
-
-    def read(self, near: np.ndarray | None = None, radius: float = np.inf) -> Background:
-        """The background vehicles now. Intentions are computed for the vehicles within
-        ``radius`` of one of the (K, 2) ``near`` points (all when ``near`` is None); the
-        others' waypoints are marked invalid."""
-        vids = self._present()
-        n, w = len(vids), len(self.offsets)
-        front, angle, speed = self._columns(vids, 0, 3)
-        ids = np.array(vids, dtype=np.int64).reshape(n)
-        yaw = np.radians(90.0 - np.array(angle, dtype=np.float64).reshape(n))
-        speed = np.array(speed, dtype=np.float64).reshape(n)
-        heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-        front = np.fromiter(chain.from_iterable(front), np.float64, 2 * n).reshape(n, 2)
-        pos = front - heading * SIZE[0] / 2
-        connected = np.array([self._connected[v] for v in vids], dtype=bool).reshape(n)
-        if near is None:
-            rows = np.arange(n)
-        elif len(near) == 0 or n == 0:
-            rows = np.zeros(0, np.int64)
+            vids = self._vids = self._present.copy()
         else:
-            d2 = ((pos[:, None, :] - near[None, :, :]) ** 2).sum(-1).min(axis=1)  # (N,)
-            rows = np.flatnonzero(d2 <= radius**2)
+            self._res = self.s.vehicle.getAllSubscriptionResults()
+            vids = self._vids = [v for v in self._res if v in self._connected]
+        n = len(vids)
+        front = np.fromiter(chain.from_iterable(self._values(0, vids)), np.float64, 2 * n)
+        yaw = np.radians(90.0 - np.fromiter(self._values(1, vids), np.float64, n))
+        self._speed = speed = np.fromiter(self._values(2, vids), np.float64, n)
+        half = SIZE[0] / 2
+        pos = front.reshape(n, 2) - np.array([np.cos(yaw) * half, np.sin(yaw) * half]).T
+        ids = np.fromiter(map(self._number.__getitem__, vids), np.int64, n)
+        connected = np.fromiter(map(self._connected.__getitem__, vids), bool, n)
+        return Background(ids, pos, yaw, speed, connected)
+
+    def intentions(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, W, 2) waypoints and (N, W) validity of the vehicles of the last ``read``,
+        computed for ``rows`` (all when None); the others' waypoints are invalid."""
+        n, w = len(self._vids), len(self.offsets)
         wps, valid = np.zeros((n, w, 2)), np.zeros((n, w), bool)
-        if len(rows):
-            sub = [vids[i] for i in rows.tolist()]
-            lane, lane_pos, r_index, signals, lat = self._columns(sub, 3, 8)
-            keys = zip(lane, (self._route_of[v] for v in sub), r_index, strict=True)
-            chains = np.array([self._chains.get(k) or self._new_chain(k) for k in keys])  # (R, 3)
-            self._reads += 1
-            finishing = np.array(
-                [self._changed_lately(v, ln) for v, ln in zip(sub, lane, strict=True)]
-            )
-            wps[rows], valid[rows] = self._intentions(
-                chains, speed[rows], np.array(lane_pos), np.array(lat),
-                np.array(signals, np.int64), finishing,
-            )  # fmt: skip
-        return Background(ids, pos, yaw, speed, connected, wps, valid)
+        if rows is None:
+            rows = np.arange(n)
+        r = len(rows)
+        if r == 0:
+            return wps, valid
+        sub = list(map(self._vids.__getitem__, rows.tolist()))
+        lanes = list(self._values(3, sub))
+        lane_pos = np.fromiter(self._values(4, sub), np.float64, r)
+        route = map(self._route_of.__getitem__, sub)
+        keys = list(zip(lanes, route, self._values(5, sub), strict=True))
+        cid = list(map(self._chains.get, keys))
+        if None in cid:
+            cid = [self._chain(k) if c is None else c for c, k in zip(cid, keys, strict=True)]
+            self._chain_buf = np.concatenate(self._chain_pts).T.copy()
+        signals = np.fromiter(self._values(6, sub), np.int64, r)
+        lat = np.fromiter(self._values(7, sub), np.float64, r)
+        self._reads += 1
+        wps[rows], valid[rows] = self._intentions(
+            self._chain_table[:, cid], self._speed[rows], lane_pos, lat, signals,
+            self._finishing(sub, lanes),
+        )  # fmt: skip
+        return wps, valid
 
-    def _changed_lately(self, vid: str, lane: str) -> bool:
-        """Did the vehicle move to a neighbouring lane within the last LANE_CHANGE_TIME?"""
-        last = self._lanes.get(vid)
-        if last is None or last[0] != lane:
-            a, b = self.net.lanes.get(lane), last and self.net.lanes.get(last[0])
-            beside = bool(a and b and not a.internal and a.edge == b.edge)
-            self._lanes[vid] = (lane, self._reads if beside else -(1 << 40))
-        return self._reads - self._lanes[vid][1] <= self._recent
+    def _finishing(self, vids: list[str], lanes: list[str]) -> np.ndarray:
+        """(R,) bool: did each vehicle move to a neighbouring lane within the last
+        LANE_CHANGE_TIME? (A lane is only noted while the vehicle's intention is read.)"""
+        if list(map(self._lane_of.get, vids)) != lanes:
+            for vid, lane in zip(vids, lanes, strict=True):
+                last = self._lane_of.get(vid)
+                if last != lane:
+                    a, b = self.net.lanes.get(lane), last and self.net.lanes.get(last)
+                    beside = bool(a and b and not a.internal and a.edge == b.edge)
+                    self._lane_of[vid] = lane
+                    self._changed_at[vid] = self._reads if beside else -(1 << 40)
+        since = np.fromiter(map(self._changed_at.__getitem__, vids), np.int64, len(vids))
+        return self._reads - since <= self._recent
 
-    def _new_chain(self, key: tuple[str, str, int]) -> tuple[int, int, int]:
-        self._chains[key] = self._build_chain(*key)
-        return self._chains[key]
+    def _chain(self, key: tuple[str, str, int]) -> int:
+        """The column of ``key``'s lane chain in ``_chain_table``, built on first use."""
+        col = self._chains.get(key)
+        if col is None:
+            lane, pts = self._build_chain(*key)
+            col = self._chains[key] = self._chain_table.shape[1]
+            start = sum(map(len, self._chain_pts))
+            self._chain_table = np.append(self._chain_table, [[lane], [start], [len(pts)]], axis=1)
+            self._chain_pts.append(pts)
+        return col
 
     def _intentions(
         self, chains: np.ndarray, speed: np.ndarray, lane_pos: np.ndarray,
         lat: np.ndarray, signals: np.ndarray, finishing: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """(N, W, 2) waypoints and (N, W) validity from each vehicle's cached lane chain."""
-        lane_i, start, length = chains.T
-        if self._buf_len != len(self._pts):
-            self._buf_pts, self._buf_nrm = np.concatenate(self._pts), np.concatenate(self._nrm)
-            self._buf_len = len(self._pts)
+        """(R, W, 2) waypoints and (R, W) validity from each vehicle's lane chain
+        (``chains``: (3, R) columns of ``_chain_table``)."""
+        lane_i, start, length = chains[0], chains[1], chains[2]
         # lateral target: the neighbour's centre while a blinker is on, unless the vehicle
         # is finishing a change (it moved to this lane lately and is still more than
         # CENTRED off its centre, on the side it came from): then its own lane's centre
         left = ((signals & BLINKER_LEFT) > 0) & ~(finishing & (lat < -CENTRED))
         right = ((signals & BLINKER_RIGHT) > 0) & ~(finishing & (lat > CENTRED))
         target = np.where(left, self._left[lane_i], 0.0) - np.where(right, self._right[lane_i], 0.0)
-        dist = np.maximum(
-            speed * LANE_CHANGE_TIME * np.clip(np.abs(target - lat) / 3.5, 0.2, 1.0), 3.0
-        )
-        s = lane_pos * self._scale[lane_i]  # (N,) metres along the chain
-        along = s[:, None] + self.offsets[None, :]  # (N, W)
+        share = np.minimum(np.maximum(np.abs(target - lat) / 3.5, 0.2), 1.0)
+        dist = np.maximum(speed * LANE_CHANGE_TIME * share, 3.0)
+        s = lane_pos * self._scale[lane_i]  # (R,) metres along the chain
+        along = s[:, None] + self.offsets  # (R, W)
         i = np.minimum(np.rint(along * (1 / CHAIN_STEP)).astype(np.int64), length[:, None] - 1)
-        g = start[:, None] + i  # nearest chain point, within CHAIN_STEP / 2
-        blend = np.minimum(self.offsets[None, :] / dist[:, None], 1.0)
-        d = lat[:, None] + (target - lat)[:, None] * blend  # (N, W)
+        x, y, nx, ny = self._chain_buf[:, start[:, None] + i]  # nearest chain point (< 1/2 step)
+        blend = np.minimum(self.offsets / dist[:, None], 1.0)
+        d = lat[:, None] + (target - lat)[:, None] * blend  # (R, W)
         valid = along <= (length[:, None] - 1) * CHAIN_STEP
-        return self._buf_pts[g] + self._buf_nrm[g] * d[..., None], valid
+        return np.array([x + nx * d, y + ny * d]).transpose(1, 2, 0), valid
 
-    def _build_chain(self, lane_id: str, route_id: str, route_index: int) -> tuple[int, int, int]:
-        """Cache the lane chain ahead of a lane on a route: (lane index, start, length)."""
+    def _build_chain(self, lane_id: str, route_id: str, route_index: int) -> tuple[int, np.ndarray]:
+        """The lane chain ahead of a lane on a route: (lane index, (P, 4) points every
+        CHAIN_STEP: x, y and the unit left normal)."""
         net = self.net
-        start = sum(len(p) for p in self._pts)
         if lane_id not in net.lanes:  # a lane too short to keep: no intention there
-            self._pts.append(np.zeros((1, 2)))
-            self._nrm.append(np.zeros((1, 2)))
-            return 0, start, 1
+            return 0, np.zeros((1, 4))
         upcoming = list(self._route_edges.get(route_id, ())[route_index + 1 :])
         lane = net.lanes[lane_id]
         need = lane.shape_length + self.offsets[-1] + 2 * CHAIN_STEP
@@ -264,13 +290,4 @@ class Traffic:
         dense = polyline.interpolate(pts, np.arange(0.0, cum[-1] + CHAIN_STEP, CHAIN_STEP))
         if len(dense) < 2:
             dense = np.concatenate([dense, dense])
-        self._pts.append(dense)
-        self._nrm.append(polyline.normals(dense))
-        return self._lane_index.get(lane_id, 0), start, len(dense)
-
-
-def _getter(session: SumoSession, name: str):
-    """libsumo's compiled getter without its Python wrapper (half the cost per call),
-    or the wrapper where the compiled module does not have it."""
-    compiled = getattr(session.api, "_libsumo", None)
-    return getattr(compiled, f"vehicle_{name}", None) or getattr(session.vehicle, name)
+        return self._lane_index.get(lane_id, 0), np.concatenate([dense, polyline.normals(dense)], 1)

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from callwm.sim.pairs import AgentView, agent_view
+
 
 def time_to_collision(
     pos_a: np.ndarray, yaw_a: np.ndarray, speed_a: np.ndarray, size_a: np.ndarray,
@@ -29,17 +31,28 @@ def time_to_collision(
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Agents (A,) against all vehicles (N,); ``self_index`` (A,) is each agent's own row in
     the N vehicles (excluded). Returns (TTC (A,), leader gap (A,), inf without a leader)."""
-    c, s = np.cos(yaw_a)[:, None], np.sin(yaw_a)[:, None]
-    d = pos[None, :, :] - pos_a[:, None, :]  # (A, N, 2)
-    ahead = c * d[..., 0] + s * d[..., 1]  # (A, N)
-    lateral = -s * d[..., 0] + c * d[..., 1]
-    gap = ahead - (size_a[:, None, 0] + size[None, :, 0]) / 2
-    corridor = (ahead > 0) & (np.abs(lateral) < (size_a[:, None, 1] + size[None, :, 1]) / 2)
-    corridor[np.arange(len(self_index)), self_index] = False
-    closing = speed_a[:, None] - speed[None, :] * np.cos(yaw[None, :] - yaw_a[:, None])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(corridor & (closing > 0), np.maximum(gap, 0.0) / closing, np.inf)
-    t = np.where(corridor & (gap <= 0), 0.0, t)
-    ttc = np.minimum(t.min(axis=1, initial=np.inf), ttc_max)
-    leader_gap = np.where(corridor, gap, np.inf).min(axis=1, initial=np.inf)
-    return ttc, leader_gap
+    view = agent_view(pos_a, yaw_a, pos)
+    return ttc_in_view(view, yaw_a, speed_a, size_a, yaw, speed, size, self_index, ttc_max)
+
+
+def ttc_in_view(
+    view: AgentView, yaw_a: np.ndarray, speed_a: np.ndarray, size_a: np.ndarray,
+    yaw: np.ndarray, speed: np.ndarray, size: np.ndarray, self_index: np.ndarray,
+    ttc_max: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """``time_to_collision`` from the agents' ``view`` of the vehicles: the corridor test
+    runs on every pair, the rest only on the pairs in a corridor."""
+    a = len(self_index)
+    corridor = (view.ahead > 0) & (
+        np.abs(view.lateral) < (size_a[:, None, 1] + size[None, :, 1]) / 2
+    )
+    corridor[np.arange(a), self_index] = False
+    i, j = np.nonzero(corridor)
+    gap = view.ahead[i, j] - (size_a[i, 0] + size[j, 0]) / 2
+    closing = speed_a[i] - speed[j] * np.cos(yaw[j] - yaw_a[i])
+    t = np.divide(np.maximum(gap, 0.0), closing, out=np.full(len(i), np.inf), where=closing > 0)
+    t[gap <= 0] = 0.0
+    ttc, leader_gap = np.full(a, np.inf), np.full(a, np.inf)
+    np.minimum.at(ttc, i, t)
+    np.minimum.at(leader_gap, i, gap)
+    return np.minimum(ttc, ttc_max), leader_gap

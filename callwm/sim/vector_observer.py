@@ -32,29 +32,36 @@ class VectorObserver:
         a = len(rows)
         if a == 0:
             return {}
-        p, yaw = state.pos[rows], state.yaw[rows]  # (A, 2), (A,)
-        d = state.pos[None, :, :] - p[:, None, :]  # (A, N, 2)
-        dist = (d * d).sum(-1)
-        dist[np.arange(a), rows] = np.inf
+        p = state.pos[rows]  # (A, 2)
+        dx = state.pos[:, 0] - p[:, :1]  # (A, N); x and y apart: numpy is slow on a last axis of 2
+        dy = state.pos[:, 1] - p[:, 1:]
+        dist = dx * dx + dy * dy
+        take = np.arange(a)
+        dist[take, rows] = np.inf
         k = min(NEIGHBOURS, state.n - 1)
-        near = np.argpartition(dist, k - 1, axis=1)[:, :k] if k > 0 else np.zeros((a, 0), int)
-        order = np.argsort(np.take_along_axis(dist, near, axis=1), axis=1)
-        near = np.take_along_axis(near, order, axis=1)  # (A, k) nearest first
-        vel = state.speed[:, None] * np.stack([np.cos(state.yaw), np.sin(state.yaw)], axis=-1)
-        take = np.arange(a)[:, None]
+        near = np.zeros((a, k), np.int64)  # nearest first (equal distances: lowest row first)
+        for j in range(k):
+            near[:, j] = dist.argmin(axis=1)
+            dist[take, near[:, j]] = np.inf
+        who = np.concatenate([rows[:, None], near], axis=1)  # (A, 1 + k): self, neighbours
+        yaw, speed = state.yaw[who], state.speed[who]
+        vel = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)  # (A, 1 + k, 2)
         wp = np.where(
             state.waypoints_valid[rows, :WAYPOINTS, None],
             state.waypoints[rows, :WAYPOINTS] - p[:, None, :], 0.0
         )  # fmt: skip
-        v = np.concatenate([wp, d[take, near], vel[near] - vel[rows][:, None, :]], axis=1)
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-        v = np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
-        neigh = np.zeros((a, NEIGHBOURS, 4))
-        neigh[:, :k, :2] = v[:, WAYPOINTS : WAYPOINTS + k]
-        neigh[:, :k, 2:] = v[:, WAYPOINTS + k :]
-        wp = v[:, :WAYPOINTS]
-        obs = np.concatenate(
-            [state.speed[rows, None], wp.reshape(a, -1), neigh.reshape(a, -1)], axis=1
+        v = np.concatenate([wp, state.pos[near] - p[:, None, :], vel[:, 1:] - vel[:, :1]], axis=1)
+        c, s = np.cos(yaw[:, :1]), np.sin(yaw[:, :1])
+        x = c * v[..., 0] + s * v[..., 1]  # (A, W + 2 k) in the agent's frame
+        y = -s * v[..., 0] + c * v[..., 1]
+        obs = np.zeros((a, self._space.shape[0]), np.float32)
+        obs[:, 0] = speed[:, 0]
+        obs[:, 1 : 1 + 2 * WAYPOINTS : 2] = x[:, :WAYPOINTS]
+        obs[:, 2 : 2 + 2 * WAYPOINTS : 2] = y[:, :WAYPOINTS]
+        neigh = np.reshape(obs[:, 1 + 2 * WAYPOINTS :], (a, NEIGHBOURS, 4), copy=False)[:, :k]
+        neigh[..., 0], neigh[..., 1] = (
+            x[:, WAYPOINTS : WAYPOINTS + k],
+            y[:, WAYPOINTS : WAYPOINTS + k],
         )
-        obs = obs.astype(np.float32)
-        return {int(vid): obs[i] for i, vid in enumerate(state.ids[rows])}
+        neigh[..., 2], neigh[..., 3] = x[:, WAYPOINTS + k :], y[:, WAYPOINTS + k :]
+        return dict(zip(state.ids[rows].tolist(), obs, strict=True))

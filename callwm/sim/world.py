@@ -21,14 +21,15 @@ from callwm.config import SimConfig
 from callwm.errors import UserError
 from callwm.sim import dynamics, maps, polyline
 from callwm.sim.agents import Fleet
-from callwm.sim.collision import boxes_overlap
+from callwm.sim.collision import agents_hit, boxes_overlap
 from callwm.sim.network import read_network
 from callwm.sim.offroad import DrivableMask
+from callwm.sim.pairs import agent_view
 from callwm.sim.reward import reward_terms
 from callwm.sim.routes import Route, plan_route
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import SIZE, Traffic
-from callwm.sim.ttc import time_to_collision
+from callwm.sim.ttc import ttc_in_view
 from callwm.sim.world_state import WorldState
 
 BACKGROUND_ID0 = 1 << 31
@@ -98,6 +99,7 @@ class World:
         self.rng = np.random.default_rng(seed)
         self.session = SumoSession(self.map.net_path, seed, cfg.dt, cfg.backend)
         self.session.api.vehicletype.copy("DEFAULT_VEHTYPE", "agent")
+        self._move = self.session.compiled("moveToXY")
         self._agent_ids = count()
         self.traffic = Traffic(
             self.session, self.net, self.rng, count(BACKGROUND_ID0), cfg.vehicles,
@@ -111,7 +113,8 @@ class World:
         self.traffic.populate()
         for _ in range(cfg.warmup_steps):
             self._sumo_step()
-        self.bg = self.traffic.read()  # all intentions: agents have not joined yet
+        self.bg = self.traffic.read()
+        self.bg_intentions = self.traffic.intentions()  # all: agents have not joined yet
         for _ in range(10):  # the episode starts with its agents where there is room
             self._next_join = 0
             self._join()
@@ -139,14 +142,13 @@ class World:
     def _sync(self) -> None:
         """Place every agent in SUMO at our pose (SUMO positions are front bumpers)."""
         f = self.fleet
-        fx = f.x + np.cos(f.yaw) * SIZE[0] / 2
-        fy = f.y + np.sin(f.yaw) * SIZE[0] / 2
-        angle = 90.0 - np.degrees(f.yaw)
-        move = self.session.vehicle.moveToXY
-        for vid, x, y, a in zip(
-            f.ids.tolist(), fx.tolist(), fy.tolist(), angle.tolist(), strict=True
-        ):
-            move(str(vid), "", -1, x, y, a, 2)
+        half = SIZE[0] / 2
+        fx = (f.x + np.cos(f.yaw) * half).tolist()
+        fy = (f.y + np.sin(f.yaw) * half).tolist()
+        angle = (90.0 - np.degrees(f.yaw)).tolist()
+        move = self._move
+        for vid, x, y, a in zip(map(str, f.ids.tolist()), fx, fy, angle, strict=True):
+            move(vid, "", -1, x, y, a, 2)
 
     def step(self, actions: np.ndarray, join: bool = True) -> StepResult:
         """``actions`` (A,) action-table indices for the live agents (``agent_ids`` order).
@@ -156,58 +158,51 @@ class World:
         and the agents that joined (``join``)."""
         cfg, f = self.cfg, self.fleet
         actions = np.asarray(actions, np.int64).reshape(len(f))
-        prev_accel = f.accel.copy()
+        prev_accel = f.accel
         a = dynamics.ACTIONS[actions]  # (A, 2)
         f.drive(a[:, 0], a[:, 1], cfg.dt)
         self._sync()
         self._sumo_step()
         self.steps += 1
-        self.bg = self.traffic.read(f.pos, cfg.intention_range)
+        bg = self.bg = self.traffic.read()
         ev = f.track()
-        pos = np.concatenate([f.pos, self.bg.pos])  # (A + N, 2)
-        yaw = np.concatenate([f.yaw, self.bg.yaw])
-        speed = np.concatenate([f.v, self.bg.speed])
-        size = np.broadcast_to(np.array(SIZE), (len(pos), 2))
-        own = np.arange(len(f))
-        hit = boxes_overlap(f.pos, f.yaw, size[: len(f)], pos, yaw, size)  # (A, A + N)
-        hit[own, own] = False
-        collided = hit.any(axis=1)
-        ttc, leader_gap = time_to_collision(
-            f.pos, f.yaw, f.v, size[: len(f)], pos, yaw, speed, size, own, cfg.reward.ttc_max
-        )
-        offroad = ~self.drivable.contains(f.pos)
+        n = len(f)
+        pos_a, yaw_a = f.pos, f.yaw
+        yaw = np.concatenate([yaw_a, bg.yaw])  # (A + N,)
+        size = _sizes(len(yaw))
+        own = np.arange(n)
+        view = agent_view(pos_a, yaw_a, np.concatenate([pos_a, bg.pos]))
+        collided = agents_hit(view, size[:n], yaw, size, own)
+        ttc, leader_gap = ttc_in_view(
+            view, yaw_a, f.v, size[:n], yaw, np.concatenate([f.v, bg.speed]), size, own,
+            cfg.reward.ttc_max,
+        )  # fmt: skip
+        near = np.zeros(len(bg.ids), bool)
+        if n:
+            near = view.dist2[:, n:].min(axis=0) <= cfg.intention_range**2
+        self.bg_intentions = self.traffic.intentions(np.flatnonzero(near))
+        offroad = ~self.drivable.contains(pos_a)
         terms = reward_terms(
             cfg.reward, cfg.dt, ttc=ttc, accel=a[:, 0], prev_accel=prev_accel, speed=f.v,
             leader_gap=leader_gap, heading_error=ev.heading_error, progress=ev.progress,
             route_distance=ev.route_distance, collided=collided, offroad=offroad,
         )  # fmt: skip
         reward = sum(terms.values())
+        done = collided | offroad | ev.arrived
         ends = [
             "collision" if c else "offroad" if o else "destination" if d else None
-            for c, o, d in zip(collided, offroad, ev.arrived, strict=True)
+            for c, o, d in zip(
+                collided.tolist(), offroad.tolist(), ev.arrived.tolist(), strict=True
+            )
         ]
-        done = collided | offroad | ev.arrived
         self.collisions += int(collided.sum())
-        info = [
-            {
-                "vehicle_id": int(f.ids[i]),
-                "reward_terms": {k: float(v[i]) for k, v in terms.items()},
-                "ttc": float(ttc[i]),
-                "speed": float(f.v[i]),
-                "collision": bool(collided[i]),
-                "offroad": bool(offroad[i]),
-                "waypoints_reached": int(ev.reached[i]),
-                "waypoints_missed": int(ev.missed[i]),
-                "waypoints_total": int(f.n_wp[i]),
-                "success_rate": float(f.reached[i] / f.n_wp[i]),
-                "end": ends[i],
-            }
-            for i in range(len(f))
-        ]
+        info = _infos(f, terms, ttc, collided, offroad, ev, ends)
         result = StepResult(f.ids.copy(), reward, done, ends, info)
-        wp, valid = f.planned_waypoints()
-        gone = (f.ids[done], f.pos[done], f.yaw[done], f.v[done], wp[done], valid[done])
-        self._leave(done)
+        gone = None
+        if done.any():
+            wp, valid = f.planned_waypoints()
+            gone = (f.ids[done], f.pos[done], f.yaw[done], f.v[done], wp[done], valid[done])
+            self._leave(done)
         if join:
             self._join()
         self._snapshot(gone)
@@ -216,8 +211,6 @@ class World:
     # ------------------------------------------------------------ agents in and out
 
     def _leave(self, done: np.ndarray) -> None:
-        if not done.any():
-            return
         for vid in self.fleet.ids[done].tolist():
             self.session.vehicle.remove(str(vid))
         self.fleet.remove(~done)
@@ -289,13 +282,11 @@ class World:
     def _snapshot(self, gone: tuple[np.ndarray, ...] | None = None) -> None:
         """``self.state``: agents (live, then ``gone``: those that just left), then background."""
         f, bg = self.fleet, self.bg
-        wp_a, valid_a = f.planned_waypoints()
-        ids, pos, yaw, v = f.ids, f.pos, f.yaw, f.v
-        if gone is not None and len(gone[0]):
-            g_ids, g_pos, g_yaw, g_v, g_wp, g_valid = gone
-            ids, pos = np.concatenate([ids, g_ids]), np.concatenate([pos, g_pos])
-            yaw, v = np.concatenate([yaw, g_yaw]), np.concatenate([v, g_v])
-            wp_a, valid_a = np.concatenate([wp_a, g_wp]), np.concatenate([valid_a, g_valid])
+        agents = (f.ids, f.pos, f.yaw, f.v, *f.planned_waypoints())
+        if gone is not None:
+            agents = tuple(np.concatenate([p, g]) for p, g in zip(agents, gone, strict=True))
+        ids, pos, yaw, v, wp_a, valid_a = agents
+        bg_wp, bg_valid = self.bg_intentions
         a = len(ids)
         n = a + len(bg.ids)
         self.state = WorldState(
@@ -305,13 +296,54 @@ class World:
             pos=np.concatenate([pos, bg.pos]),
             yaw=np.concatenate([yaw, bg.yaw]),
             speed=np.concatenate([v, bg.speed]),
-            size=np.broadcast_to(np.array(SIZE), (n, 2)).copy(),
+            size=_sizes(n),
             is_agent=np.arange(n) < a,
             is_connected=np.concatenate([np.ones(a, bool), bg.connected]),
-            waypoints=np.concatenate([wp_a, bg.waypoints]),
-            waypoints_valid=np.concatenate([valid_a, bg.waypoints_valid]),
+            waypoints=np.concatenate([wp_a, bg_wp]),
+            waypoints_valid=np.concatenate([valid_a, bg_valid]),
             road=self.road,
         )
+
+
+def _sizes(n: int) -> np.ndarray:
+    """(n, 2): every vehicle's box."""
+    out = np.empty((n, 2))
+    out[:] = SIZE
+    return out
+
+
+def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, ends) -> list:
+    """Per agent: its id, weighted reward terms, TTC, speed, flags and waypoint counts."""
+    names = tuple(terms)
+    return [
+        {
+            "vehicle_id": vid,
+            "reward_terms": dict(zip(names, row, strict=True)),
+            "ttc": t,
+            "speed": v,
+            "collision": c,
+            "offroad": o,
+            "waypoints_reached": r,
+            "waypoints_missed": m,
+            "waypoints_total": total,
+            "success_rate": rate,
+            "end": end,
+        }
+        for vid, row, t, v, c, o, r, m, total, rate, end in zip(
+            f.ids.tolist(),
+            zip(*(x.tolist() for x in terms.values()), strict=True),
+            ttc.tolist(),
+            f.v.tolist(),
+            collided.tolist(),
+            offroad.tolist(),
+            ev.reached.tolist(),
+            ev.missed.tolist(),
+            f.n_wp.tolist(),
+            (f.reached / f.n_wp).tolist(),
+            ends,
+            strict=True,
+        )  # fmt: skip
+    ]
 
 
 @dataclass(frozen=True)

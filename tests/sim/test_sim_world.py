@@ -6,7 +6,7 @@ from callwm.errors import UserError
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import SIZE
-from callwm.sim.world import World
+from callwm.sim.world import BACKGROUND_ID0, World
 
 
 def follow(world):
@@ -199,5 +199,19 @@ def test_a_decided_lane_change_bends_the_intention_into_the_target_lane():
                 assert (np.diff(shift) >= -1e-9).all()
                 found += 1
         assert found > 0
+    finally:
+        w.close()
+
+
+def test_background_rows_are_the_vehicles_sumo_lists_in_its_order():
+    """The world tracks departures and arrivals instead of listing SUMO's vehicles."""
+    w = World(SimConfig(vehicles=60, agents=3))
+    rng = np.random.default_rng(2)
+    try:
+        w.reset(4)
+        for _ in range(120):
+            w.step(rng.integers(15, size=len(w.fleet)))
+            listed = [int(v) for v in w.session.vehicle.getIDList() if int(v) >= BACKGROUND_ID0]
+            assert w.state.ids[~w.state.is_agent].tolist() == listed
     finally:
         w.close()
