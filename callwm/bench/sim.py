@@ -1,19 +1,25 @@
 """callwm bench sim: env, agent and SUMO-only stepping rates on one map, in one run.
 
 ``env_steps_per_s`` times ``TrafficEnv.step`` (bicycle agents keeping speed and heading,
-or with uniformly random actions: ``--policy``; moveToXY sync, SUMO step, state read, intentions, collisions, TTC, rewards,
-vector observations, agents leaving and joining). ``sumo_only_steps_per_s`` steps SUMO
-alone on the same network with the same number of vehicles (background + agents, all
-SUMO-driven, same respawning): the floor the env's overhead is judged against;
-``sumo_read_poses_steps_per_s`` adds reading every vehicle's position, angle and speed. With
-``--highway-env`` (needs the ``bench`` extra) highway-env's highway-v0 is timed at the same
-vehicle and agent counts and the same 0.1 s step.
+or with uniformly random actions: ``--policy``; moveToXY sync, SUMO step, state read,
+intentions, collisions, TTC, rewards, vector observations, agents leaving and joining).
+``sumo_only_steps_per_s`` steps SUMO alone on the same network with the same number of
+vehicles (background + agents, all SUMO-driven, same respawning): the floor the env's
+overhead is judged against; ``sumo_read_poses_steps_per_s`` adds reading every vehicle's
+position, angle and speed (one getter call per vehicle and variable, the fastest way
+libsumo offers). SUMO alone runs in a second process (libsumo holds one simulation per
+process), and the three take turns in blocks of BLOCK steps, so load from other work on the
+machine that comes and goes hits them alike and their ratio stays comparable. Only the
+step calls are timed, in all three. With ``--highway-env`` (needs the ``bench`` extra)
+highway-env's highway-v0 is timed at the same vehicle and agent counts and the same 0.1 s
+step.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import multiprocessing
 import time
 from itertools import count
 
@@ -27,6 +33,8 @@ from callwm.sim.env import IDLE, make_env
 from callwm.sim.network import read_network
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import Traffic
+
+BLOCK = 50  # steps the env and SUMO alone take in turn
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,41 +54,72 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _env_rate(cfg: SimConfig, steps: int, seed: int, policy: str) -> dict:
+def _rates(cfg: SimConfig, steps: int, seed: int, policy: str) -> dict:
+    """The env here and SUMO alone in a child process, BLOCK steps each in turn."""
+    ctx = multiprocessing.get_context("spawn")
+    conn, child = ctx.Pipe()
+    alone = ctx.Process(target=_sumo_alone, args=(child, cfg, seed), daemon=True)
     env = make_env(cfg, seed=seed)
     rng = np.random.default_rng(seed)
     try:
+        alone.start()
         env.reset(seed=seed)
+        _answer(conn)  # SUMO alone has warmed up too
+        elapsed = {"env": 0.0, "sumo": 0.0, "read": 0.0}
         agent_steps = 0
-        elapsed = 0.0
-        for _ in track(range(steps), total=steps, description="env"):
-            if policy == "random":
-                actions = {a: int(rng.integers(15)) for a in env.agents}
-            else:
-                actions = dict.fromkeys(env.agents, IDLE)
-            t = time.perf_counter()
-            env.step(actions)
-            elapsed += time.perf_counter() - t
-            agent_steps += len(actions)
+        blocks = range(0, steps, BLOCK)
+        for start in track(blocks, total=len(blocks), description="env | SUMO alone | + poses"):
+            n = min(BLOCK, steps - start)
+            for _ in range(n):
+                if policy == "random":
+                    actions = {a: int(rng.integers(15)) for a in env.agents}
+                else:
+                    actions = dict.fromkeys(env.agents, IDLE)
+                t = time.perf_counter()
+                env.step(actions)
+                elapsed["env"] += time.perf_counter() - t
+                agent_steps += len(actions)
+            for kind in ("sumo", "read"):
+                conn.send((kind, n))
+                elapsed[kind] += _answer(conn)
+        conn.send(None)
+        alone_stats = _answer(conn)
         w = env.world
         return {
-            "env_steps_per_s": steps / elapsed,
-            "agent_steps_per_s": agent_steps / elapsed,
+            "env_steps_per_s": steps / elapsed["env"],
+            "agent_steps_per_s": agent_steps / elapsed["env"],
             "mean_agents": agent_steps / steps,
             "collisions": w.collisions,
             "teleports": w.teleports,
             "vehicles_present": int(w.state.n),
             "backend": w.session.backend,
+            "sumo_only_steps_per_s": steps / elapsed["sumo"],
+            "sumo_read_poses_steps_per_s": steps / elapsed["read"],
+            **alone_stats,
         }
     finally:
         env.close()
+        alone.join(timeout=30)
+        if alone.is_alive():
+            alone.kill()
 
 
-def _sumo_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
-    info = maps.resolve(cfg.map)
-    net = read_network(info.net_path, info.name)
-    session = SumoSession(info.net_path, seed, cfg.dt, "libsumo")
+def _answer(conn):
+    """The child's next reply; its failure as a one-line error here."""
+    kind, value = conn.recv()
+    if kind == "error":
+        raise UserError(f"SUMO alone failed: {value}")
+    return value
+
+
+def _sumo_alone(conn, cfg: SimConfig, seed: int) -> None:
+    """Child process: SUMO alone with the env's vehicle count (all SUMO-driven), stepping
+    when told to: ("sumo", n) or ("read", n) for n steps, replying with their time; None
+    to finish (replying with teleports and vehicles present)."""
     try:
+        info = maps.resolve(cfg.map)
+        net = read_network(info.net_path, info.name)
+        session = SumoSession(info.net_path, seed, cfg.dt, "libsumo")
         traffic = Traffic(
             session, net, np.random.default_rng(seed), count(), cfg.vehicles + cfg.agents,
             cfg.connected_rate, cfg.waypoints, cfg.waypoint_spacing, cfg.dt, read=False,
@@ -89,32 +128,31 @@ def _sumo_rate(cfg: SimConfig, steps: int, seed: int) -> dict:
         for _ in range(cfg.warmup_steps):
             session.step()
             traffic.after_step()
-        teleports = 0
-        t = time.perf_counter()
-        for _ in track(range(steps), total=steps, description="sumo only"):
+    except Exception as exc:  # noqa: BLE001 - reported to the parent as one line
+        conn.send(("error", str(exc).strip() or type(exc).__name__))
+        return
+    conn.send(("ok", None))
+    getters, teleports = traffic._getters[:3], 0
+    while (order := conn.recv()) is not None:
+        kind, n = order
+        elapsed = 0.0
+        for _ in range(n):
+            t = time.perf_counter()
             session.step()
             traffic.after_step()
             teleports += session.simulation.getStartingTeleportNumber()
-        elapsed = time.perf_counter() - t
-        # the same, plus reading every vehicle's pose (the three fastest getters): the floor
-        # of any env that looks at the state each step
-        getters = traffic._getters[:3]
-        t = time.perf_counter()
-        for _ in track(range(steps), total=steps, description="sumo + read poses"):
-            session.step()
-            traffic.after_step()
-            ids = session.vehicle.getIDList()
-            for g in getters:
-                [g(v) for v in ids]
-        read = time.perf_counter() - t
-        return {
-            "sumo_only_steps_per_s": steps / elapsed,
-            "sumo_read_poses_steps_per_s": steps / read,
-            "sumo_only_teleports": teleports,
-            "sumo_only_vehicles_present": session.vehicle.getIDCount(),
-        }
-    finally:
-        session.close()
+            if kind == "read":  # the floor of any env that looks at the state each step
+                ids = session.vehicle.getIDList()
+                for g in getters:
+                    list(map(g, ids))
+            elapsed += time.perf_counter() - t
+        conn.send(("ok", elapsed))
+    stats = {
+        "sumo_only_teleports": teleports,
+        "sumo_only_vehicles_present": session.vehicle.getIDCount(),
+    }
+    session.close()
+    conn.send(("ok", stats))
 
 
 def _highway_env_rate(vehicles: int, agents: int, steps: int, seed: int) -> dict:
@@ -170,8 +208,7 @@ def run(args: argparse.Namespace) -> dict:
     )
     out = {"map": args.map, "vehicles": args.vehicles, "agents": args.agents, "steps": args.steps}
     out["policy"] = args.policy
-    out.update(_env_rate(cfg, args.steps, args.seed, args.policy))
-    out.update(_sumo_rate(cfg, args.steps, args.seed))
+    out.update(_rates(cfg, args.steps, args.seed, args.policy))
     out["env_over_sumo_only"] = out["env_steps_per_s"] / out["sumo_only_steps_per_s"]
     if args.highway_env:
         out.update(_highway_env_rate(args.vehicles, args.agents, args.steps, args.seed))
