@@ -1,4 +1,6 @@
-"""Exact overlap of oriented boxes (separating-axis test), vectorised over pairs."""
+"""Exact overlap of oriented boxes (separating-axis test), vectorised over pairs: every
+pair (``boxes_overlap``), or each agent against every vehicle with a broad phase first
+(``agents_hit``, the step's test)."""
 
 from __future__ import annotations
 

@@ -65,7 +65,8 @@ class Traffic:
         # SUMO's step and beat subscriptions (and context subscriptions) several times
         # over; traci: subscriptions, as every getter would be a socket round trip.
         # read=False: SUMO alone, nothing tracked or read (the benchmark floor).
-        self.tracking = read
+        self._subscribe = read and session.backend == "traci"
+        self._track = read and session.backend == "libsumo"
         self._present: list[str] = []  # libsumo: background vehicles in the network, by id
         names = (
             "getPosition", "getAngle", "getSpeed", "getLaneID", "getLanePosition",
@@ -142,16 +143,16 @@ class Traffic:
 
         ``_present`` is kept in SUMO's ``getIDList`` order (by id string), so the rows are
         those of ``getIDList`` without building and filtering that list every step."""
-        if self.tracking:
+        if self._subscribe or self._track:
             for vid in self.s.simulation.getDepartedIDList():
                 if vid in self._connected:
-                    if self.s.backend == "traci":
+                    if self._subscribe:
                         self.s.vehicle.subscribe(vid, VARS)
                     else:
                         insort(self._present, vid)
         for vid in self.s.simulation.getArrivedIDList():
             if self._connected.pop(vid, None) is not None:
-                if self.tracking and self.s.backend == "libsumo":
+                if self._track:
                     self._present.remove(vid)
                 del self._number[vid]
                 del self._route_of[vid]

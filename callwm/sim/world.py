@@ -2,9 +2,16 @@
 
 Each 0.1 s step: agents apply their actions (bicycle model), are placed into SUMO with
 ``moveToXY`` (so background traffic sees and reacts to them), SUMO steps, then the world
-checks collisions (agents against every vehicle, exact box overlap), time-to-collision,
+reads the background poses, checks collisions (agents against every vehicle, exact box
+overlap), time-to-collision, the intentions of the background vehicles near agents,
 off-road, waypoint events and episode ends, computes rewards, lets finished agents leave
 and new agents join (new ids) at free points of the task section.
+
+Collisions, TTC and the intention range share one ``pairs.AgentView`` (every vehicle in
+every agent's frame); only the pairs a cheap bound lets through get the exact box test,
+only the pairs in an agent's corridor the TTC arithmetic. With ~10 agents and ~150
+vehicles a numpy call costs about the same whatever its size, so the step is written to
+make few of them (and no arrays with a last axis of 2 in the hot paths: numpy is slow there).
 
 Ids: agents are numbered 0, 1, 2, ... in the order they join a run; background vehicles
 from ``BACKGROUND_ID0`` up. SUMO ids are the same numbers as strings.
@@ -28,7 +35,7 @@ from callwm.sim.pairs import agent_view
 from callwm.sim.reward import reward_terms
 from callwm.sim.routes import Route, plan_route
 from callwm.sim.session import SumoSession
-from callwm.sim.traffic import SIZE, Traffic
+from callwm.sim.traffic import SIZE, Background, Traffic
 from callwm.sim.ttc import ttc_in_view
 from callwm.sim.world_state import WorldState
 
@@ -166,22 +173,9 @@ class World:
         self.steps += 1
         bg = self.bg = self.traffic.read()
         ev = f.track()
-        n = len(f)
-        pos_a, yaw_a = f.pos, f.yaw
-        yaw = np.concatenate([yaw_a, bg.yaw])  # (A + N,)
-        size = _sizes(len(yaw))
-        own = np.arange(n)
-        view = agent_view(pos_a, yaw_a, np.concatenate([pos_a, bg.pos]))
-        collided = agents_hit(view, size[:n], yaw, size, own)
-        ttc, leader_gap = ttc_in_view(
-            view, yaw_a, f.v, size[:n], yaw, np.concatenate([f.v, bg.speed]), size, own,
-            cfg.reward.ttc_max,
-        )  # fmt: skip
-        near = np.zeros(len(bg.ids), bool)
-        if n:
-            near = view.dist2[:, n:].min(axis=0) <= cfg.intention_range**2
+        collided, ttc, leader_gap, near = self._contacts(bg)
         self.bg_intentions = self.traffic.intentions(np.flatnonzero(near))
-        offroad = ~self.drivable.contains(pos_a)
+        offroad = ~self.drivable.contains(f.pos)
         terms = reward_terms(
             cfg.reward, cfg.dt, ttc=ttc, accel=a[:, 0], prev_accel=prev_accel, speed=f.v,
             leader_gap=leader_gap, heading_error=ev.heading_error, progress=ev.progress,
@@ -207,6 +201,26 @@ class World:
             self._join()
         self._snapshot(gone)
         return result
+
+    def _contacts(self, bg: Background) -> tuple[np.ndarray, ...]:
+        """From one view of every vehicle from every agent: (A,) collided, (A,) TTC and
+        leader gap, and (N,) bool: the background vehicles within ``sim.intention_range``
+        of an agent."""
+        f, n = self.fleet, len(self.fleet)
+        pos_a, yaw_a = f.pos, f.yaw
+        yaw = np.concatenate([yaw_a, bg.yaw])  # (A + N,)
+        size = _sizes(len(yaw))
+        own = np.arange(n)
+        view = agent_view(pos_a, yaw_a, np.concatenate([pos_a, bg.pos]))
+        collided = agents_hit(view, size[:n], yaw, size, own)
+        ttc, leader_gap = ttc_in_view(
+            view, yaw_a, f.v, size[:n], yaw, np.concatenate([f.v, bg.speed]), size, own,
+            self.cfg.reward.ttc_max,
+        )  # fmt: skip
+        near = np.zeros(len(bg.ids), bool)
+        if n:
+            near = view.dist2[:, n:].min(axis=0) <= self.cfg.intention_range**2
+        return collided, ttc, leader_gap, near
 
     # ------------------------------------------------------------ agents in and out
 
