@@ -20,12 +20,12 @@ class DrivableMask:
         for p in road.lane_polygons:  # one call each: one call with all of them fills
             # overlapping lanes (junctions) by the even-odd rule, leaving holes
             cv2.fillPoly(self.mask, [np.round((p - self.origin) / resolution).astype(np.int32)], 1)
+        # the raster inside a border of one undrivable cell, where every outside point lands
+        self._padded = np.pad(self.mask, 1)
+        self._last = np.array([w + 1, h + 1])
 
     def contains(self, pts: np.ndarray) -> np.ndarray:
         """(N, 2) world points -> (N,) bool, False outside the raster."""
         ij = np.floor((pts - self.origin) / self.res + 0.5).astype(np.int64)
-        h, w = self.mask.shape
-        inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
-        out = np.zeros(len(pts), bool)
-        out[inside] = self.mask[ij[inside, 1], ij[inside, 0]] > 0
-        return out
+        ij = np.minimum(np.maximum(ij + 1, 0), self._last)
+        return self._padded[ij[:, 1], ij[:, 0]] > 0

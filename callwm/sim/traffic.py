@@ -85,12 +85,13 @@ class Traffic:
         self._number: dict[str, int] = {}  # SUMO id -> our id
         self._route_of: dict[str, str] = {}
         # lane chains, one per (lane, route, route index) met: columns of _chain_table
-        # (lane index, first point in _chain_buf, point count); _chain_buf (4, P) holds the
-        # points' x, y and left normals, rebuilt from _chain_pts when a chain was added
+        # (lane index, first point in _chain_buf, point count); _chain_buf (P, 4) holds the
+        # points' x, y and left normals (one cache line per point looked up), rebuilt from
+        # _chain_pts when a chain was added
         self._chains: dict[tuple[str, str, int], int] = {}
         self._chain_table = np.zeros((3, 0), np.int64)
         self._chain_pts: list[np.ndarray] = []
-        self._chain_buf = np.zeros((4, 0))
+        self._chain_buf = np.zeros((0, 4))
         lane_ids = list(net.lanes)
         self._lane_index = {lid: i for i, lid in enumerate(lane_ids)}
         self._scale = np.array([net.lanes[i].scale for i in lane_ids])
@@ -204,7 +205,7 @@ class Traffic:
         cid = list(map(self._chains.get, keys))
         if None in cid:
             cid = [self._chain(k) if c is None else c for c, k in zip(cid, keys, strict=True)]
-            self._chain_buf = np.concatenate(self._chain_pts).T.copy()
+            self._chain_buf = np.concatenate(self._chain_pts)
         signals = np.fromiter(self._values(6, sub), np.int64, r)
         lat = np.fromiter(self._values(7, sub), np.float64, r)
         self._reads += 1
@@ -257,7 +258,8 @@ class Traffic:
         s = lane_pos * self._scale[lane_i]  # (R,) metres along the chain
         along = s[:, None] + self.offsets  # (R, W)
         i = np.minimum(np.rint(along * (1 / CHAIN_STEP)).astype(np.int64), length[:, None] - 1)
-        x, y, nx, ny = self._chain_buf[:, start[:, None] + i]  # nearest chain point (< 1/2 step)
+        pt = self._chain_buf[start[:, None] + i]  # (R, W, 4) nearest chain point (< 1/2 step)
+        x, y, nx, ny = pt[..., 0], pt[..., 1], pt[..., 2], pt[..., 3]
         blend = np.minimum(self.offsets / dist[:, None], 1.0)
         d = lat[:, None] + (target - lat)[:, None] * blend  # (R, W)
         valid = along <= (length[:, None] - 1) * CHAIN_STEP
