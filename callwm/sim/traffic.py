@@ -10,6 +10,10 @@ A background vehicle's intention is its next W waypoints along its lane and rout
 lane, junction lane, next lanes of its route). A lane change it has decided on (SUMO sets
 the blinker) bends the waypoints into the target lane; one under way continues from the
 current lateral offset.
+
+Each step ``read`` gives every background vehicle's pose; ``intentions`` then reads the
+lane state of the vehicles asked for (the world asks for those near an agent) and turns it
+into waypoints, from lane chains cached per (lane, route, route index).
 """
 
 from __future__ import annotations
