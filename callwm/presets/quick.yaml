@@ -1,10 +1,11 @@
 # quick: the paper's system end to end on a 2-core CPU in about half an hour
 # (callwm compare --preset quick). Small model and resolution, chosen by measurement:
-# an XS update at 32x32 with batch 8x16 costs ~0.4 s here, a 64x64 one several seconds.
-seeds: [0]
+# an XS update (world model + actor-critic) at 32x32 with batch 8x16 costs ~0.3 s here,
+# a 64x64 S one several seconds.
+seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
 sim:
   map: four_lane
-  vehicles: 60
+  vehicles: 150  # the paper's density: ~3 vehicles in every 32 m window
   agents: 4
   max_steps: 400
 bev:
@@ -13,13 +14,15 @@ model:
   size: XS
   image: 32
   wm_lr: 3.0e-4  # 3x the paper's 1e-4: a short CPU run needs the world model to learn fast
-  threads: 1  # measured: 2 threads on 2 shared cores stall each other (25x slower)
+  threads: 1  # measured: 2 threads on 2 shared cores stall each other (25x slower);
+  # compare then trains one run per core (--jobs)
+  vehicle_weight: 5.0  # without it the XS model predicts empty roads at this budget
 train:
   steps: 2000
   batch: 8
   length: 16
   prefill: 200
-  train_ratio: 8.0
+  train_ratio: 12.0  # ~640 updates per run: the five settings x two seeds fit in 30 minutes
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000

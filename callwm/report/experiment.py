@@ -176,30 +176,39 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
     return path
 
 
+def _paired(lsi: dict, local: dict, key: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """LSI's and local's values of ``key`` on the evaluation seeds both have, (n,) each."""
+    pairs = [
+        (lsi[s][key], local[s][key])
+        for s in sorted(lsi)
+        if key in lsi[s] and key in local.get(s, {})
+    ]
+    return tuple(np.array(pairs, np.float64).T) if pairs else None
+
+
+def _versus(name: str, a: np.ndarray, b: np.ndarray) -> str:
+    diffs = a - b
+    verdict = "LSI better" if diffs.mean() > 0 else "LSI not better"
+    per_seed = ", ".join(f"{d:+.3f}" for d in diffs)
+    return (
+        f"{name} LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, {diffs.mean():+.3f}; "
+        f"LSI ahead in {int((diffs > 0).sum())} of {len(diffs)} seeds: {per_seed})"
+    )
+
+
 def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
-    """One paragraph: does LSI beat local on prediction accuracy, by how much (per seed,
-    runs paired by their evaluation traffic seed), at what bandwidth."""
+    """One paragraph: does LSI beat local on prediction accuracy (and return), by how much
+    (per seed, runs paired by their evaluation traffic seed), at what bandwidth."""
     if "lsi" not in metrics or "local" not in metrics:
         return "LSI and local were not both run; no comparison."
     lsi = {m["eval_seed"]: m for m in metrics["lsi"]}
     local = {m["eval_seed"]: m for m in metrics["local"]}
-    seeds = sorted(set(lsi) & set(local))
     parts, best = [], 0.0
     for h in horizons:
-        key = f"iou@{h}"
-        pairs = [(lsi[s][key], local[s][key]) for s in seeds if key in lsi[s] and key in local[s]]
-        if not pairs:
-            continue
-        a, b = np.array(pairs).T
-        diffs = a - b
-        best = max(best, float(a.max()), float(b.max()))
-        verdict = "LSI better" if diffs.mean() > 0 else "LSI not better"
-        per_seed = ", ".join(f"{d:+.3f}" for d in diffs)
-        parts.append(
-            f"at {h} steps LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, "
-            f"{diffs.mean():+.3f}; LSI ahead in {int((diffs > 0).sum())} of {len(diffs)} "
-            f"seeds: {per_seed})"
-        )
+        pair = _paired(lsi, local, f"iou@{h}")
+        if pair is not None:
+            best = max(best, float(pair[0].max()), float(pair[1].max()))
+            parts.append(_versus(f"at {h} steps", *pair))
     bw = np.mean([m["bandwidth_mb"] for m in metrics["lsi"]])
     full_bw = [m["bandwidth_mb"] for m in metrics.get("full", [])]
     cost = f"LSI sends {bw:.4f} MB per 0.1 s"
@@ -207,15 +216,19 @@ def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
         cost += f" against {np.mean(full_bw):.4f} MB with full sharing"
     if not parts:
         return cost + "; no prediction-accuracy numbers were available."
+    seeds = sorted(set(lsi) & set(local))
     text = (
         "Vehicle-occupancy prediction IoU, mean over seeds: "
         + "; ".join(parts)
         + f". {cost} (evaluation traffic seeds {seeds})."
     )
+    returns = _paired(lsi, local, "avg_return")
+    if returns is not None:
+        text += " Average return: " + _versus("", *returns).lstrip() + "."
     if best == 0.0:
         text += (
             " Neither world model predicts any vehicle pixel at this training budget, so"
-            " this run cannot tell the settings apart; train longer (train.steps) or"
-            " with a larger model."
+            " this run cannot tell the settings apart on prediction; train longer"
+            " (train.steps) or with a larger model."
         )
     return text

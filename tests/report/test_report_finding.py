@@ -3,14 +3,14 @@
 from callwm.report.experiment import finding
 
 
-def _m(seed, iou5, bw=0.01):
-    return {"eval_seed": seed, "iou@5": iou5, "bandwidth_mb": bw}
+def _m(seed, iou5, bw=0.01, ret=-10.0):
+    return {"eval_seed": seed, "iou@5": iou5, "bandwidth_mb": bw, "avg_return": ret}
 
 
 def test_finding_pairs_runs_by_seed_and_counts_wins():
     metrics = {
-        "lsi": [_m(10001, 0.30), _m(10000, 0.25)],  # listed out of order on purpose
-        "local": [_m(10000, 0.20), _m(10001, 0.32)],
+        "lsi": [_m(10001, 0.30, ret=-5.0), _m(10000, 0.25, ret=-7.0)],  # out of order
+        "local": [_m(10000, 0.20, ret=-9.0), _m(10001, 0.32, ret=-8.0)],
         "full": [_m(10000, 0.5, bw=2.0)],
     }
     text = finding(metrics, [5])
@@ -19,6 +19,11 @@ def test_finding_pairs_runs_by_seed_and_counts_wins():
     assert "LSI ahead in 1 of 2 seeds: +0.050, -0.020" in text
     assert "against 2.0000 MB with full sharing" in text
     assert "Neither world model" not in text
+    # returns -6.0 vs -8.5: seed 10000 +2.0, seed 10001 +3.0
+    assert (
+        "Average return: LSI -6.000 vs local -8.500 (LSI better, +2.500; LSI ahead in 2 of 2"
+        in text
+    )
 
 
 def test_finding_says_when_no_model_predicts_vehicles():
