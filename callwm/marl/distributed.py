@@ -244,6 +244,9 @@ def _drive(
             pool.submit(w, k, random_steps=tcfg.prefill - issued)
             issued += k
 
+    def progress() -> dict[str, int]:
+        return {"workers": pool.n, "restarts": pool.restarts}
+
     t0 = time.perf_counter()
     for w in range(pool.n):
         submit(w)
@@ -265,7 +268,6 @@ def _drive(
             learner.add_step(out_log)
             learning += time.perf_counter() - t
             agent_steps += out_log.agents
-            progress = {"workers": pool.n, "restarts": pool.restarts}
             learner.end_step(bar, task, progress, {"dist/restarts": pool.restarts})
             if trainer.updates - sent_at >= tcfg.broadcast_every:
                 pool.broadcast(trainer)

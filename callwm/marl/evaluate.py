@@ -32,7 +32,7 @@ from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
 from callwm.marl.rollout import model_view
-from callwm.marl.runtime import VEHICLE_CHANNELS, build_runtime, make_trainer
+from callwm.marl.runtime import OCCUPANCY_CHANNELS, build_runtime, make_trainer
 from callwm.progress import progress_bar
 from callwm.report.tables import markdown_table
 from callwm.sim.env import vehicle_id
@@ -86,7 +86,7 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
                 torch.as_tensor(future, device=device),
             )
         image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
-        occ = image[:, :, list(VEHICLE_CHANNELS)].max(axis=2)  # (B, K, H, W)
+        occ = image[:, :, list(OCCUPANCY_CHANNELS)].max(axis=2)  # (B, K, H, W)
         i, u = occupancy_overlap(occ, truth / 255.0)  # (K,) pixel counts
         inter, union = inter + i, union + u
         errors.append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))  # (B, K)

@@ -32,13 +32,14 @@ class Runtime:
         self.env.close()
 
 
-VEHICLE_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])  # the predicted occupancy
+# the vehicle channels: the occupancy that prediction accuracy scores and vehicle_weight weights
+OCCUPANCY_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
 
 
 def make_trainer(cfg: Config, seed: int) -> Trainer:
     """The shared agent for BEV observations and the discrete action table."""
     weight = np.ones(len(CHANNELS))
-    weight[list(VEHICLE_CHANNELS)] = cfg.model.vehicle_weight
+    weight[list(OCCUPANCY_CHANNELS)] = cfg.model.vehicle_weight
     return Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed, pos_weight=weight.tolist())
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -142,11 +143,12 @@ class Learner:
         self,
         bar: Progress,
         task: TaskID,
-        progress: dict[str, Any],
+        progress: Callable[[], dict[str, Any]],
         record: dict[str, float] | None = None,
     ) -> None:
         """Write the log line and the checkpoint when due. ``progress``: what the rollout
-        side needs to resume; ``record``: values every log line carries as they are."""
+        side needs to resume (asked for only when a checkpoint is written); ``record``:
+        values every log line carries as they are."""
         step, tcfg = self.step, self.tcfg
         if step % tcfg.log_every == 0 or step == tcfg.steps:
             self.last = {**self.window.means(), **(record or {})}
@@ -159,7 +161,7 @@ class Learner:
             bar.update(task, status=f"return {ret:.1f}" if ret is not None else "")
         if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
             own = {"step": step, "owed": self.owed, "rng": self.rng.bit_generator.state}
-            save_checkpoint(self.run_dir, step, self.trainer, self.replay, {**own, **progress})
+            save_checkpoint(self.run_dir, step, self.trainer, self.replay, {**own, **progress()})
         bar.update(task, completed=step)
 
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
@@ -202,12 +204,15 @@ def train(
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""
             )
-            while learner.step < total:
-                learner.add_step(rollout.step(explore=True, random=learner.prefill))
-                progress = {
+
+            def progress() -> dict[str, Any]:
+                return {
                     "rollout_rng": rollout.rng.bit_generator.state,
                     "episode_seed": rollout.episode_seed,
                 }
+
+            while learner.step < total:
+                learner.add_step(rollout.step(explore=True, random=learner.prefill))
                 learner.end_step(bar, task, progress)
     finally:
         rt.close()

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
-from callwm.marl.runtime import VEHICLE_CHANNELS  # noqa: E402
+from callwm.marl.runtime import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.report.plots import curves_with_spread, save_figure  # noqa: E402
 from callwm.report.tables import markdown_table  # noqa: E402
 
@@ -77,7 +77,7 @@ def _prediction_strip(example: dict[str, np.ndarray], path: Path, title: str) ->
         pred = (predicted[t] >= 0.5).astype(np.uint8) * 255
         axes[1, j].imshow(to_rgb(pred[None])[0])
         axes[1, j].set_title(f"predicted +{t + 1}", fontsize=7)
-        occ = predicted[t][list(VEHICLE_CHANNELS)].max(axis=0)
+        occ = predicted[t][list(OCCUPANCY_CHANNELS)].max(axis=0)
         axes[2, j].imshow(np.abs(occ - truth[t] / 255.0), cmap="magma", vmin=0, vmax=1)
         axes[2, j].set_title(f"|error| +{t + 1}", fontsize=7)
     fig.suptitle(title, fontsize=9)
