@@ -7,7 +7,8 @@ output directory, so an interrupted experiment keeps its finished runs.
 
 Runs are independent (own seed, own SUMO world, own model), so ``jobs`` of them train at
 once in separate processes (libsumo holds one simulation per process); results do not
-depend on ``jobs``.
+depend on ``jobs``. The worker processes end with the experiment: on an error, Ctrl-C or
+SIGTERM the pool is terminated, and a worker whose parent died (SIGKILL) exits by itself.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -58,9 +59,24 @@ def default_jobs(cfg: Config) -> int:
     return max(1, (os.cpu_count() or 1) // cfg.model.threads)
 
 
-def _run_quietly(cfg: Config, run_dir: Path) -> Path:
-    setup_logging(-1)  # a worker process: no progress bars of its own
-    return _run_once(cfg, run_dir)
+PARENT_POLL_S = 1.0  # how often a worker checks that the experiment is still running
+
+
+def _worker_init() -> None:
+    """A worker process: no progress bars of its own, and no life after its parent."""
+    setup_logging(-1)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            threading.Event().wait(PARENT_POLL_S)
+        os._exit(1)  # orphaned: the experiment is gone, nobody reads this run
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _run_job(job: tuple[Config, Path]) -> Path:
+    return _run_once(*job)
 
 
 def _run_all(jobs: list[tuple[Config, Path]], workers: int, what: str) -> None:
@@ -72,16 +88,14 @@ def _run_all(jobs: list[tuple[Config, Path]], workers: int, what: str) -> None:
         return
     log.info("%s: %d runs, %d at a time", what, len(jobs), workers)
     ctx = multiprocessing.get_context("spawn")  # fresh interpreters: one libsumo each
-    with (
-        ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool,
-        progress_bar() as bar,
-    ):
+    # Pool, not ProcessPoolExecutor: leaving the block (a failed run, Ctrl-C, SIGTERM as
+    # raised by the CLI) terminates the workers instead of waiting for their runs
+    with ctx.Pool(workers, initializer=_worker_init) as pool, progress_bar() as bar:
         task = bar.add_task(what, total=len(jobs), status="")
-        futures = {pool.submit(_run_quietly, cfg, run_dir): run_dir for cfg, run_dir in jobs}
-        for future in as_completed(futures):
-            future.result()  # a failed run stops the experiment with its own error
+        # a failed run stops the experiment with its own error
+        for run_dir in pool.imap_unordered(_run_job, jobs):
             bar.advance(task)
-            bar.update(task, status=f"done {futures[future].name}")
+            bar.update(task, status=f"done {run_dir.name}")
 
 
 def _meta(cfg: Config) -> dict[str, Any]:

@@ -1,4 +1,9 @@
 import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -49,3 +54,60 @@ def test_sweep_rejects_a_bad_value_before_running(smoke_cfg, tmp_path):
         sweep(smoke_cfg, "comm.c", ["10", "abc"], tmp_path / "sw")
     assert not (tmp_path / "sw").exists()
     assert with_overrides(smoke_cfg, ["comm.c=10"]).comm.c == 10.0
+
+
+def _children(pid: int) -> set[int]:
+    """Live processes whose parent is ``pid`` (Linux /proc)."""
+    out = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.add(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait(condition, limit_s: float = 120.0) -> bool:
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.2)
+    return condition()
+
+
+def _start_compare(tmp_path) -> tuple[subprocess.Popen, set[int]]:
+    """``callwm compare --jobs 2`` on the smoke preset, once its two workers run."""
+    cmd = [sys.executable, "-m", "callwm.cli", "compare", "-q", "--preset", "smoke"]
+    cmd += ["--settings", "local,lsi", "--jobs", "2", "--out", str(tmp_path / "cmp")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # two pool workers (and multiprocessing's resource tracker) once the pool is up
+    assert _wait(lambda: len(_children(proc.pid)) >= 3), "the compare never started workers"
+    return proc, _children(proc.pid)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_sigterm_to_compare_ends_its_worker_processes(tmp_path):
+    proc, workers = _start_compare(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in err
+    assert _wait(lambda: not any(map(_alive, workers))), "workers outlived the compare"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_workers_of_a_killed_compare_exit_by_themselves(tmp_path):
+    proc, workers = _start_compare(tmp_path)
+    proc.kill()  # SIGKILL: no cleanup in the parent at all
+    proc.communicate(timeout=60)
+    assert _wait(lambda: not any(map(_alive, workers))), "orphaned workers kept running"
