@@ -155,6 +155,10 @@ class EvalConfig:
     steps: int = 1000
     horizons: tuple[int, ...] = (5, 30, 60)
     context: int = 5
+    # whose driving the prediction accuracy is measured on: "keep" (every agent keeps its
+    # lane and speed, the same trajectories for every setting of a seed: a paired test)
+    # or "policy" (each run's own trained policy, as the testing metrics)
+    prediction_drive: Literal["keep", "policy"] = "keep"
 
 
 @dataclass

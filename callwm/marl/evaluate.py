@@ -3,7 +3,13 @@
 Testing metrics (see ``callwm.marl.metrics``) come from ``eval.steps`` steps of the
 trained policy (its mode, no exploration) on a held-out traffic seed.
 
-Prediction accuracy: every agent's observation sequence is recorded; from each start
+Prediction accuracy is measured on ``eval.steps`` more steps of the same traffic seed in
+which every agent keeps its lane and speed (``eval.prediction_drive: keep``, the default):
+every setting of a seed then predicts the same trajectories, so their accuracies compare
+pairwise, not through what each trained policy happens to do (a policy that crashes
+early leaves fewer and different prediction windows). The world model still filters and
+the range policy still adapts as under the policy. ``policy`` measures on the testing
+rollout instead. Every agent's observation sequence (one per agent and episode) is recorded; from each start
 (every ``PREDICTION_STRIDE`` steps) the world model filters ``eval.context`` frames, then
 imagines ``max(eval.horizons)`` steps ahead under the actions the agent actually took.
 The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
@@ -17,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +40,7 @@ from callwm.marl.rollout import model_view
 from callwm.marl.runtime import OCCUPANCY_CHANNELS, build_runtime, make_trainer
 from callwm.progress import progress_bar
 from callwm.report.tables import markdown_table
-from callwm.sim.env import vehicle_id
+from callwm.sim.env import IDLE, vehicle_id
 
 PREDICTION_STRIDE = 5  # steps between open-loop prediction starts
 EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
@@ -100,23 +105,25 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
     }
 
 
-def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
-    """Evaluate a trained run; returns the directory holding metrics.json and metrics.md."""
-    run_dir = Path(run_dir)
-    cfg = load_run_config(run_dir)
-    if map_name is not None:
-        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
-    out_dir = run_dir if map_name is None else run_dir / f"eval-{Path(map_name).stem}"
-    ecfg = cfg.eval
-    k = max(ecfg.horizons)
-    seed = cfg.seed + EVAL_SEED_OFFSET
-
-    trainer = load_trainer(run_dir, cfg)
+def _drive(
+    cfg: Config,
+    seed: int,
+    trainer: Trainer,
+    bar,
+    what: str,
+    recorder: MetricsRecorder | None,
+    record: bool,
+    on_policy: bool,
+) -> list[Sequence]:
+    """``eval.steps`` steps on traffic ``seed``, by the policy's mode or with every agent
+    keeping its lane; ``recorder`` gets the testing metrics, and with ``record`` each
+    agent's observations, actions and full-observation truth are returned, one sequence
+    per agent and episode."""
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
-    recorder = MetricsRecorder()
     rt.rollout.recorder = recorder
     truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
-    seqs: dict[str, Sequence] = defaultdict(Sequence)
+    seqs: list[Sequence] = []
+    open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
 
     def truth_of(name: str) -> np.ndarray:
@@ -130,25 +137,51 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
         return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
 
     def tap(names, imgs, actions, is_first):
-        for name, img, act in zip(names, imgs, actions, strict=True):
-            seq = seqs[name]
+        for name, img, act, first in zip(names, imgs, actions, is_first, strict=True):
+            if first or name not in open_seqs:  # names repeat in the next episode
+                open_seqs[name] = Sequence()
+                seqs.append(open_seqs[name])
+            seq = open_seqs[name]
             seq.images.append(img)
             seq.actions.append(int(act))
             seq.truth.append(truth_of(name))
 
-    rt.rollout.tap = tap
+    if record:
+        rt.rollout.tap = tap
+    fixed = None if on_policy else IDLE
     try:
-        with progress_bar() as bar:
-            task = bar.add_task("evaluate", total=ecfg.steps, status="")
-            for _ in range(ecfg.steps):
-                rt.rollout.step(explore=False)
-                bar.advance(task)
-        rt.rollout.close_open_episodes()
+        task = bar.add_task(what, total=cfg.eval.steps, status="")
+        for _ in range(cfg.eval.steps):
+            rt.rollout.step(explore=False, fixed=fixed)
+            bar.advance(task)
+        if recorder is not None:
+            rt.rollout.close_open_episodes()
     finally:
         rt.close()
+    return seqs
+
+
+def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
+    """Evaluate a trained run; returns the directory holding metrics.json and metrics.md."""
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    if map_name is not None:
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
+    out_dir = run_dir if map_name is None else run_dir / f"eval-{Path(map_name).stem}"
+    ecfg = cfg.eval
+    k = max(ecfg.horizons)
+    seed = cfg.seed + EVAL_SEED_OFFSET
+
+    trainer = load_trainer(run_dir, cfg)
+    recorder = MetricsRecorder()
+    on_policy = ecfg.prediction_drive == "policy"
+    with progress_bar() as bar:
+        seqs = _drive(cfg, seed, trainer, bar, "evaluate", recorder, on_policy, on_policy=True)
+        if not on_policy:
+            seqs = _drive(cfg, seed, trainer, bar, "predict (keep lane)", None, True, False)
 
     testing = recorder.summary().as_dict()
-    pred = _predict(trainer, list(seqs.values()), ecfg.context, k)
+    pred = _predict(trainer, seqs, ecfg.context, k)
     metrics: dict[str, Any] = {
         "run": str(run_dir),
         "setting": cfg.setting,
@@ -156,6 +189,7 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
         "eval_seed": seed,
         "steps": ecfg.steps,
         **testing,
+        "prediction_drive": ecfg.prediction_drive,
         "prediction_starts": pred.get("starts", 0),
     }
     if pred:

@@ -137,8 +137,10 @@ class Rollout:
 
     # ------------------------------------------------------------------ acting
 
-    def choose(self, explore: bool, random: bool) -> np.ndarray:
-        """(A,) actions of every slot (random, sampled or the policy's mode)."""
+    def choose(self, explore: bool, random: bool, fixed: int | None = None) -> np.ndarray:
+        """(A,) actions of every slot: random, sampled or the policy's mode, or ``fixed``
+        for all (the world model still filters and the range policy still sees its
+        errors, as under the policy)."""
         if random:
             return self.rng.integers(self.actions, size=self.n)
         action, self.state = self.trainer.policy_step(
@@ -152,13 +154,15 @@ class Rollout:
         )
         errors[self.is_first[live]] = np.nan  # nothing was predicted for a first step
         self.sharing.observe_errors(ids, errors)
+        if fixed is not None:
+            return np.full(self.n, fixed, np.int64)
         return action.cpu().numpy()
 
-    def step(self, explore: bool = True, random: bool = False) -> StepLog:
-        """One env step for all live agents; returns what it produced."""
+    def step(self, explore: bool = True, random: bool = False, fixed: int | None = None) -> StepLog:
+        """One env step for all live agents (actions: see ``choose``); returns what it produced."""
         if not self.live.any():
             self.reset()
-        chosen = self.choose(explore, random)
+        chosen = self.choose(explore, random, fixed)
         self.is_first[:] = False
         names = list(self.slots.of)
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}

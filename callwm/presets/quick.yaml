@@ -9,7 +9,10 @@ sim:
   agents: 4
   max_steps: 400
 bev:
-  size: 32  # rendered at the model resolution (1 px per metre)
+  size: 32  # rendered at the model resolution
+  meters: 16  # 2 px per metre: a car is 10x4 px (at 1 px/m, 5x2 px, the XS world model
+  # hardly learned vehicles in this budget: recon IoU 0.05-0.09 against 0.33 here)
+  ego_offset: 6  # the paper's proportion (12 of 32 m)
 model:
   size: XS
   image: 32
@@ -22,7 +25,7 @@ train:
   batch: 8
   length: 16
   prefill: 200
-  train_ratio: 12.0  # ~640 updates per run: the five settings x two seeds fit in 30 minutes
+  train_ratio: 14.0  # ~740 updates per run: the five settings x two seeds fit in 30 minutes
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000
