@@ -221,6 +221,11 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
     for h in horizons:
         if f"iou@{h}" in m:
             rows.append([f"prediction IoU at {h} steps", m[f"iou@{h}"]])
+    if "prediction_starts" in m:
+        drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}
+        rows.append(
+            [f"prediction windows (on the {drive[m['prediction_drive']]})", m["prediction_starts"]]
+        )
     head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "
     head += f"{m['steps']} steps, traffic seed {m['eval_seed']}\n\n"
     return head + markdown_table(["metric", "value"], rows)
