@@ -56,14 +56,32 @@ def build_parser() -> argparse.ArgumentParser:
         description="CALL: communicative world models for autonomous driving on SUMO.",
     )
     parser.add_argument("--version", action="version", version=f"callwm {__version__}")
+    _verbosity(parser, "top_")  # `callwm -q compare` as well as `callwm compare -q`
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        verbosity = p.add_mutually_exclusive_group()
-        verbosity.add_argument("-v", "--verbose", action="count", default=0, help="more output")
-        verbosity.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+        _verbosity(p, "")
         importlib.import_module(f"callwm.commands.{name}").add_arguments(p)
     return parser
+
+
+def _verbosity(parser: argparse.ArgumentParser, prefix: str) -> None:
+    """-v / -q; the top level's under other names, which a subcommand's defaults leave alone."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "-v", "--verbose", dest=f"{prefix}verbose", action="count", default=0, help="more output"
+    )
+    group.add_argument(
+        "-q", "--quiet", dest=f"{prefix}quiet", action="store_true", help="warnings only"
+    )
+
+
+def _log_level(args: argparse.Namespace) -> int:
+    quiet = args.quiet or args.top_quiet
+    verbose = args.verbose + args.top_verbose
+    if quiet and verbose:
+        raise UserError("-q and -v contradict each other; give one")
+    return -1 if quiet else verbose
 
 
 def _interrupt(signum, frame) -> None:
@@ -78,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command is None:
             parser.print_help()
             return 2
-        setup_logging(-1 if args.quiet else args.verbose)
+        setup_logging(_log_level(args))
         return importlib.import_module(f"callwm.commands.{args.command}").run(args)
     except UserError as exc:
         print(f"callwm: error: {exc}", file=sys.stderr)

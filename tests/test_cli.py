@@ -75,3 +75,16 @@ def test_readme_opens_with_two_commands_that_ci_runs():
     ci_lines = [line.strip() for line in ci.splitlines()]
     assert install in ci_lines
     assert test in ci_lines
+
+
+def test_verbosity_flags_work_before_and_after_the_command():
+    from callwm.cli import _log_level, build_parser
+    from callwm.errors import UserError
+
+    parse = build_parser().parse_args
+    assert _log_level(parse(["doctor"])) == 0
+    assert _log_level(parse(["-q", "doctor"])) == -1
+    assert _log_level(parse(["doctor", "-q"])) == -1
+    assert _log_level(parse(["-v", "doctor", "-v"])) == 2
+    with pytest.raises(UserError, match="-q and -v"):
+        _log_level(parse(["-q", "doctor", "-v"]))
