@@ -188,10 +188,14 @@ def _paired(lsi: dict, local: dict, key: str) -> tuple[np.ndarray, np.ndarray] |
 
 def _versus(name: str, a: np.ndarray, b: np.ndarray) -> str:
     diffs = a - b
-    verdict = "LSI better" if diffs.mean() > 0 else "LSI not better"
+    gain = diffs.mean()
+    if abs(gain) < 0.0005:  # prints as +0.000: no verdict at the precision shown
+        verdict = "LSI level with local"
+    else:
+        verdict = "LSI better" if gain > 0 else "LSI not better"
     per_seed = ", ".join(f"{d:+.3f}" for d in diffs)
     return (
-        f"{name} LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, {diffs.mean():+.3f}; "
+        f"{name} LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, {gain:+.3f}; "
         f"LSI ahead in {int((diffs > 0).sum())} of {len(diffs)} seeds: {per_seed})"
     )
 

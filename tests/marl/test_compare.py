@@ -20,7 +20,7 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     for heading in ("## Testing results", "## Bandwidth and prediction accuracy", "## Finding"):
         assert heading in report
     assert "| Local obs. |" in report and "| LSI (CALL) |" in report
-    assert "LSI better" in report or "LSI not better" in report
+    assert any(f"LSI {v}" in report for v in ("better", "not better", "level with local"))
     for fig in ("learning_curves.png", "prediction_error.png", "prediction_strip_lsi.png"):
         assert (out / "figures" / fig).read_bytes()[:4] == b"\x89PNG"
     for setting in ("local", "lsi"):

@@ -28,5 +28,10 @@ def test_finding_pairs_runs_by_seed_and_counts_wins():
 
 def test_finding_says_when_no_model_predicts_vehicles():
     text = finding({"lsi": [_m(1, 0.0)], "local": [_m(1, 0.0)]}, [5])
-    assert "LSI not better" in text and "Neither world model predicts" in text
+    assert "LSI level with local, +0.000" in text and "Neither world model predicts" in text
+    # a gain that rounds to +0.000 at the precision shown gets no verdict either way
+    tiny = finding({"lsi": [_m(1, 0.1002)], "local": [_m(1, 0.1)]}, [5])
+    assert "(LSI level with local, +0.000; LSI ahead in 1 of 1" in tiny
+    worse = finding({"lsi": [_m(1, 0.09)], "local": [_m(1, 0.1)]}, [5])
+    assert "(LSI not better, -0.010;" in worse
     assert finding({"lsi": [_m(1, 0.1)]}, [5]).startswith("LSI and local were not both run")
