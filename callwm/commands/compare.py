@@ -20,21 +20,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     jobs_argument(parser)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, got '{text}'")
+    return value
+
+
 def jobs_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--jobs",
-        type=int,
+        type=_positive_int,
         metavar="N",
         help="runs trained at once, each in its own process (default: cores / model.threads "
         "when model.threads is set, else 1)",
     )
-
-
-def check_jobs(jobs: int | None) -> None:
-    from callwm.errors import UserError
-
-    if jobs is not None and jobs < 1:
-        raise UserError(f"--jobs must be at least 1, got {jobs}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in settings if s not in SETTINGS]
     if bad or not settings:
         raise UserError(f"unknown setting(s) {bad}; choose from: {', '.join(SETTINGS)}")
-    check_jobs(args.jobs)
     out = compare(config_from_args(args), args.out, settings, jobs=args.jobs)
     print(f"report: {out / 'report.md'}")
     return 0

@@ -6,7 +6,7 @@ import argparse
 
 from callwm.cli import config_arguments
 from callwm.commands import config_from_args
-from callwm.commands.compare import check_jobs, jobs_argument
+from callwm.commands.compare import jobs_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +20,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from callwm.marl.compare import parse_values, sweep
 
-    check_jobs(args.jobs)
     cfg = config_from_args(args)
     out = sweep(cfg, args.param, parse_values(args.values), args.out, jobs=args.jobs)
     print(f"report: {out / 'report.md'}")

@@ -18,6 +18,7 @@ import json
 import multiprocessing
 import os
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +70,7 @@ def _worker_init() -> None:
 
     def watch() -> None:
         while os.getppid() == parent:
-            threading.Event().wait(PARENT_POLL_S)
+            time.sleep(PARENT_POLL_S)
         os._exit(1)  # orphaned: the experiment is gone, nobody reads this run
 
     threading.Thread(target=watch, daemon=True).start()

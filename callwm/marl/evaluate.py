@@ -9,8 +9,8 @@ every setting of a seed then predicts the same trajectories, so their accuracies
 pairwise, not through what each trained policy happens to do (a policy that crashes
 early leaves fewer and different prediction windows). The world model still filters and
 the range policy still adapts as under the policy. ``policy`` measures on the testing
-rollout instead. Every agent's observation sequence (one per agent and episode) is recorded; from each start
-(every ``PREDICTION_STRIDE`` steps) the world model filters ``eval.context`` frames, then
+rollout instead. Every agent's observation sequence (one per agent and episode) is
+recorded; from each start (every ``PREDICTION_STRIDE`` steps) the world model filters ``eval.context`` frames, then
 imagines ``max(eval.horizons)`` steps ahead under the actions the agent actually took.
 The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
 compared with the true occupancy of the full-observation BEV at the same step: IoU at
@@ -111,9 +111,9 @@ def _drive(
     trainer: Trainer,
     bar,
     what: str,
-    recorder: MetricsRecorder | None,
-    record: bool,
     on_policy: bool,
+    recorder: MetricsRecorder | None = None,
+    record: bool = False,
 ) -> list[Sequence]:
     """``eval.steps`` steps on traffic ``seed``, by the policy's mode or with every agent
     keeping its lane; ``recorder`` gets the testing metrics, and with ``record`` each
@@ -121,7 +121,6 @@ def _drive(
     per agent and episode."""
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
     rt.rollout.recorder = recorder
-    truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
     seqs: list[Sequence] = []
     open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
@@ -147,6 +146,7 @@ def _drive(
             seq.truth.append(truth_of(name))
 
     if record:
+        truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
         rt.rollout.tap = tap
     fixed = None if on_policy else IDLE
     try:
@@ -176,9 +176,9 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     recorder = MetricsRecorder()
     on_policy = ecfg.prediction_drive == "policy"
     with progress_bar() as bar:
-        seqs = _drive(cfg, seed, trainer, bar, "evaluate", recorder, on_policy, on_policy=True)
+        seqs = _drive(cfg, seed, trainer, bar, "evaluate", True, recorder, record=on_policy)
         if not on_policy:
-            seqs = _drive(cfg, seed, trainer, bar, "predict (keep lane)", None, True, False)
+            seqs = _drive(cfg, seed, trainer, bar, "predict (keep lane)", False, record=True)
 
     testing = recorder.summary().as_dict()
     pred = _predict(trainer, seqs, ecfg.context, k)
@@ -221,11 +221,8 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
     for h in horizons:
         if f"iou@{h}" in m:
             rows.append([f"prediction IoU at {h} steps", m[f"iou@{h}"]])
-    if "prediction_starts" in m:
-        drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}
-        rows.append(
-            [f"prediction windows (on the {drive[m['prediction_drive']]})", m["prediction_starts"]]
-        )
+    drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}[m["prediction_drive"]]
+    rows.append([f"prediction windows (on the {drive})", m["prediction_starts"]])
     head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "
     head += f"{m['steps']} steps, traffic seed {m['eval_seed']}\n\n"
     return head + markdown_table(["metric", "value"], rows)

@@ -11,7 +11,7 @@ from callwm.progress import progress_bar
 def _sequences(cfg, trainer_seed: int, on_policy: bool):
     trainer = make_trainer(cfg, seed=trainer_seed)  # another seed: another (untrained) policy
     with progress_bar() as bar:
-        return _drive(cfg, 10_000, trainer, bar, "t", None, record=True, on_policy=on_policy)
+        return _drive(cfg, 10_000, trainer, bar, "t", on_policy, record=True)
 
 
 def test_keep_lane_drive_gives_every_policy_the_same_trajectories(smoke_cfg):
