@@ -10,8 +10,9 @@ pairwise, not through what each trained policy happens to do (a policy that cras
 early leaves fewer and different prediction windows). The world model still filters and
 the range policy still adapts as under the policy. ``policy`` measures on the testing
 rollout instead. Every agent's observation sequence (one per agent and episode) is
-recorded; from each start (every ``PREDICTION_STRIDE`` steps) the world model filters ``eval.context`` frames, then
-imagines ``max(eval.horizons)`` steps ahead under the actions the agent actually took.
+recorded; from each start (every ``PREDICTION_STRIDE`` steps) the world model filters
+``eval.context`` frames, then imagines ``max(eval.horizons)`` steps ahead under the
+actions the agent actually took.
 The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
 compared with the true occupancy of the full-observation BEV at the same step: IoU at
 each horizon, pooled over all predictions (intersections summed over unions summed, so
@@ -176,9 +177,14 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     recorder = MetricsRecorder()
     on_policy = ecfg.prediction_drive == "policy"
     with progress_bar() as bar:
-        seqs = _drive(cfg, seed, trainer, bar, "evaluate", True, recorder, record=on_policy)
+        seqs = _drive(
+            cfg, seed, trainer, bar, "evaluate", on_policy=True, recorder=recorder,
+            record=on_policy,
+        )  # fmt: skip
         if not on_policy:
-            seqs = _drive(cfg, seed, trainer, bar, "predict (keep lane)", False, record=True)
+            seqs = _drive(
+                cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True
+            )
 
     testing = recorder.summary().as_dict()
     pred = _predict(trainer, seqs, ecfg.context, k)
