@@ -15,12 +15,14 @@ import numpy as np
 
 from callwm.bev.frame import BevFrame
 from callwm.errors import UserError
+from callwm.sim import polyline
 from callwm.sim.world_state import RoadGeometry
 
 DRIVABLE_BIT, MARKING_BIT = 1, 2
 MARKING_PX = 1.0  # width of a lane marking's quads, in pixels
 SHIFT = 4  # cv2 fixed-point bits: vertices placed to 1/16 px
 MAX_CANVAS_PIXELS = 400_000_000  # 400 MB: a map beyond this needs a coarser BEV
+DASH_M, GAP_M = 3.0, 6.0  # a broken lane line: 3 m painted, 6 m gap, fixed to the road
 
 
 def to_fixed(uv: np.ndarray) -> np.ndarray:
@@ -31,6 +33,19 @@ def to_fixed(uv: np.ndarray) -> np.ndarray:
 def line_px(ppm: float, metres: float) -> int:
     """A stroke of ``metres`` in whole pixels, at least one."""
     return max(1, round(metres * ppm))
+
+
+def dashes(line: np.ndarray, dash: float = DASH_M, gap: float = GAP_M) -> list[np.ndarray]:
+    """The painted pieces of a broken line along (P, 2) ``line``, each (Q, 2): ``dash``
+    metres every ``dash + gap`` metres from its start, so they stay put as a car drives by
+    and its BEV shows its own motion even with nothing else in sight."""
+    cum = polyline.arc_length(line)
+    out = []
+    for start in np.arange(0.0, cum[-1], dash + gap):
+        end = min(start + dash, cum[-1])
+        inner = cum[(cum > start) & (cum < end)]
+        out.append(polyline.interpolate(line, np.concatenate([[start], inner, [end]])))
+    return out
 
 
 def _segment_quads(line: np.ndarray, width: float) -> np.ndarray:
@@ -60,9 +75,11 @@ class RoadCanvas:
         for poly in road.lane_polygons:  # one call each: fillPoly with a list is even-odd
             cv2.fillPoly(drivable, [to_fixed(self.world_to_canvas(poly))], 255, cv2.LINE_8, SHIFT)
         markings = np.zeros_like(drivable)
-        for line in road.markings:
-            for quad in _segment_quads(self.world_to_canvas(line), MARKING_PX):
-                cv2.fillConvexPoly(markings, to_fixed(quad), 255, cv2.LINE_8, SHIFT)
+        dashed = road.dashed or (False,) * len(road.markings)
+        for line, broken in zip(road.markings, dashed, strict=True):
+            for piece in dashes(line) if broken else [line]:
+                for quad in _segment_quads(self.world_to_canvas(piece), MARKING_PX):
+                    cv2.fillConvexPoly(markings, to_fixed(quad), 255, cv2.LINE_8, SHIFT)
         self.drivable, self.markings = drivable, markings  # (H, W) uint8 0/255
         self.flags = (drivable & DRIVABLE_BIT) | (markings & MARKING_BIT)  # (H, W) bit flags
 

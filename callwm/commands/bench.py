@@ -19,6 +19,7 @@ TARGETS: dict[str, str] = {
     "model": "DreamerV3 updates, transitions and policy steps; --params counts parameters",
     "comm": "message sizes and bandwidth per information setting",
     "train": "distributed rollout and training throughput by worker count",
+    "learn": "a learning curve: one run evaluated at fixed intervals (success, return, ...)",
 }
 
 

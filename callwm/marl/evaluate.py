@@ -162,6 +162,49 @@ def _drive(
     return seqs
 
 
+def measure(
+    cfg: Config, trainer: Trainer, bar, prediction: bool = True
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The testing metrics of ``trainer``'s policy on the held-out traffic seed and (with
+    ``prediction``) its prediction accuracy; returns (metrics, the raw prediction record)."""
+    ecfg = cfg.eval
+    seed = cfg.seed + EVAL_SEED_OFFSET
+    recorder = MetricsRecorder()
+    on_policy = ecfg.prediction_drive == "policy"
+    seqs = _drive(
+        cfg, seed, trainer, bar, "evaluate", on_policy=True, recorder=recorder,
+        record=prediction and on_policy,
+    )  # fmt: skip
+    if prediction and not on_policy:
+        seqs = _drive(cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True)
+    metrics: dict[str, Any] = {
+        "setting": cfg.setting,
+        "map": cfg.sim.map,
+        "eval_seed": seed,
+        "steps": ecfg.steps,
+        **recorder.summary().as_dict(),
+    }
+    pred: dict[str, Any] = {}
+    if prediction:
+        pred = _predict(trainer, seqs, ecfg.context, max(ecfg.horizons))
+        metrics["prediction_drive"] = ecfg.prediction_drive
+        metrics["prediction_starts"] = pred.get("starts", 0)
+        if pred:
+            for h in ecfg.horizons:
+                metrics[f"iou@{h}"] = float(pred["iou"][h - 1])
+            metrics["pixel_error_curve"] = pred["pixel_error"].mean(axis=0).tolist()
+    return metrics, pred
+
+
+def idle_metrics(cfg: Config, trainer: Trainer, bar) -> dict[str, float]:
+    """The testing metrics of every agent keeping its lane and speed (the idle action) on
+    the held-out traffic seed: the level a learned policy has to beat."""
+    recorder = MetricsRecorder()
+    seed = cfg.seed + EVAL_SEED_OFFSET
+    _drive(cfg, seed, trainer, bar, "idle reference", on_policy=False, recorder=recorder)
+    return recorder.summary().as_dict()
+
+
 def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     """Evaluate a trained run; returns the directory holding metrics.json and metrics.md."""
     run_dir = Path(run_dir)
@@ -169,42 +212,14 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     if map_name is not None:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
     out_dir = run_dir if map_name is None else run_dir / f"eval-{Path(map_name).stem}"
-    ecfg = cfg.eval
-    k = max(ecfg.horizons)
-    seed = cfg.seed + EVAL_SEED_OFFSET
-
     trainer = load_trainer(run_dir, cfg)
-    recorder = MetricsRecorder()
-    on_policy = ecfg.prediction_drive == "policy"
     with progress_bar() as bar:
-        seqs = _drive(
-            cfg, seed, trainer, bar, "evaluate", on_policy=True, recorder=recorder,
-            record=on_policy,
-        )  # fmt: skip
-        if not on_policy:
-            seqs = _drive(
-                cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True
-            )
-
-    testing = recorder.summary().as_dict()
-    pred = _predict(trainer, seqs, ecfg.context, k)
-    metrics: dict[str, Any] = {
-        "run": str(run_dir),
-        "setting": cfg.setting,
-        "map": cfg.sim.map,
-        "eval_seed": seed,
-        "steps": ecfg.steps,
-        **testing,
-        "prediction_drive": ecfg.prediction_drive,
-        "prediction_starts": pred.get("starts", 0),
-    }
+        measured, pred = measure(cfg, trainer, bar)
+    metrics: dict[str, Any] = {"run": str(run_dir), **measured}
     if pred:
-        for h in ecfg.horizons:
-            metrics[f"iou@{h}"] = float(pred["iou"][h - 1])
-        metrics["pixel_error_curve"] = pred["pixel_error"].mean(axis=0).tolist()
         atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))
     atomic_write_json(out_dir / "metrics.json", metrics)
-    atomic_write_text(out_dir / "metrics.md", metrics_markdown(metrics, ecfg.horizons))
+    atomic_write_text(out_dir / "metrics.md", metrics_markdown(metrics, cfg.eval.horizons))
     return out_dir
 
 

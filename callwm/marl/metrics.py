@@ -3,7 +3,12 @@
 All rates are percentages. Inputs are per agent-step records gathered over a fixed number
 of evaluation steps (agents that join and leave contribute the steps they were present).
 
-- success rate: waypoints reached / waypoints planned, over every agent episode (%).
+- success rate: waypoints reached / waypoints planned, over every agent episode (%). An
+  episode cut by the time limit or by the end of the evaluation counts the waypoints due
+  by then: those reached or missed, or those a car at ``sim.reward.target_speed`` would
+  have passed since the agent joined, if more (``Fleet.due_waypoints``). Without that, a
+  400-step evaluation would charge a perfect driver for the routes it had no time to
+  finish (a scripted driver scored 80 % on the planned count, 86 % on the due count).
 - collision rate: agent-steps that ended in a collision / agent-steps (%).
 - average TTC: mean time-to-collision over agent-steps (s; the simulator caps TTC, so
   steps with nothing ahead count at the cap).

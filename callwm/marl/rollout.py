@@ -103,6 +103,7 @@ class Rollout:
         self.ep_return = np.zeros(self.n)
         self.ep_reached = np.zeros(self.n, np.int64)
         self.ep_planned = np.zeros(self.n, np.int64)
+        self.ep_due = np.zeros(self.n, np.int64)
         self.state = None  # recurrent model state of every slot
         self.episode_seed = int(self.rng.integers(2**31 - 1))
 
@@ -128,6 +129,7 @@ class Rollout:
         self.ep_return[slots] = 0.0
         self.ep_reached[slots] = 0
         self.ep_planned[slots] = 0
+        self.ep_due[slots] = 0
         k = len(slots)
         no_action, first = np.zeros(k, np.int64), np.ones(k, bool)
         if self.replay is not None:
@@ -192,6 +194,7 @@ class Rollout:
                 info = infos[n]
                 self.ep_reached[s] += info["waypoints_reached"]
                 self.ep_planned[s] = info["waypoints_total"]
+                self.ep_due[s] = info["waypoints_due"]
                 ttc.append(info["ttc"])
                 hit.append(info["collision"])
                 for k, v in info["reward_terms"].items():
@@ -206,15 +209,17 @@ class Rollout:
             if term[n] or trunc[n]:
                 s = self.slots.release(n)
                 self.live[s] = False
-                self._end_episode(s, log)
+                self._end_episode(s, log, cut=not term[n])
 
         # agents that joined this step take the free slots
         joined = [n for n in self.env.agents if n not in self.slots.of]
         self._join(obs, joined)
         return log
 
-    def _end_episode(self, slot: int, log: StepLog | None) -> None:
-        planned = max(int(self.ep_planned[slot]), 1)
+    def _end_episode(self, slot: int, log: StepLog | None, cut: bool) -> None:
+        """Record the episode of ``slot``; one ``cut`` by the time limit (or the end of an
+        evaluation) is scored on the waypoints due by then (``Fleet.due_waypoints``)."""
+        planned = max(int(self.ep_due[slot] if cut else self.ep_planned[slot]), 1)
         reached = min(int(self.ep_reached[slot]), planned)
         if log is not None:
             log.episode_returns.append(float(self.ep_return[slot]))
@@ -226,4 +231,4 @@ class Rollout:
         """Record the agents still driving as episodes (evaluation over a fixed number of
         steps counts every agent, not only those whose episode happened to end)."""
         for slot in np.flatnonzero(self.live & (self.ep_planned > 0)):
-            self._end_episode(int(slot), None)
+            self._end_episode(int(slot), None, cut=True)

@@ -177,14 +177,19 @@ def train(
     out: str | Path | None = None,
     resume: str | Path | None = None,
     ray_address: str | None = None,
+    on_step: Callable[[Learner], bool] | None = None,
 ) -> Path:
     """Train (or resume) a run; returns its directory. With ``train.workers`` > 0 the
-    rollouts run on that many Ray workers (``ray_address``: an existing cluster)."""
+    rollouts run on that many Ray workers (``ray_address``: an existing cluster).
+    ``on_step`` (in-process rollouts only) sees the learner after every environment step
+    and ends training early by returning True (``callwm bench learn`` evaluates there)."""
     ckpt = None
     if resume is not None:
         cfg = load_run_config(resume)
         ckpt = latest_checkpoint(Path(resume))
     if cfg.train.workers > 0:
+        if on_step is not None:
+            raise UserError("a per-step hook needs in-process rollouts: set train.workers=0")
         from callwm.marl.distributed import train_on_ray
 
         return train_on_ray(cfg, out, resume, ckpt, ray_address)
@@ -214,6 +219,8 @@ def train(
             while learner.step < total:
                 learner.add_step(rollout.step(explore=True, random=learner.prefill))
                 learner.end_step(bar, task, progress)
+                if on_step is not None and on_step(learner):
+                    break
     finally:
         rt.close()
     return learner.finish()

@@ -144,6 +144,15 @@ class Fleet:
         arrived = self.next_wp > self.n_wp
         return Events(reached, missed, progress, route_distance, heading_error, arrived)
 
+    def due_waypoints(self, pace: float) -> np.ndarray:
+        """(A,) waypoints an agent should have come to by now: those it reached or missed,
+        or, if more, those a car covering ``pace`` metres per step since it joined would
+        have passed (at most all of them). An episode cut by the time limit is scored
+        against these, so that a good driver is not charged for the rest of a route it had
+        no time to drive, while a slow or idle one still is."""
+        paced = (self.age * pace // self.spacing).astype(np.int64)
+        return np.minimum(self.n_wp, np.maximum(self.reached + self.missed, paced))
+
     def planned_waypoints(self) -> tuple[np.ndarray, np.ndarray]:
         """(A, W, 2) the next W waypoints of each agent and (A, W) their validity."""
         j = self.next_wp[:, None] + np.arange(self.horizon)[None, :]  # (A, W)

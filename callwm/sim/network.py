@@ -82,13 +82,15 @@ class Network:
             np.concatenate([polyline.offset(c, w / 2), polyline.offset(c, -w / 2)[::-1]])
             for c, w in zip(centres, widths, strict=True)
         )
-        markings = []
+        markings, dashed = [], []
         for lane_ids in self.edges.values():
             first = self.lanes[lane_ids[0]]
             markings.append(polyline.offset(first.shape, -first.width / 2))
-            for lid in lane_ids:
+            dashed.append(False)
+            for k, lid in enumerate(lane_ids):
                 lane = self.lanes[lid]
                 markings.append(polyline.offset(lane.shape, lane.width / 2))
+                dashed.append(k < len(lane_ids) - 1)  # the leftmost boundary stays solid
         allpts = np.concatenate(polygons)
         lo, hi = allpts.min(axis=0), allpts.max(axis=0)
         return RoadGeometry(
@@ -98,6 +100,7 @@ class Network:
             lane_widths=widths,
             markings=tuple(markings),
             bounds=(float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])),
+            dashed=tuple(dashed),
         )
 
 

@@ -190,7 +190,8 @@ class World:
             )
         ]
         self.collisions += int(collided.sum())
-        info = _infos(f, terms, ttc, collided, offroad, ev, ends)
+        due = f.due_waypoints(cfg.dt * cfg.reward.target_speed)
+        info = _infos(f, terms, ttc, collided, offroad, ev, due, ends)
         result = StepResult(f.ids.copy(), reward, done, ends, info)
         gone = None
         if done.any():
@@ -326,7 +327,9 @@ def _sizes(n: int) -> np.ndarray:
     return out
 
 
-def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, ends) -> list:
+def _infos(
+    f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, due, ends
+) -> list:
     """Per agent: its id, weighted reward terms, TTC, speed, flags and waypoint counts."""
     names = tuple(terms)
     return [
@@ -340,10 +343,11 @@ def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, e
             "waypoints_reached": r,
             "waypoints_missed": m,
             "waypoints_total": total,
+            "waypoints_due": d,
             "success_rate": rate,
             "end": end,
         }
-        for vid, row, t, v, c, o, r, m, total, rate, end in zip(
+        for vid, row, t, v, c, o, r, m, total, d, rate, end in zip(
             f.ids.tolist(),
             zip(*(x.tolist() for x in terms.values()), strict=True),
             ttc.tolist(),
@@ -353,6 +357,7 @@ def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, e
             ev.reached.tolist(),
             ev.missed.tolist(),
             f.n_wp.tolist(),
+            due.tolist(),
             (f.reached / f.n_wp).tolist(),
             ends,
             strict=True,

@@ -26,6 +26,9 @@ class RoadGeometry:
     lane_widths: np.ndarray  # (L,) metres
     markings: tuple[np.ndarray, ...]  # each (P, 2): a lane-boundary polyline to paint
     bounds: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax of all lanes
+    # per marking: painted broken (between lanes of one direction) or solid (road edges);
+    # empty: all solid. Broken lines let a BEV show the ego's own speed on a bare road.
+    dashed: tuple[bool, ...] = ()
 
 
 @dataclass(frozen=True)

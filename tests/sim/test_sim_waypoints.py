@@ -56,3 +56,15 @@ def test_heading_error_against_the_route():
     f.yaw = f.yaw + 0.3
     e = drive(f, 1)[0]
     assert np.isclose(e.heading_error[0], 0.3)
+
+
+def test_due_waypoints_follow_the_pace_or_what_was_decided():
+    pace = 0.8  # m per step: 8 m/s at 0.1 s
+    idle = fleet_with(straight_route(60.0), speed=0.0)
+    drive(idle, 30)  # stands still for 30 steps: 24 m of pace, 8 waypoints due
+    assert idle.reached[0] == 0 and idle.due_waypoints(pace)[0] == 8
+    fast = fleet_with(straight_route(60.0), speed=15.0)
+    drive(fast, 10)  # 15 m in 10 steps, ahead of the pace: what it came to counts
+    assert fast.reached[0] == 5 and fast.due_waypoints(pace)[0] == 5
+    drive(idle, 1000)
+    assert idle.due_waypoints(pace)[0] == idle.n_wp[0] == 20  # never more than the route

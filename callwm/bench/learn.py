@@ -1,0 +1,141 @@
+"""callwm bench learn: one training run evaluated at fixed intervals, as a learning curve.
+
+The run trains as ``callwm train`` would (its directory holds the config, curves and
+model) and stops at ``train.steps`` or after ``--minutes`` of training, whichever comes
+first. After the first env step (no update yet), every ``--eval-every`` env steps and at the end, the current policy
+is evaluated as ``callwm evaluate`` does (its mode, on the held-out traffic seed): success
+rate, collision rate, return, TTC and, unless ``--no-prediction``, prediction IoU. The
+clock counts training only, not the evaluations. Every agent keeping its lane and speed
+(the idle action) on the same seed gives the reference level a policy has to beat.
+
+``learn.json`` (the printed JSON) and ``learn.png`` (the curves against training minutes)
+are written into the run directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from callwm.cli import config_arguments
+from callwm.errors import UserError
+from callwm.io import atomic_write_json
+
+CURVE_KEYS = ("success_rate", "collision_rate", "avg_return")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    config_arguments(parser)
+    parser.add_argument("--setting", help="information setting (default: the preset's)")
+    parser.add_argument(
+        "--minutes", type=float, default=20.0, help="training wall-time budget (default 20)"
+    )
+    parser.add_argument(
+        "--eval-every", type=int, default=500, metavar="STEPS", help="env steps between evaluations"
+    )
+    parser.add_argument(
+        "--no-prediction", action="store_true", help="skip prediction accuracy (faster)"
+    )
+    parser.add_argument("--out", metavar="DIR", help="run directory (default: a new one in runs/)")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from callwm.config import load_config
+    from callwm.marl.evaluate import idle_metrics, measure
+    from callwm.marl.train import Learner, train
+    from callwm.progress import progress_bar
+
+    if args.minutes <= 0:
+        raise UserError(f"--minutes takes a positive number, got {args.minutes}")
+    if args.eval_every < 1:
+        raise UserError(f"--eval-every takes env steps >= 1, got {args.eval_every}")
+    overrides = list(args.overrides)
+    if args.setting:
+        overrides.append(f"setting={args.setting}")
+    cfg = load_config(args.preset, args.config, overrides)
+    if cfg.train.workers > 0:
+        raise UserError("bench learn trains with in-process rollouts: set train.workers=0")
+
+    points: list[dict[str, Any]] = []
+    clock = {"train": 0.0, "since": time.perf_counter(), "evals": 0.0}
+    prediction = not args.no_prediction
+    reference: dict[str, Any] = {}
+
+    def evaluate_now(learner: Learner) -> None:
+        clock["train"] += time.perf_counter() - clock["since"]
+        start = time.perf_counter()
+        with progress_bar(transient=True) as bar:
+            if not reference:
+                reference.update(idle_metrics(cfg, learner.trainer, bar))
+            metrics, _ = measure(cfg, learner.trainer, bar, prediction=prediction)
+        metrics.pop("pixel_error_curve", None)
+        points.append(
+            {
+                "step": learner.step,
+                "updates": learner.trainer.updates,
+                "train_minutes": round(clock["train"] / 60.0, 3),
+                **metrics,
+            }
+        )
+        clock["evals"] += time.perf_counter() - start
+        clock["since"] = time.perf_counter()
+
+    def on_step(learner: Learner) -> bool:
+        spent = clock["train"] + time.perf_counter() - clock["since"]
+        stop = spent >= args.minutes * 60.0 or learner.step >= cfg.train.steps
+        if not points or stop or learner.step % args.eval_every == 0:
+            evaluate_now(learner)
+        return stop
+
+    run_dir = train(cfg, out=args.out, on_step=on_step)
+    result = {
+        "preset": cfg.preset,
+        "setting": cfg.setting,
+        "map": cfg.sim.map,
+        "vehicles": cfg.sim.vehicles,
+        "agents": cfg.sim.agents,
+        "minutes": args.minutes,
+        "eval_every": args.eval_every,
+        "eval_steps": cfg.eval.steps,
+        "train_minutes": points[-1]["train_minutes"] if points else 0.0,
+        "eval_minutes": round(clock["evals"] / 60.0, 3),
+        "idle_reference": reference,
+        "points": points,
+        "final": points[-1] if points else {},
+        "run": str(run_dir),
+    }
+    atomic_write_json(Path(run_dir) / "learn.json", result)
+    result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
+    return result
+
+
+def plot_learning(result: dict[str, Any], path: Path) -> Path:
+    """Success, collision rate and return against training minutes, with the idle level."""
+    import matplotlib.pyplot as plt
+
+    from callwm.report.plots import save_figure
+
+    points = result["points"]
+    x = [p["train_minutes"] for p in points]
+    titles = {
+        "success_rate": "success rate (%)",
+        "collision_rate": "collision rate (% agent-steps)",
+        "avg_return": "average return",
+    }
+    fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(12, 3.4))
+    for ax, key in zip(axes, CURVE_KEYS, strict=True):
+        ax.plot(x, [p[key] for p in points], marker="o", label="policy")
+        if key in result["idle_reference"]:
+            ax.axhline(result["idle_reference"][key], color="gray", ls="--", label="idle")
+        ax.set_title(titles[key])
+        ax.set_xlabel("training minutes")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize="small")
+    fig.suptitle(
+        f"{result['setting']} on {result['map']}, {result['vehicles']} vehicles "
+        f"({result['preset']}): {points[-1]['step'] if points else 0} env steps, "
+        f"{points[-1]['updates'] if points else 0} updates"
+    )
+    return save_figure(fig, path)
