@@ -327,9 +327,7 @@ def _sizes(n: int) -> np.ndarray:
     return out
 
 
-def _infos(
-    f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, due, ends
-) -> list:
+def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, due, ends) -> list:
     """Per agent: its id, weighted reward terms, TTC, speed, flags and waypoint counts."""
     names = tuple(terms)
     return [
