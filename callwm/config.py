@@ -142,6 +142,8 @@ class TrainConfig:
     batch: int = 16
     length: int = 64
     prefill: int = 1000  # environment steps before the first update
+    pretrain: int = 0  # world-model-only updates on the prefill data before the first
+    # actor-critic update: the actor then starts from a model that already sees the road
     replay_capacity: int = 500_000  # transitions kept across all agent streams
     log_every: int = 250
     checkpoint_every: int = 2000

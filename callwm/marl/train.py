@@ -132,12 +132,22 @@ class Learner:
             window.add(f"reward/{k}", v)
         tcfg = self.tcfg
         if not prefill and self.replay.can_sample(tcfg.length):
+            if self.trainer.updates == 0:
+                self._pretrain()
             self.owed += tcfg.train_ratio * out_log.agents / (tcfg.batch * tcfg.length)
             while self.owed >= 1.0:
                 batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
                 for k, v in self.trainer.update(batch).items():
                     window.add(k, [v])
                 self.owed -= 1.0
+
+    def _pretrain(self) -> None:
+        """``train.pretrain`` world-model-only updates on what the prefill collected."""
+        tcfg = self.tcfg
+        for _ in range(tcfg.pretrain):
+            batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
+            for k, v in self.trainer.update(batch, behavior=False).items():
+                self.window.add(k, [v])
 
     def end_step(
         self,
