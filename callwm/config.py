@@ -95,8 +95,9 @@ class CommConfig:
     eval_every: int = 20  # steps between range decisions
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
     h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
-    authenticate: bool = True  # HMAC-SHA256 tags with per-vehicle keys
-    tag_bytes: int = 16  # truncated tag length (4-32)
+    # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
+    auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"
+    tag_bytes: int = 16  # hmac: truncated tag length (4-32)
     latency_steps: int = 0  # whole steps between send and delivery
     drop_prob: float = 0.0  # independent loss of each received copy
     max_age_steps: int = 5  # messages older than this are stale and dropped

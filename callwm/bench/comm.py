@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import math
 import time
+import typing
 
 import numpy as np
 import torch
@@ -22,11 +23,12 @@ import torch
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
 from callwm.bev.observer import make_observer
 from callwm.bev.visibility import visible
-from callwm.comm.auth import Keyring
+from callwm.comm.auth import SUITES, Keyring, Scheme
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
+from callwm.comm.codec import Codec
 from callwm.comm.latent_view import layer_decoder
-from callwm.comm.message import LatentFormat
+from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Messages
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.sharing import Sharing, within_reach
 from callwm.config import CommConfig, load_config
@@ -54,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--model-size", default="L", choices=sorted(SIZES), help="sets D, the size of h"
     )
     parser.add_argument("--h-dtype", default="float16", choices=["float16", "float32", "int8"])
+    parser.add_argument(
+        "--auth", default=CommConfig().auth, choices=typing.get_args(Scheme), help="message tags"
+    )
     parser.add_argument(
         "--waypoints", type=int, default=10, help="W: planned waypoints per vehicle"
     )
@@ -151,9 +156,9 @@ def scene(args: argparse.Namespace) -> list[WorldState]:
 
 
 def _latent_run(args, states, fmt, rng, intentions):
-    cfg = CommConfig(drop_prob=args.drop)
+    cfg = CommConfig(drop_prob=args.drop, auth=args.auth)
     frame = BevFrame(size=args.bev_size)
-    share = Sharing(cfg, frame, fmt, rng, intentions, secret=b"bench", dt=DT)
+    share = Sharing(cfg, frame, fmt, rng, intentions, dt=DT)
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
     send_s = fuse_s = 0.0
@@ -179,7 +184,8 @@ def _latent_run(args, states, fmt, rng, intentions):
 
 def _full_run(args, states, rng, packed):
     shape = (len(CHANNELS), args.bev_size, args.bev_size)
-    codec = BevCodec(shape, Keyring(b"bench"), packed=packed)
+    keyring = None if args.auth == "none" else Keyring(args.auth)
+    codec = BevCodec(shape, keyring, packed=packed)
     meter = BandwidthMeter(DT, split=codec.split)
     channel = Channel(rng, 0, args.drop, meter)
     bev = np.zeros((max(s.n for s in states), *shape), np.uint8)  # content: no effect on size
@@ -223,7 +229,11 @@ def _quality(args, states: list[WorldState]) -> dict:
     fmt = LatentFormat(deter=1, max_waypoints=args.waypoints)
     frame = local.frame
     share = Sharing(
-        CommConfig(drop_prob=args.drop), frame, fmt, np.random.default_rng(args.seed), True, b"q"
+        CommConfig(drop_prob=args.drop, auth=args.auth),
+        frame,
+        fmt,
+        np.random.default_rng(args.seed),
+        True,
     )
     shared = CHANNEL_INDEX["shared"]
     hits = truth = drawn = 0
@@ -248,6 +258,44 @@ def _quality(args, states: list[WorldState]) -> dict:
         "shared_precision": hits / max(drawn, 1),
         "oracle_shared_px_per_step": truth / len(states),
     }
+
+
+def _auth_costs(args, fmt: LatentFormat, senders: int, verified_per_agent_step: float) -> dict:
+    """Per scheme: tag bytes, and the best of three rounds of signing and verifying
+    ``senders`` lsi messages, per message; a receiver verifies every message it accepts."""
+    rng = np.random.default_rng(args.seed)
+    w = fmt.max_waypoints
+    msgs = Messages(
+        sender=np.arange(senders),
+        seq=np.zeros(senders, np.int64),
+        time_ms=np.zeros(senders, np.int64),
+        pose=rng.normal(0, 50, (senders, 3)).astype(np.float32),
+        z=rng.integers(0, fmt.classes, (senders, fmt.groups)),
+        h=rng.normal(0, 1, (senders, fmt.deter)).astype(np.float32),
+        waypoints=rng.integers(0, WAYPOINT_GRID, (senders, w, 2)),
+        n_waypoints=np.full(senders, w),
+    )
+    bodies = Codec(fmt).encode(msgs)
+    out = {}
+    for scheme in ("hmac", *SUITES):
+        ring = Keyring(scheme)
+        sign = verify = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            tags = [ring.tag(i, b) for i, b in enumerate(bodies)]
+            t1 = time.perf_counter()
+            ok = [ring.verify(i, b, t) for i, (b, t) in enumerate(zip(bodies, tags, strict=True))]
+            t2 = time.perf_counter()
+            assert all(ok)
+            sign, verify = min(sign, t1 - t0), min(verify, t2 - t1)
+        per_message = 1000 * verify / senders
+        out[scheme] = {
+            "tag_bytes": ring.tag_bytes,
+            "sign_ms_per_message": 1000 * sign / senders,
+            "verify_ms_per_message": per_message,
+            "verify_ms_per_agent_step": per_message * verified_per_agent_step,
+        }
+    return out
 
 
 def _summary(meter: BandwidthMeter) -> dict:
@@ -309,6 +357,9 @@ def run(args: argparse.Namespace) -> dict:
         "decodes_per_agent_step": lsi["links_fused_per_step"] / agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
+    senders = max(1, round(lsi["messages_per_step"]))
+    out["auth"] = args.auth
+    out["auth_costs"] = _auth_costs(args, fmt, senders, lsi["links_accepted_per_step"] / agents)
     if args.quality:
         out["lsi_perfect_decoding"] = _quality(args, states)
     if args.time_decoder:

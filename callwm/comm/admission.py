@@ -4,6 +4,12 @@ A message is refused by a receiver when its claimed pose lies farther from the r
 than the range it arrived over, when it is older than ``max_age_ms`` or from the
 future, or when its sequence number is not newer than the last one accepted from that
 sender (a replay).
+
+The replay table lives for the whole run (timestamps come from a run clock and sequence
+numbers never restart), and it stays small: a (receiver, sender) entry whose newest
+accepted message is older than ``max_age_ms`` is dropped, since every message it
+would guard against (an authentic one with an older sequence number, so an older
+timestamp) is refused as stale anyway.
 """
 
 from __future__ import annotations
@@ -22,13 +28,22 @@ _GROUP = np.int64(1) << 33  # > any uint32 sequence number: separates groups in 
 class Admission:
     def __init__(self, max_age_ms: int) -> None:
         self.max_age_ms = max_age_ms
-        self.reset()
-
-    def reset(self) -> None:
-        # last accepted sequence number per (receiver, sender), keyed receiver << 32 | sender
+        # per (receiver, sender), keyed receiver << 32 | sender: the last accepted sequence
+        # number, and the timestamp of the newest message accepted (same keys, same order)
         self._last = KeyTable()
+        self._when = KeyTable()
 
-    def _fresh(self, key: np.ndarray, seq: np.ndarray) -> np.ndarray:
+    def __len__(self) -> int:
+        """(receiver, sender) entries held."""
+        return len(self._last.keys)
+
+    def _forget(self, now_ms: int) -> None:
+        """Drop the entries no unexpired message can match."""
+        keep = self._when.values >= now_ms - self.max_age_ms
+        for table in (self._last, self._when):
+            table.keys, table.values = table.keys[keep], table.values[keep]
+
+    def _fresh(self, key: np.ndarray, seq: np.ndarray, time_ms: np.ndarray) -> np.ndarray:
         """(P,) bool: seq newer than the last accepted for its key, earlier pairs first.
 
         Pairs are taken in order, so of two copies in one call only the first passes.
@@ -46,6 +61,10 @@ class Admission:
         fresh[order] = q > np.maximum(p, before)
         end = np.r_[start[1:], True]  # the last pair of each key: its newest number
         self._last.set(k[end], np.maximum(p[end], running[end]))
+        newest = np.maximum.reduceat(
+            np.where(fresh[order], time_ms[order], -1), np.flatnonzero(start)
+        )
+        self._when.set(k[end], np.maximum(self._when.get(k[end], -1), newest))
         return fresh
 
     def admit(
@@ -72,7 +91,8 @@ class Admission:
         ok = mask & ~stale[None, :] & ~far
         a, m = np.nonzero(ok)  # (P,) pairs, receiver by receiver
         key = receivers[a].astype(np.int64) << 32 | msgs.sender[m].astype(np.int64)
-        fresh = self._fresh(key, msgs.seq[m].astype(np.int64))
+        self._forget(now_ms)
+        fresh = self._fresh(key, msgs.seq[m].astype(np.int64), msgs.time_ms[m])
         ok[a[~fresh], m[~fresh]] = False
         refused["replay"] = int((~fresh).sum())
         return ok, +refused

@@ -1,9 +1,24 @@
-"""Message authentication: HMAC-SHA256 with per-vehicle keys, truncated tags.
+"""Message authentication: who can sign as which vehicle, and how a receiver checks it.
 
-Each vehicle's key is derived from a run secret (``HMAC(secret, "callwm-v2v" | id)``),
-standing in for the per-vehicle credentials a real V2X security service would issue.
-A receiver checks a tag with the claimed sender's key, so a forger without the run
-secret cannot produce a message that passes as any vehicle's.
+A ``RunAuthority`` stands in for a V2X public-key infrastructure. Its own key is drawn at
+random when a run (or a resumed part of one) starts, never from the seed, and it issues
+each vehicle its credential as the vehicle enters the world. ``comm.auth`` picks the
+scheme:
+
+- ``ed25519`` and ``ecdsa-p256``: each vehicle signs with its own private key. Its
+  certificate (vehicle id, public key, the authority's signature over both) lets every
+  receiver check a message with the claimed sender's public key, as IEEE 1609.2 does with
+  ECDSA P-256. A receiver holds no private key but its own, so no vehicle can sign as
+  another. The tag is the 64-byte signature (P-256 as fixed-size r and s).
+- ``hmac``: HMAC-SHA256 under a per-vehicle key derived from a random run secret,
+  truncated to ``comm.tag_bytes``. Cheap, but every receiver must hold the run secret to
+  check any sender, so it keeps out outsiders only: an insider can sign as anyone.
+- ``none``: no tag.
+
+The ``Keyring`` plays both sides of the simulated radio: ``tag`` signs as a vehicle with
+that vehicle's own credential (enrolling it on its first message); ``verify`` checks
+with what the certificate list says about the claimed sender, caching checked keys in a
+bounded LRU that only grows for certified senders.
 """
 
 from __future__ import annotations
@@ -11,28 +26,183 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+from collections import OrderedDict
+from typing import Any, Literal, NamedTuple
+
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec, ed25519
+from cryptography.hazmat.primitives.asymmetric.utils import (
+    decode_dss_signature,
+    encode_dss_signature,
+)
 
 from callwm.errors import UserError
 
+Scheme = Literal["none", "hmac", "ed25519", "ecdsa-p256"]
+SIGNATURE_BYTES = 64  # Ed25519, and P-256's r and s as 32 bytes each
+KEY_CACHE = 4096  # receivers' checked keys kept (LRU)
+_RAW = serialization.Encoding.Raw, serialization.PublicFormat.Raw
+_COMPRESSED = serialization.Encoding.X962, serialization.PublicFormat.CompressedPoint
+
+
+class Ed25519:
+    @staticmethod
+    def generate() -> Any:
+        return ed25519.Ed25519PrivateKey.generate()
+
+    @staticmethod
+    def public_bytes(private: Any) -> bytes:
+        return private.public_key().public_bytes(*_RAW)
+
+    @staticmethod
+    def load_public(data: bytes) -> Any:
+        return ed25519.Ed25519PublicKey.from_public_bytes(data)
+
+    @staticmethod
+    def sign(private: Any, data: bytes) -> bytes:
+        return private.sign(data)
+
+    @staticmethod
+    def verify(public: Any, signature: bytes, data: bytes) -> bool:
+        try:
+            public.verify(signature, data)
+        except InvalidSignature:
+            return False
+        return True
+
+
+class EcdsaP256:
+    _ALGORITHM = ec.ECDSA(hashes.SHA256())
+
+    @staticmethod
+    def generate() -> Any:
+        return ec.generate_private_key(ec.SECP256R1())
+
+    @staticmethod
+    def public_bytes(private: Any) -> bytes:
+        return private.public_key().public_bytes(*_COMPRESSED)
+
+    @staticmethod
+    def load_public(data: bytes) -> Any:
+        return ec.EllipticCurvePublicKey.from_encoded_point(ec.SECP256R1(), data)
+
+    @classmethod
+    def sign(cls, private: Any, data: bytes) -> bytes:
+        r, s = decode_dss_signature(private.sign(data, cls._ALGORITHM))
+        return r.to_bytes(32, "big") + s.to_bytes(32, "big")
+
+    @classmethod
+    def verify(cls, public: Any, signature: bytes, data: bytes) -> bool:
+        r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
+        try:
+            public.verify(encode_dss_signature(r, s), data, cls._ALGORITHM)
+        except InvalidSignature:
+            return False
+        return True
+
+
+SUITES = {"ed25519": Ed25519, "ecdsa-p256": EcdsaP256}
+
+
+def _vehicle_label(vehicle: int) -> bytes:
+    return b"callwm-v2v" + int(vehicle).to_bytes(8, "big", signed=True)
+
+
+class Certificate(NamedTuple):
+    vehicle: int
+    public: bytes  # the vehicle's public key, encoded
+    signature: bytes  # the authority's over label(vehicle) | public
+
+    def body(self) -> bytes:
+        return _vehicle_label(self.vehicle) + self.public
+
+
+class RunAuthority:
+    """Certifies vehicles under a key drawn at random; ``certificates`` is the list
+    receivers consult. For ``hmac`` the credential is a key derived from a random run
+    secret and the list is the set of vehicles enrolled."""
+
+    def __init__(self, scheme: Scheme) -> None:
+        self.scheme = scheme
+        self.certificates: dict[int, Certificate | None] = {}
+        if scheme == "hmac":
+            self._secret = secrets.token_bytes(32)
+        else:
+            self.suite = SUITES[scheme]
+            self._key = self.suite.generate()
+            self.public = self.suite.load_public(self.suite.public_bytes(self._key))
+
+    def enrol(self, vehicle: int) -> Any:
+        """A new vehicle's credential (its private key, or its HMAC key); certified."""
+        if self.scheme == "hmac":
+            self.certificates[vehicle] = None
+            return self.hmac_key(vehicle)
+        private = self.suite.generate()
+        public = self.suite.public_bytes(private)
+        body = _vehicle_label(vehicle) + public
+        self.certificates[vehicle] = Certificate(vehicle, public, self.suite.sign(self._key, body))
+        return private
+
+    def hmac_key(self, vehicle: int) -> bytes:
+        return hmac.new(self._secret, _vehicle_label(vehicle), hashlib.sha256).digest()
+
 
 class Keyring:
-    def __init__(self, secret: bytes | None = None, tag_bytes: int = 16) -> None:
-        if not 4 <= tag_bytes <= 32:
+    def __init__(self, scheme: Scheme = "ed25519", tag_bytes: int = 16) -> None:
+        if scheme not in ("hmac", *SUITES):
+            raise UserError(
+                f"comm.auth '{scheme}' signs nothing; choose hmac, ed25519 or ecdsa-p256"
+            )
+        if scheme == "hmac" and not 4 <= tag_bytes <= 32:
             raise UserError(f"comm.tag_bytes must be between 4 and 32, got {tag_bytes}")
-        self.secret = secrets.token_bytes(32) if secret is None else bytes(secret)
-        self.tag_bytes = tag_bytes
-        self._keys: dict[int, bytes] = {}
-
-    def key(self, vehicle: int) -> bytes:
-        key = self._keys.get(vehicle)
-        if key is None:
-            label = b"callwm-v2v" + int(vehicle).to_bytes(8, "big", signed=True)
-            key = hmac.new(self.secret, label, hashlib.sha256).digest()
-            self._keys[vehicle] = key
-        return key
+        self.scheme = scheme
+        self.tag_bytes = tag_bytes if scheme == "hmac" else SIGNATURE_BYTES
+        self.authority = RunAuthority(scheme)
+        self._own: dict[int, Any] = {}  # vehicle id -> its credential (sender side)
+        self._checked: OrderedDict[int, Any] = OrderedDict()  # receivers' LRU of keys
 
     def tag(self, vehicle: int, body: bytes) -> bytes:
-        return hmac.new(self.key(vehicle), body, hashlib.sha256).digest()[: self.tag_bytes]
+        """``body`` signed with ``vehicle``'s own credential."""
+        own = self._own.get(vehicle)
+        if own is None:
+            own = self._own[vehicle] = self.authority.enrol(vehicle)
+        if self.scheme == "hmac":
+            return hmac.new(own, body, hashlib.sha256).digest()[: self.tag_bytes]
+        return self.authority.suite.sign(own, body)
 
     def verify(self, vehicle: int, body: bytes, tag: bytes) -> bool:
-        return hmac.compare_digest(self.tag(vehicle, body), tag)
+        """Whether ``tag`` on ``body`` is ``vehicle``'s, per the certificate list."""
+        key = self._key_of(vehicle)
+        if key is None:
+            return False
+        if self.scheme == "hmac":
+            expected = hmac.new(key, body, hashlib.sha256).digest()[: self.tag_bytes]
+            return hmac.compare_digest(expected, tag)
+        return self.authority.suite.verify(key, tag, body)
+
+    def _key_of(self, vehicle: int) -> Any:
+        """The checked verification key of a certified ``vehicle``; None if uncertified."""
+        key = self._checked.get(vehicle)
+        if key is not None:
+            self._checked.move_to_end(vehicle)
+            return key
+        if vehicle not in self.authority.certificates:
+            return None
+        if self.scheme == "hmac":
+            key = self.authority.hmac_key(vehicle)
+        else:
+            cert = self.authority.certificates[vehicle]
+            suite = self.authority.suite
+            if not suite.verify(self.authority.public, cert.signature, cert.body()):
+                return None
+            key = suite.load_public(cert.public)
+        self._checked[vehicle] = key
+        if len(self._checked) > KEY_CACHE:
+            self._checked.popitem(last=False)
+        return key
+
+    @property
+    def cached(self) -> int:
+        """Verification keys held by the receivers' cache."""
+        return len(self._checked)

@@ -1,16 +1,17 @@
-"""The binary wire format of a message, batched with numpy, authenticated with HMAC.
+"""The binary wire format of a message, batched with numpy, tagged by ``callwm.comm.auth``.
 
 Layout (big-endian, one message):
 
     header     1 B   version (high 6 bits) | h precision code (low 2 bits)
     sender     4 B   uint32 vehicle id
     seq        4 B   uint32 sequence number
-    timestamp  4 B   uint32 ms since the episode started
+    timestamp  4 B   uint32 ms of the run clock (it goes on across episodes)
     pose      12 B   float32 x, y, yaw
     z               G indices of ceil(log2(classes)) bits, packed (32 x 5 bits = 20 B)
     h               D x float16 | D x float32 | float32 scale + D x int8
     waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
-    tag             HMAC-SHA256 truncated to ``tag_bytes`` (absent without authentication)
+    tag             the sender's signature (64 B: Ed25519, or ECDSA P-256 r and s), or
+                    HMAC-SHA256 truncated to ``comm.tag_bytes``; absent with ``comm.auth: none``
 
 The waypoint count makes the length variable; a receiver knows every other size from the
 shared world model, so a message of any other length is malformed.
@@ -80,7 +81,9 @@ class Codec:
         if self.fmt.h_dtype == "float16":
             return _be(h, ">f2")
         peak = np.abs(h).max(axis=1, keepdims=True)  # (M, 1)
-        scale = np.where(peak > 0, peak / 127.0, 1.0).astype(np.float32)
+        # a non-finite h travels as a NaN scale, which every receiver rejects as "value"
+        scale = np.where(peak > 0, peak / 127.0, 1.0)
+        scale = np.where(np.isfinite(peak), scale, np.nan).astype(np.float32)
         with np.errstate(invalid="ignore"):
             q = np.where(np.isfinite(h / scale), np.rint(h / scale), 0).clip(-127, 127)
         return np.concatenate([_be(scale, ">f4"), _be(q, "i1")], axis=1)

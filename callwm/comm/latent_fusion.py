@@ -38,7 +38,6 @@ class LatentFusion:
         cfg: Config,
         model: WorldModel,
         rng: np.random.Generator,
-        secret: bytes | None = None,
     ) -> None:
         if cfg.setting not in ("lss", "lsi"):
             raise UserError(f"latent fusion serves settings lss and lsi, not '{cfg.setting}'")
@@ -48,9 +47,7 @@ class LatentFusion:
         fmt = LatentFormat(
             rssm.stoch, rssm.classes, rssm.deter, cfg.comm.h_dtype, cfg.sim.waypoints
         )
-        self.sharing = Sharing(
-            cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", secret, cfg.sim.dt
-        )
+        self.sharing = Sharing(cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", cfg.sim.dt)
         self.policy = RangePolicy(cfg.comm)
         self.senders = SenderStates(model)
         self.decode = layer_decoder(model, self.frame)

@@ -52,13 +52,12 @@ class Sharing:
         fmt: LatentFormat,
         rng: np.random.Generator,
         intentions: bool,
-        secret: bytes | None = None,
         dt: float = 0.1,
     ) -> None:
         if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
             raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
-        self.keyring = Keyring(secret, cfg.tag_bytes) if cfg.authenticate else None
+        self.keyring = None if cfg.auth == "none" else Keyring(cfg.auth, cfg.tag_bytes)
         self.codec = Codec(fmt, self.keyring)
         self.meter = BandwidthMeter(dt, split=self.codec.split)
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
@@ -69,11 +68,23 @@ class Sharing:
         self.rejected: Counter = Counter()
         self.accepted = 0  # (receiver, message) pairs that passed every check, whole run
         self.fused = 0  # of those, pairs whose sender's window reaches the receiver's
+        # the run's replay protection outlives episodes: sequence numbers go on rising per
+        # sender and timestamps come from a run clock, so the receivers' replay tables
+        # (``Admission``) hold across resets and a recorded message stays a replay
         self._seq = KeyTable()  # vehicle id -> last sequence number sent
+        self._step_ms = round(dt * 1000)
+        self._epoch_ms = 0  # run clock at the start of this episode's clock
+        self._now_ms = 0  # run clock at the latest step seen
 
     def reset(self) -> None:
+        """A new episode: what is in flight is lost; the run clock goes on a step later."""
         self.channel.reset()
-        self.admission.reset()
+        self._epoch_ms = self._now_ms + self._step_ms
+
+    def clock_ms(self, state: WorldState) -> int:
+        """The run clock at ``state``: ms since the run started, across episodes."""
+        self._now_ms = self._epoch_ms + round(state.time * 1000)
+        return self._now_ms
 
     def messages(
         self, state: WorldState, rows: np.ndarray, z: np.ndarray, h: np.ndarray
@@ -91,7 +102,7 @@ class Sharing:
         return Messages(
             sender=ids.astype(np.int64),
             seq=seq,
-            time_ms=np.full(len(rows), round(state.time * 1000), np.int64),
+            time_ms=np.full(len(rows), self.clock_ms(state), np.int64),
             pose=pose.astype(np.float32),
             z=np.asarray(z, np.int64),
             h=np.asarray(h, np.float32),
@@ -130,7 +141,7 @@ class Sharing:
         agents = state.ids[state.agent_rows]
         row_of = {vid: a for a, vid in enumerate(agents.tolist())}
         parts, masks = [], []
-        now = round(state.time * 1000)
+        now = self.clock_ms(state)
         for d in self.channel.receive(state.step):
             got = np.flatnonzero(d.mask.any(axis=0))  # payloads someone received
             msgs, idx, rejected = self.codec.decode([d.payloads[i] for i in got])

@@ -48,8 +48,7 @@ def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Run
         trainer = make_trainer(cfg, seed)
     fusion = None
     if cfg.setting in ("lss", "lsi"):
-        secret = f"callwm-run-{seed}".encode()  # per-vehicle keys derive from it
-        fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7), secret=secret)
+        fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7))
         sharing: NoSharing = LatentSharing(cfg, fusion)
     elif cfg.setting == "full":
         sharing = RawBevSharing(cfg, len(CHANNELS))

@@ -92,3 +92,21 @@ def test_quality_with_perfect_decoding_matches_the_oracle(drop):
     assert q["oracle_shared_px_per_step"] > 100
     assert q["shared_precision"] > 0.9
     assert q["shared_recall"] > (0.9 if drop == 0 else 0.5)
+
+
+def test_bench_counts_signature_bytes_and_verification_per_scheme():
+    out = bench(vehicles=20, agents=2, steps=2, model_size="XS", range=25, auth="hmac")
+    assert out["lsi"]["bytes_by_field"]["tag"] == 16
+    signed = bench(vehicles=20, agents=2, steps=2, model_size="XS", range=25, auth="ed25519")
+    assert signed["lsi"]["bytes_by_field"]["tag"] == 64
+    assert signed["lsi"]["message_bytes"] == out["lsi"]["message_bytes"] + 48
+    costs = signed["auth_costs"]
+    assert {k: v["tag_bytes"] for k, v in costs.items()} == {
+        "hmac": 16,
+        "ed25519": 64,
+        "ecdsa-p256": 64,
+    }
+    per_agent = signed["lsi"]["links_accepted_per_step"] / 2
+    for c in costs.values():
+        assert c["sign_ms_per_message"] > 0 and c["verify_ms_per_message"] > 0
+        assert abs(c["verify_ms_per_agent_step"] - c["verify_ms_per_message"] * per_agent) < 1e-9

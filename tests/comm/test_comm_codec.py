@@ -49,10 +49,14 @@ def test_bit_packing_round_trip(bits, n):
 
 
 @settings(max_examples=40, deadline=None)
-@given(messages(), st.sampled_from(["float16", "float32", "int8"]), st.booleans())
+@given(
+    messages(),
+    st.sampled_from(["float16", "float32", "int8"]),
+    st.sampled_from(["none", "hmac", "ed25519", "ecdsa-p256"]),
+)
 def test_round_trip_within_h_precision(m, h_dtype, auth):
     fmt = LatentFormat(deter=FMT.deter, h_dtype=h_dtype)
-    codec = Codec(fmt, Keyring(b"run", 16) if auth else None)
+    codec = Codec(fmt, Keyring(auth) if auth != "none" else None)
     back = codec.decode_one(codec.encode_one(m))
     peak = float(np.abs(m.h).max())
     tol = {"float32": 0.0, "float16": peak * 2**-10 + 1e-7, "int8": peak / 254 * 1.001}[h_dtype]
@@ -63,7 +67,7 @@ def test_round_trip_within_h_precision(m, h_dtype, auth):
 @settings(max_examples=30, deadline=None)
 @given(messages())
 def test_sizes_are_bit_exact(m):
-    codec = Codec(FMT, Keyring(b"run", 12))
+    codec = Codec(FMT, Keyring("hmac", 12))
     data = codec.encode_one(m)
     n = len(m.waypoints)
     fields = {k: len(v) for k, v in codec.split(data).items()}
@@ -97,8 +101,8 @@ def test_paper_size_h_and_int8_scale():
     assert len(int8.split(int8.encode_one(m))["h"]) == 2048 + 4
 
 
-def test_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
-    ring = Keyring(b"secret", 16)
+def test_hmac_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
+    ring = Keyring("hmac", 16)
     codec = Codec(FMT, ring)
     m = Message(
         42,
@@ -111,13 +115,15 @@ def test_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
     )
     data = codec.encode_one(m)
     body, tag = data[:-16], data[-16:]
-    assert tag == hmac.new(ring.key(42), body, hashlib.sha256).digest()[:16]
-    assert ring.key(42) != ring.key(43)
-    assert Keyring(b"other").key(42) != ring.key(42)
+    key = ring.authority.hmac_key(42)
+    assert tag == hmac.new(key, body, hashlib.sha256).digest()[:16]
+    assert key != ring.authority.hmac_key(43)
+    assert Keyring("hmac").authority.hmac_key(42) != key  # a random secret per keyring
 
 
-def test_wrong_length_and_tampering_are_rejected_and_counted():
-    codec = Codec(FMT, Keyring(b"run"))
+@pytest.mark.parametrize("scheme", ["hmac", "ed25519", "ecdsa-p256"])
+def test_wrong_length_and_tampering_are_rejected_and_counted(scheme):
+    codec = Codec(FMT, Keyring(scheme))
     m = Message(
         5,
         9,
@@ -130,7 +136,7 @@ def test_wrong_length_and_tampering_are_rejected_and_counted():
     data = codec.encode_one(m)
     flipped = bytearray(data)
     flipped[40] ^= 1
-    other_key = Codec(FMT, Keyring(b"forger")).encode_one(m)
+    other_key = Codec(FMT, Keyring(scheme)).encode_one(m)  # another run's authority
     count_lie = bytearray(data)
     count_lie[codec.fixed] = 0  # says no waypoints but carries one
     out, idx, rejected = codec.decode(
@@ -141,7 +147,7 @@ def test_wrong_length_and_tampering_are_rejected_and_counted():
 
 
 def test_impossible_values_are_rejected():
-    codec = Codec(FMT, Keyring(b"run"))
+    codec = Codec(FMT, Keyring("ed25519"))
     base = dict(sender=5, seq=1, time_ms=0, z=np.zeros(32, int), waypoints=np.zeros((0, 2), int))
     nan_pose = Message(
         pose=np.array([np.nan, 0, 0], np.float32), h=np.zeros(64, np.float32), **base
@@ -150,8 +156,11 @@ def test_impossible_values_are_rejected():
     fine = Message(pose=np.zeros(3, np.float32), h=np.zeros(64, np.float32), **base)
     _, idx, rejected = codec.decode([codec.encode_one(x) for x in (nan_pose, inf_h, fine)])
     assert idx.tolist() == [2] and rejected == {"value": 2}
-    i8 = Codec(LatentFormat(deter=64, h_dtype="int8"), Keyring(b"run"))
-    assert i8.decode_one(i8.encode_one(inf_h)) is None
+    # int8: a non-finite h travels with a NaN scale and is refused too, not read as zeros
+    i8 = Codec(LatentFormat(deter=64, h_dtype="int8"), Keyring("ed25519"))
+    one_nan = Message(pose=np.zeros(3, np.float32), h=np.r_[np.ones(63), np.nan], **base)
+    _, idx, rejected = i8.decode([i8.encode_one(x) for x in (inf_h, one_nan, fine)])
+    assert idx.tolist() == [2] and rejected == {"value": 2}
 
 
 def test_a_receiver_with_another_precision_rejects_the_format():
@@ -187,7 +196,7 @@ def test_encode_refuses_values_the_format_cannot_carry():
 
 
 def test_empty_batches_encode_and_decode():
-    codec = Codec(FMT, Keyring(b"run"))
+    codec = Codec(FMT, Keyring("ed25519"))
     assert codec.encode(Messages.of([], FMT)) == []
     out, idx, rejected = codec.decode([])
     assert len(out) == 0 and len(idx) == 0 and not rejected
@@ -197,7 +206,7 @@ def test_empty_batches_encode_and_decode():
 def test_full_setting_bev_message_round_trip_and_size(packed):
     rng = np.random.default_rng(3)
     bev = (rng.random((2, 7, 16, 16)) > 0.5).astype(np.uint8) * 255
-    codec = BevCodec((7, 16, 16), Keyring(b"run", 16), packed=packed)
+    codec = BevCodec((7, 16, 16), Keyring("hmac", 16), packed=packed)
     out = codec.encode(np.array([1, 2]), np.array([0, 0]), np.array([0, 0]), np.zeros((2, 3)), bev)
     raster = 7 * 16 * 16 // 8 if packed else 7 * 16 * 16
     assert [len(p) for p in out] == [1 + 12 + 12 + raster + 16] * 2
@@ -208,7 +217,7 @@ def test_full_setting_bev_message_round_trip_and_size(packed):
 @settings(max_examples=80, deadline=None)
 @given(st.binary(min_size=0, max_size=300), messages())
 def test_arbitrary_bytes_never_crash_and_never_pass_authentication(junk, m):
-    codec = Codec(FMT, Keyring(b"run"))
+    codec = Codec(FMT, Keyring("ed25519"))
     good = codec.encode_one(m)
     # random bytes, and random bytes cut to a valid length with a valid header
     spliced = bytes([good[0]]) + (junk * (len(good) // max(len(junk), 1) + 1))[: len(good) - 1]

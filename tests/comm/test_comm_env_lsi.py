@@ -22,7 +22,7 @@ def test_env_runs_with_latent_sharing(world_model, setting):
             "comm.fixed_range=40",
         ],
     )
-    fusion = LatentFusion(cfg, world_model, np.random.default_rng(0), secret=b"run")
+    fusion = LatentFusion(cfg, world_model, np.random.default_rng(0))
     env = make_env(cfg, observer=make_observer(cfg, fusion=fusion))
     intentions = 0
     try:

@@ -27,7 +27,7 @@ def fusion_for(setting, world_model, **comm):
     overrides = [f"setting={setting}", "comm.policy=fixed", "comm.fixed_range=20"]
     overrides += [f"comm.{k}={v}" for k, v in comm.items()]
     cfg = load_config("smoke", overrides=overrides)
-    return cfg, LatentFusion(cfg, world_model, np.random.default_rng(0), secret=b"run")
+    return cfg, LatentFusion(cfg, world_model, np.random.default_rng(0))
 
 
 @pytest.mark.parametrize("setting", ["lss", "lsi"])

@@ -5,8 +5,6 @@ import pytest
 import torch
 
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
-from callwm.comm.auth import Keyring
-from callwm.comm.codec import Codec
 from callwm.comm.latent_view import layer_decoder
 from callwm.comm.message import LatentFormat
 from callwm.comm.sharing import Sharing, within_reach
@@ -36,7 +34,7 @@ def latents(wm, n, seed):
 
 def sharing(intentions=True, **cfg):
     cfg = dataclasses.replace(CommConfig(), **cfg)
-    return Sharing(cfg, FRAME, FMT, np.random.default_rng(0), intentions, secret=b"run")
+    return Sharing(cfg, FRAME, FMT, np.random.default_rng(0), intentions)
 
 
 def step(share, state, wm, ranges, extra=(), seed=0):
@@ -74,40 +72,35 @@ def test_bytes_on_air_match_the_codec_sizes(state_factory, world_model):
     assert share.meter.on_air == 2 * share.codec.length(4)
 
 
-def phantom(sender_id, ghost, wm, secret):
-    """A forged message: a vehicle that is not there, 6 m ahead of agent 0."""
+def phantom(sender_id, ghost, wm, auth):
+    """A forged message: a vehicle that is not there, 6 m ahead of agent 0, tagged by a
+    forger with credentials of its own making (its own run authority)."""
     z, h = latents(wm, 1, seed=99)
-    codec = Codec(FMT, Keyring(secret) if secret is not None else None)
-    fake = Sharing(
-        CommConfig(authenticate=secret is not None),
-        FRAME,
-        FMT,
-        np.random.default_rng(1),
-        True,
-        secret,
-    )
+    fake = Sharing(CommConfig(auth=auth), FRAME, FMT, np.random.default_rng(1), True)
     m = fake.messages(ghost, np.array([0]), z, h)
     m = dataclasses.replace(m, sender=np.array([sender_id]), seq=np.array([10**6]))
-    return codec.encode(m)[0]
+    return fake.codec.encode(m)[0]
 
 
-@pytest.mark.parametrize("authenticate", [True, False])
+@pytest.mark.parametrize("auth", ["none", "hmac", "ed25519", "ecdsa-p256"])
 def test_forged_phantom_vehicle_changes_nothing_when_authenticated(
-    state_factory, world_model, authenticate
+    state_factory, world_model, auth
 ):
-    s = state_factory([[0, 0], [30, 10]], agents=(0,))  # vehicle 1 is out of range
+    s = state_factory([[0, 0], [30, 10]], agents=(0,))  # vehicle 11 is out of range
     ghost_pose = state_factory([[6, -2]])  # where the phantom claims to be
-    clean = step(sharing(authenticate=authenticate), s, world_model, [15.0])
+    clean = step(sharing(auth=auth), s, world_model, [15.0])
     assert not clean[0, SHARED].any()
-    attacked = sharing(authenticate=authenticate)
-    forged = phantom(11, ghost_pose, world_model, secret=b"guess" if authenticate else None)
-    out = step(attacked, s, world_model, [15.0], extra=[(forged, np.array([6.0, -2.0]))])
-    if authenticate:
-        assert np.array_equal(out, clean)
-        assert attacked.rejected == {"tag": 1}
-    else:
-        assert out[0, SHARED].any() and out[0, INTENT].any()
-        assert attacked.accepted == 1
+    for claimed in (11, 99):  # a certified vehicle's id, and an id nobody holds
+        attacked = sharing(auth=auth)
+        forged = phantom(claimed, ghost_pose, world_model, auth)
+        out = step(attacked, s, world_model, [15.0], extra=[(forged, np.array([6.0, -2.0]))])
+        if auth != "none":
+            assert np.array_equal(out, clean)
+            assert attacked.rejected == {"tag": 1}
+            assert attacked.keyring.cached == (claimed == 11)  # only certified senders' keys
+        else:
+            assert out[0, SHARED].any() and out[0, INTENT].any()
+            assert attacked.accepted == 1
 
 
 def test_replayed_and_far_claims_are_dropped(state_factory, world_model):
@@ -203,3 +196,41 @@ def test_senders_out_of_window_reach_are_not_decoded(state_factory, world_model)
     bev = np.zeros((1, len(CHANNELS), 64, 64), np.uint8)
     share.fuse(s, bev, lambda z, h: calls.append(len(z)) or decode(z, h))
     assert calls == [1] and share.accepted == 2 and share.fused == 1
+
+
+def test_a_recorded_message_stays_a_replay_after_an_episode_reset(state_factory, world_model):
+    share = sharing(True, max_age_steps=5)
+    none = np.zeros(0, int), np.zeros((0, FMT.groups), int), np.zeros((0, FMT.deter), np.float32)
+    s0 = state_factory([[0, 0], [8, 0]], agents=(0,), step=3)
+    (recorded,) = share.send(s0, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
+    assert share.receive(s0)[1].sum() == 1
+    share.reset()  # the episode's clock and steps restart; the run's do not
+    attacker = np.array([3.0, 0.0])
+    s1 = state_factory([[0, 0], [8, 0]], agents=(0,), step=4)  # within max_age of s0
+    share.send(s1, *none, np.array([15.0]), [(recorded, attacker)])
+    assert not share.receive(s1)[1].any()
+    assert share.rejected == {"replay": 1}
+    # the sender's own next message goes on from its last number and is accepted
+    (nxt,) = share.send(s1, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
+    assert share.codec.decode_one(nxt).seq == 1
+    assert share.receive(s1)[1].sum() == 1
+    # once the recording is older than max_age, the table forgets the pair: stale instead
+    s9 = state_factory([[0, 0], [8, 0]], agents=(0,), step=12)
+    share.send(s9, *none, np.array([15.0]), [(recorded, attacker)])
+    assert not share.receive(s9)[1].any()
+    assert share.rejected == {"replay": 1, "stale": 1}
+    assert len(share.admission) == 0
+
+
+def test_a_recorded_message_is_refused_after_a_resume(state_factory, world_model):
+    # a resumed run builds its sharing anew: a new run authority and new credentials
+    s0 = state_factory([[0, 0], [8, 0]], agents=(0,), step=3)
+    (recorded,) = sharing(True).send(
+        s0, np.array([1]), *latents(world_model, 1, 0), np.array([15.0])
+    )
+    resumed = sharing(True)
+    none = np.zeros(0, int), np.zeros((0, FMT.groups), int), np.zeros((0, FMT.deter), np.float32)
+    resumed.send(s0, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))  # certified
+    resumed.send(s0, *none, np.array([15.0]), [(recorded, np.array([3.0, 0.0]))])
+    assert resumed.receive(s0)[1].sum() == 1  # the live message only
+    assert resumed.rejected == {"tag": 1}
