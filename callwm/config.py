@@ -179,6 +179,92 @@ class Config:
 
 # ---------------------------------------------------------------- validation
 
+# The allowed range of every numeric key ("[" / "]" closed, "(" / ")" open; a list key's
+# range holds for each item). A number outside it is refused before a run starts.
+RANGES: dict[str, str] = {
+    "seed": "[0, 2147483647]",  # SUMO takes a 32-bit seed
+    "seeds": "[0, 2147483647]",
+    **{f"sim.reward.{k}": "[0, 10000]" for k in ("safety", "comfort", "time", "velocity")},
+    **{f"sim.reward.{k}": "[0, 10000]" for k in ("orientation", "target", "collision", "offroad")},
+    "sim.reward.ttc_threshold": "(0, 60]",
+    "sim.reward.close_leader_distance": "[0, 1000]",
+    "sim.reward.speed_limit": "[0, 100]",
+    "sim.reward.target_speed": "(0, 100]",
+    "sim.reward.ttc_max": "(0, 1000]",
+    "sim.vehicles": "[0, 2000]",
+    "sim.agents": "[1, 32]",
+    "sim.connected_rate": "[0, 1]",
+    "sim.max_steps": "[1, 1000000]",
+    "sim.dt": "(0, 1]",
+    "sim.section_length": "(0, 100000]",
+    "sim.waypoints": "[1, 255]",  # a message's waypoint count is one byte
+    "sim.waypoint_spacing": "(0, 100]",
+    "sim.waypoint_radius": "(0, 100]",
+    "sim.lane_changes": "[0, 100]",
+    "sim.lane_change_length": "(0, 1000]",
+    "sim.agent_speed": "[0, 100]",
+    "sim.agent_max_speed": "(0, 100]",
+    "sim.warmup_steps": "[0, 100000]",
+    "sim.intention_range": "[0, 100000]",
+    "bev.size": "[8, 1024]",
+    "bev.meters": "(0, 1000]",
+    "bev.ego_offset": "[0, 1000]",
+    "bev.sensor_range": "(0, 1000]",
+    "bev.fov_deg": "(0, 360]",
+    "bev.oracle_hops": "[1, 16]",
+    **{f"comm.{k}": "[0, 10000]" for k in ("range_init", "range_step", "range_max")},
+    "comm.fixed_range": "[0, 10000]",
+    "comm.c": "[0, 1000000]",
+    "comm.window": "[1, 100000]",
+    "comm.eval_every": "[1, 1000000]",
+    "comm.narrow_below": "[0, 1000000]",
+    "comm.tag_bytes": "[4, 32]",
+    "comm.latency_steps": "[0, 1000]",
+    "comm.drop_prob": "[0, 1]",
+    "comm.max_age_steps": "[0, 1000]",
+    "model.image": "[8, 512]",
+    **{f"model.{k}": "(0, 1]" for k in ("wm_lr", "actor_lr", "critic_lr", "wm_eps", "ac_eps")},
+    **{f"model.{k}": "(0, 1000000]" for k in ("wm_clip", "ac_clip", "retnorm_limit")},
+    "model.horizon": "[1, 1000]",
+    "model.discount_horizon": "[1, 1000000]",
+    **{f"model.{k}": "[0, 1]" for k in ("return_lambda", "entropy", "critic_ema", "retnorm_decay")},
+    "model.unimix": "[0, 1)",
+    **{f"model.{k}": "[0, 1000]" for k in ("free_nats", "dyn_scale", "rep_scale", "critic_reg")},
+    "model.threads": "[0, 1024]",
+    "model.vehicle_weight": "(0, 10000]",
+    "train.steps": "[1, 1000000000]",
+    "train.train_ratio": "(0, 100000]",
+    "train.batch": "[1, 4096]",
+    "train.length": "[1, 4096]",
+    "train.prefill": "[0, 1000000000]",
+    "train.replay_capacity": "[1, 1000000000]",
+    "train.log_every": "[1, 1000000000]",
+    "train.checkpoint_every": "[1, 1000000000]",
+    "train.workers": "[0, 1024]",
+    "train.broadcast_every": "[1, 1000000]",
+    "train.chunk": "[1, 1000000]",
+    "eval.steps": "[1, 1000000000]",
+    "eval.horizons": "[1, 10000]",
+    "eval.context": "[1, 10000]",
+}
+
+
+def _in_range(value: float, allowed: str) -> bool:
+    lo, hi = (float(x) for x in allowed[1:-1].split(","))
+    above = value > lo if allowed[0] == "(" else value >= lo
+    below = value < hi if allowed[-1] == ")" else value <= hi
+    return above and below  # False for NaN
+
+
+def _check_ranges(cfg: Config) -> None:
+    for key, allowed in RANGES.items():
+        value: Any = cfg
+        for part in key.split("."):
+            value = getattr(value, part)
+        for v in value if isinstance(value, tuple) else (value,):
+            if v is not None and not _in_range(v, allowed):
+                raise ConfigError(f"config key '{key}' must be in {allowed}, got {v!r}")
+
 
 def _type_name(tp: Any) -> str:
     origin = typing.get_origin(tp)
@@ -349,26 +435,26 @@ def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Confi
 
 
 def validate(cfg: Config) -> None:
-    """Cross-field checks that single types cannot express."""
-    if not 1 <= cfg.sim.agents <= 32:
-        raise ConfigError(f"sim.agents must be between 1 and 32, got {cfg.sim.agents}")
-    if cfg.sim.vehicles < 0:
-        raise ConfigError(f"sim.vehicles must be >= 0, got {cfg.sim.vehicles}")
-    if not 0.0 <= cfg.sim.connected_rate <= 1.0:
-        raise ConfigError(f"sim.connected_rate must be in [0, 1], got {cfg.sim.connected_rate}")
-    if not 0.0 <= cfg.comm.drop_prob <= 1.0:
-        raise ConfigError(f"comm.drop_prob must be in [0, 1], got {cfg.comm.drop_prob}")
-    if cfg.bev.size <= 0 or cfg.model.image <= 0:
-        raise ConfigError("bev.size and model.image must be positive")
-    if cfg.train.steps <= 0:
-        raise ConfigError(f"train.steps must be positive, got {cfg.train.steps}")
-    if cfg.model.vehicle_weight <= 0:
-        raise ConfigError(f"model.vehicle_weight must be positive, got {cfg.model.vehicle_weight}")
-    if cfg.train.workers < 0:
-        raise ConfigError(f"train.workers must be >= 0, got {cfg.train.workers}")
-    for key in ("broadcast_every", "chunk"):
-        if getattr(cfg.train, key) < 1:
-            raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg.train, key)}")
+    """Every number within its range (``RANGES``), then the checks across keys."""
+    _check_ranges(cfg)
+    if cfg.bev.ego_offset > cfg.bev.meters:
+        raise ConfigError(
+            f"bev.ego_offset ({cfg.bev.ego_offset}) must lie inside the window "
+            f"bev.meters ({cfg.bev.meters})"
+        )
+    if cfg.comm.range_init > cfg.comm.range_max:
+        raise ConfigError(
+            f"comm.range_init ({cfg.comm.range_init}) must not exceed comm.range_max "
+            f"({cfg.comm.range_max})"
+        )
+    t = cfg.train
+    streams = cfg.sim.agents * max(t.workers, 1)
+    if t.length > t.replay_capacity // streams:
+        raise ConfigError(
+            f"train.length ({t.length}) must fit in one replay stream: train.replay_capacity "
+            f"({t.replay_capacity}) / (sim.agents x train.workers, {streams}); "
+            f"raise train.replay_capacity or lower train.length"
+        )
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
