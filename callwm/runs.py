@@ -36,10 +36,14 @@ def versions() -> dict[str, Any]:
     return out
 
 
-def create_run_dir(cfg: Config, kind: str, out: str | Path | None = None) -> Path:
+def create_run_dir(
+    cfg: Config, kind: str, out: str | Path | None = None, reuse: bool = False
+) -> Path:
     """Make a fresh run directory and write ``config.yaml`` and ``versions.json`` into it.
 
     ``out`` names the directory; by default it is ``<run_root>/<kind>-<preset>-<time>``.
+    A directory that already holds a run is refused, unless ``reuse`` (an experiment
+    that goes on with its unfinished runs).
     """
     if out is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -50,6 +54,11 @@ def create_run_dir(cfg: Config, kind: str, out: str | Path | None = None) -> Pat
             path = base.with_name(f"{base.name}-{n}")
     else:
         path = Path(out)
+        if not reuse and (path / "config.yaml").is_file():
+            raise UserError(
+                f"'{path}' already holds a run; continue it with --resume {path}, "
+                f"or give --out a new directory"
+            )
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

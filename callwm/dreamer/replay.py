@@ -150,9 +150,30 @@ class Replay:
                 f"this callwm reads version {VERSION}"
             )
         image, length = arrays["image"], int(arrays["length"])
+        damage = _damage(arrays, length)
+        if damage:
+            raise UserError(f"replay file '{path}' is damaged: {damage}")
         replay = cls(image.shape[0], image.shape[0] * length, image.shape[2:], max_bytes)
         for k in FIELDS:
             replay.data[k][:, : arrays[k].shape[1]] = arrays[k]
         replay.pos[...] = arrays["pos"]
         replay.count[...] = arrays["count"]
         return replay
+
+
+def _damage(arrays: dict[str, np.ndarray], length: int) -> str | None:
+    """What is wrong with the arrays of a replay file, if anything."""
+    image = arrays["image"]
+    if image.ndim != 5 or image.dtype != np.uint8 or image.shape[0] < 1:
+        return f"'image' is {image.dtype} {image.shape}, not (streams, steps, C, H, W) uint8"
+    streams, used = image.shape[:2]
+    if not 0 <= used <= length:
+        return f"'image' holds {used} steps per stream, its ring length is {length}"
+    for k in FIELDS[1:]:
+        if arrays[k].shape != (streams, used):
+            return f"'{k}' has shape {arrays[k].shape}, 'image' makes {(streams, used)}"
+    for k, top in (("pos", length - 1), ("count", used)):
+        a = arrays.get(k)
+        if a is None or a.shape != (streams,) or a.min() < 0 or a.max() > top:
+            return f"'{k}' is missing or outside [0, {top}] per stream"
+    return None

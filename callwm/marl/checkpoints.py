@@ -13,6 +13,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from numpy.random import Generator
+
 from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
@@ -52,7 +54,47 @@ def latest_checkpoint(run_dir: Path) -> Path:
 
 
 def load_progress(path: Path) -> dict[str, Any]:
+    file = path / "progress.json"
     try:
-        return json.loads((path / "progress.json").read_text())
+        progress = json.loads(file.read_text())
     except (OSError, ValueError) as exc:
         raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None
+    if not isinstance(progress, dict):
+        raise UserError(f"'{file}' is damaged: it holds no record")
+    if progress_value(progress, "step", int, path) < 0:
+        raise UserError(f"'{file}' is damaged: 'step' is {progress['step']}")
+    progress_value(progress, "owed", float, path)
+    return progress
+
+
+def progress_value(progress: dict[str, Any], key: str, kind: type, path: Path) -> Any:
+    """``progress[key]`` when it is there and a ``kind`` (a float may be written as int)."""
+    value = progress.get(key)
+    kinds = (int, float) if kind is float else kind
+    if not isinstance(value, kinds) or isinstance(value, bool):
+        what = "missing" if key not in progress else f"{value!r}, not a {kind.__name__}"
+        raise UserError(f"'{path / 'progress.json'}' is damaged: '{key}' is {what}")
+    return value
+
+
+def restore_rng(rng: Generator, progress: dict[str, Any], key: str, path: Path) -> None:
+    """Set ``rng`` to the generator state saved under ``key``."""
+    state = progress_value(progress, key, dict, path)
+    try:
+        rng.bit_generator.state = state
+    except (KeyError, TypeError, ValueError):
+        raise UserError(
+            f"'{path / 'progress.json'}' is damaged: '{key}' is not a generator state"
+        ) from None
+
+
+def load_trainer(trainer: Trainer, path: Path) -> None:
+    """The learner's weights and optimisers from ``path / trainer.pt``."""
+    file = path / "trainer.pt"
+    try:
+        trainer.load(file)
+    except KeyError as exc:
+        raise UserError(f"'{file}' is damaged: it has no '{exc.args[0]}'") from None
+    except (RuntimeError, TypeError, ValueError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise UserError(f"'{file}' does not fit the run's model: {first}") from None

@@ -17,6 +17,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -47,6 +48,7 @@ def _run_once(cfg: Config, run_dir: Path) -> Path:
     if (run_dir / "checkpoints" / "latest").is_file() and not (run_dir / "model.pt").is_file():
         train(cfg, resume=run_dir)
     elif not (run_dir / "model.pt").is_file():
+        shutil.rmtree(run_dir, ignore_errors=True)  # stopped before its first checkpoint
         train(cfg, out=run_dir)
     evaluate(run_dir)
     return run_dir
@@ -116,7 +118,7 @@ def compare(
     cfg: Config, out: str | Path | None = None, settings=SETTINGS, jobs: int | None = None
 ) -> Path:
     """Every setting under every seed; ``jobs`` runs at once (default ``default_jobs``)."""
-    out_dir = create_run_dir(cfg, "compare", out)
+    out_dir = create_run_dir(cfg, "compare", out, reuse=True)
     runs: dict[str, list[Path]] = {}
     todo = []
     for setting in settings:
@@ -139,7 +141,7 @@ def sweep(
 ) -> Path:
     """Train and evaluate ``cfg`` once per value of ``param`` (and per seed)."""
     trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
-    out_dir = create_run_dir(cfg, f"sweep-{param}", out)
+    out_dir = create_run_dir(cfg, f"sweep-{param}", out, reuse=True)
 
     def run_dir(value: str, seed: int) -> Path:
         return out_dir / "runs" / f"{param}={value}-seed{seed}"

@@ -28,7 +28,14 @@ from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger
-from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
+from callwm.marl.checkpoints import (
+    latest_checkpoint,
+    load_progress,
+    load_trainer,
+    progress_value,
+    restore_rng,
+    save_checkpoint,
+)
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
@@ -55,10 +62,24 @@ class _Window:
 
 
 def _truncate_curves(path: Path, step: int) -> None:
-    """Drop curve records written after the checkpoint a resumed run restarts from."""
+    """Drop curve records written after the checkpoint a resumed run restarts from, and a
+    last line torn by a kill mid-write (the checkpoint decides where the run goes on)."""
     if not path.is_file():
         return
-    keep = [line for line in path.read_text().splitlines() if json.loads(line)["step"] <= step]
+    lines = path.read_text().splitlines()
+    keep = []
+    for n, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+            if not isinstance(record, dict) or not isinstance(record.get("step"), int):
+                raise ValueError
+        except ValueError:
+            if n == len(lines):
+                log.warning("%s: dropped a torn last line (%d bytes)", path, len(line))
+                break
+            raise UserError(f"'{path}' is damaged: line {n} is not a curve record") from None
+        if record["step"] <= step:
+            keep.append(line)
     atomic_write_text(path, "".join(line + "\n" for line in keep))
 
 
@@ -87,7 +108,7 @@ class Learner:
         self.rng = np.random.default_rng(cfg.seed + 1)
         self.progress: dict[str, Any] = {}  # the resumed checkpoint's progress record
         if ckpt is not None:
-            trainer.load(ckpt / "trainer.pt")
+            load_trainer(trainer, ckpt)
             self.replay = Replay.load(ckpt / "replay.npz")
             if self.replay.streams != replay.streams:
                 raise UserError(
@@ -97,7 +118,7 @@ class Learner:
                 )
             self.progress = load_progress(ckpt)
             self.step, self.owed = self.progress["step"], self.progress["owed"]
-            self.rng.bit_generator.state = self.progress["rng"]
+            restore_rng(self.rng, self.progress, "rng", ckpt)
             _truncate_curves(run_dir / CURVES, self.step)
             log.info("resuming %s from step %d (%s)", run_dir, self.step, ckpt.name)
         self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=self.step if ckpt else None)
@@ -198,8 +219,8 @@ def train(
         with Learner(cfg, run_dir, rt.trainer, replay, ckpt) as learner, progress_bar() as bar:
             rollout.replay = learner.replay
             if ckpt is not None:
-                rollout.rng.bit_generator.state = learner.progress["rollout_rng"]
-                rollout.episode_seed = learner.progress["episode_seed"]
+                restore_rng(rollout.rng, learner.progress, "rollout_rng", ckpt)
+                rollout.episode_seed = progress_value(learner.progress, "episode_seed", int, ckpt)
             total = cfg.train.steps
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""
