@@ -115,3 +115,19 @@ def test_the_key_cache_grows_only_for_certified_senders_and_is_bounded(scheme, m
     honest = [codec.encode_one(message(v)) for v in range(20)]
     _, idx, _ = codec.decode(honest)
     assert len(idx) == 20 and ring.cached == 8  # least recently used keys make room
+
+
+FUZZ = 3000  # random payloads per scheme, each of a valid length behind a valid header
+
+
+@pytest.mark.parametrize("scheme", SIGNING)
+def test_random_payloads_of_valid_shape_never_pass(scheme):
+    codec = Codec(FMT, Keyring(scheme))
+    good = codec.encode_one(message(5))  # vehicle 5 is certified
+    rng = np.random.default_rng(19)
+    junk = rng.integers(0, 256, (FUZZ, len(good)), dtype=np.uint8)
+    junk[:, 0] = good[0]  # the header byte of this format
+    junk[:, codec.fixed] = good[codec.fixed]  # the waypoint count that fits the length
+    junk[: FUZZ // 2, 1:5] = np.frombuffer(good[1:5], np.uint8)  # half claim vehicle 5
+    _, idx, rejected = codec.decode([bytes(row) for row in junk])
+    assert len(idx) == 0 and rejected == {"tag": FUZZ}
