@@ -39,7 +39,7 @@ class LatentFormat:
 class Message:
     sender: int  # vehicle id
     seq: int  # per-sender sequence number, +1 per message
-    time_ms: int  # send time, ms since the episode started
+    time_ms: int  # send time, ms of the run clock (it goes on across episodes)
     pose: np.ndarray  # (3,) x, y, yaw of the sender (world frame, float32 precision)
     z: np.ndarray  # (G,) category index of each stochastic variable
     h: np.ndarray  # (D,) recurrent state
