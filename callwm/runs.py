@@ -54,11 +54,8 @@ def create_run_dir(
             path = base.with_name(f"{base.name}-{n}")
     else:
         path = Path(out)
-        if not reuse and (path / "config.yaml").is_file():
-            raise UserError(
-                f"'{path}' already holds a run; continue it with --resume {path}, "
-                f"or give --out a new directory"
-            )
+        if not reuse:
+            refuse_existing_run(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -66,6 +63,15 @@ def create_run_dir(
     save_run_config(path, cfg)
     atomic_write_json(path / "versions.json", versions())
     return path
+
+
+def refuse_existing_run(out: str | Path | None) -> None:
+    """A new run must not write into a directory that holds one already."""
+    if out is not None and (Path(out) / "config.yaml").is_file():
+        raise UserError(
+            f"'{out}' already holds a run; continue it with --resume {out}, "
+            f"or give --out a new directory"
+        )
 
 
 def save_run_config(path: Path, cfg: Config) -> None:

@@ -39,7 +39,7 @@ from callwm.marl.checkpoints import (
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
-from callwm.runs import create_run_dir
+from callwm.runs import create_run_dir, refuse_existing_run
 
 log = get_logger(__name__)
 
@@ -205,6 +205,8 @@ def train(
     if resume is not None:
         cfg = load_run_config(resume)
         ckpt = latest_checkpoint(Path(resume))
+    else:
+        refuse_existing_run(out)  # before SUMO or Ray start
     if cfg.train.workers > 0:
         from callwm.marl.distributed import train_on_ray
 
