@@ -36,10 +36,14 @@ def versions() -> dict[str, Any]:
     return out
 
 
-def create_run_dir(cfg: Config, kind: str, out: str | Path | None = None) -> Path:
+def create_run_dir(
+    cfg: Config, kind: str, out: str | Path | None = None, reuse: bool = False
+) -> Path:
     """Make a fresh run directory and write ``config.yaml`` and ``versions.json`` into it.
 
     ``out`` names the directory; by default it is ``<run_root>/<kind>-<preset>-<time>``.
+    A directory that already holds a run is refused, unless ``reuse`` (an experiment
+    that goes on with its unfinished runs).
     """
     if out is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -50,6 +54,8 @@ def create_run_dir(cfg: Config, kind: str, out: str | Path | None = None) -> Pat
             path = base.with_name(f"{base.name}-{n}")
     else:
         path = Path(out)
+        if not reuse:
+            refuse_existing_run(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -57,6 +63,15 @@ def create_run_dir(cfg: Config, kind: str, out: str | Path | None = None) -> Pat
     save_run_config(path, cfg)
     atomic_write_json(path / "versions.json", versions())
     return path
+
+
+def refuse_existing_run(out: str | Path | None) -> None:
+    """A new run must not write into a directory that holds one already."""
+    if out is not None and (Path(out) / "config.yaml").is_file():
+        raise UserError(
+            f"'{out}' already holds a run; continue it with --resume {out}, "
+            f"or give --out a new directory"
+        )
 
 
 def save_run_config(path: Path, cfg: Config) -> None:
