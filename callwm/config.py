@@ -239,6 +239,7 @@ RANGES: dict[str, str] = {
     "train.batch": "[1, 4096]",
     "train.length": "[1, 4096]",
     "train.prefill": "[0, 1000000000]",
+    "train.pretrain": "[0, 1000000]",
     "train.replay_capacity": "[1, 1000000000]",
     "train.log_every": "[1, 1000000000]",
     "train.checkpoint_every": "[1, 1000000000]",
