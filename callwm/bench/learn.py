@@ -62,15 +62,29 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     clock = {"train": 0.0, "since": time.perf_counter(), "evals": 0.0}
     prediction = not args.no_prediction
     reference: dict[str, Any] = {}
+    result: dict[str, Any] = {
+        "preset": cfg.preset,
+        "setting": cfg.setting,
+        "map": cfg.sim.map,
+        "vehicles": cfg.sim.vehicles,
+        "agents": cfg.sim.agents,
+        "minutes": args.minutes,
+        "eval_every": args.eval_every,
+        "eval_steps": cfg.eval.steps,
+        "idle_reference": reference,
+        "points": points,
+    }
 
     def evaluate_now(learner: Learner) -> None:
+        """Evaluate the current policy; ``learn.json`` holds every point so far."""
         clock["train"] += time.perf_counter() - clock["since"]
         start = time.perf_counter()
         with progress_bar(transient=True) as bar:
             if not reference:
                 reference.update(idle_metrics(cfg, learner.trainer, bar))
             metrics, _ = measure(cfg, learner.trainer, bar, prediction=prediction)
-        metrics.pop("pixel_error_curve", None)
+        for key in ("pixel_error_curve", "setting", "map", "eval_seed", "steps"):
+            metrics.pop(key, None)
         points.append(
             {
                 "step": learner.step,
@@ -80,6 +94,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             }
         )
         clock["evals"] += time.perf_counter() - start
+        result.update(
+            train_minutes=points[-1]["train_minutes"],
+            eval_minutes=round(clock["evals"] / 60.0, 3),
+            final=points[-1],
+        )
+        atomic_write_json(learner.run_dir / "learn.json", result)
         clock["since"] = time.perf_counter()
 
     def on_step(learner: Learner) -> bool:
@@ -90,22 +110,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return stop
 
     run_dir = train(cfg, out=args.out, on_step=on_step)
-    result = {
-        "preset": cfg.preset,
-        "setting": cfg.setting,
-        "map": cfg.sim.map,
-        "vehicles": cfg.sim.vehicles,
-        "agents": cfg.sim.agents,
-        "minutes": args.minutes,
-        "eval_every": args.eval_every,
-        "eval_steps": cfg.eval.steps,
-        "train_minutes": points[-1]["train_minutes"] if points else 0.0,
-        "eval_minutes": round(clock["evals"] / 60.0, 3),
-        "idle_reference": reference,
-        "points": points,
-        "final": points[-1] if points else {},
-        "run": str(run_dir),
-    }
+    result["run"] = str(run_dir)
     atomic_write_json(Path(run_dir) / "learn.json", result)
     result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
     return result
