@@ -90,9 +90,10 @@ class CommConfig:
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
     c: float = 3.0  # prediction-error threshold, in the unit of `error` (README "Communication")
-    error: Literal["latent", "bev"] = "latent"  # measure behind c: ||X_hat - X|| or BEV pixel MAE
-    window: int = 5  # K: steps of prediction error kept
-    eval_every: int = 20  # steps between range decisions
+    # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| or BEV pixel MAE
+    error: Literal["kl", "latent", "bev"] = "kl"
+    eval_every: int = 20  # training steps between range decisions (the mean error of those)
+    range_scope: Literal["slot", "population"] = "slot"  # a range per agent slot, or one for all
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
     h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
     authenticate: bool = True  # HMAC-SHA256 tags with per-vehicle keys

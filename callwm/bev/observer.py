@@ -95,9 +95,12 @@ class BevObserver:
             self.rasteriser = Rasteriser(self.frame, RoadCanvas(state.road, self.frame.ppm))
             self._road = state.road
 
-    def set_ranges(self, ranges: Mapping[int, float]) -> None:
-        """Communication ranges (m) by agent vehicle id; others keep ``comm_range``."""
+    def set_ranges(self, ranges: Mapping[int, float], default: float | None = None) -> None:
+        """Communication ranges (m) by agent vehicle id; others listen at ``default``
+        (None: keep ``comm_range``)."""
         self._ranges = {int(k): float(v) for k, v in ranges.items()}
+        if default is not None:
+            self.comm_range = float(default)
 
     def ranges(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
         """(A,) communication range of each agent at ``rows``."""

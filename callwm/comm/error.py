@@ -1,13 +1,24 @@
 """Prediction-error measures that drive the CALL range policy.
 
-``latent_error`` is the paper's E = ||X_hat - X|| for one step: X concatenates the
-one-hot latent state z (G x C) and the intention w (the waypoints as cells of the 128x128
-waypoint grid). Its unit is therefore mixed but concrete: a wrong category of z adds 2
-to the squared norm (less for a soft prediction), a waypoint off by d grid cells
-(d x 0.25 m at the default 32 m window) adds d^2. ``bev_error`` is the appendix's pixel
-error: the mean over pixels and channels of |P - G|, masks on a 0-255 scale, so its unit
-is grey levels per pixel. c is compared with whichever measure the caller feeds to
-``RangePolicy.observe`` (the mean over the last K steps).
+Each compares the world model's one-step prediction of an agent's latent state (the
+prior from h_t) with what the agent then saw (the posterior given its observation),
+distribution against distribution or mode against mode, never against a sampled z: a
+sample differs from any prediction by chance alone, which would put a floor under the
+error that no accuracy gets below.
+
+- ``kl_error`` (``comm.error: kl``, the default): KL(posterior || prior) summed over the
+  32 latents, in nats. 0 when the prediction is exact; it grows with every category the
+  observation made more (or less) likely than predicted.
+- ``latent_error`` (``latent``): the paper's E = ||X_hat - X|| for one step: X
+  concatenates the one-hot posterior mode z (G x C) and the intention w (the waypoints as
+  cells of the 128x128 waypoint grid). A wrong category of z adds 2 to the squared norm
+  (less for a soft prediction), a waypoint off by d grid cells (d x 0.25 m at the default
+  32 m window) adds d^2.
+- ``bev_error`` (``bev``): the appendix's pixel error, the mean over pixels and channels
+  of |P - G| with masks on a 0-255 scale, in grey levels per pixel.
+
+c is compared with the mean of whichever measure ``comm.error`` names over each decision
+window (``callwm.comm.ranges``).
 """
 
 from __future__ import annotations
@@ -28,6 +39,11 @@ def latent_error(
     dz2 = ((z_pred - onehot) ** 2).sum(axis=(1, 2))
     dw2 = (((w_pred - w_true) ** 2).sum(axis=-1) * w_valid).sum(axis=1)
     return np.sqrt(dz2 + dw2)
+
+
+def kl_error(post_logp: np.ndarray, prior_logp: np.ndarray) -> np.ndarray:
+    """post_logp, prior_logp (A, G, C) log-probabilities -> (A,) KL(post || prior), nats."""
+    return (np.exp(post_logp) * (post_logp - prior_logp)).sum(axis=(1, 2))
 
 
 def bev_error(pred: np.ndarray, true: np.ndarray) -> np.ndarray:

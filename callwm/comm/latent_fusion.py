@@ -4,8 +4,13 @@ Each step: the vehicles within reach of an agent (the farthest its range policy 
 ever listen: ``comm.range_max`` for ``call``) render their local BEVs (agents' are
 the observer's local rasters), step their world-model state on them in one batch, and
 send (z, h) and, under ``lsi``, their waypoints; the agents receive, check, decode and
-fuse. The agents' ranges come from the range policy, which the training loop feeds with
-prediction errors (``observe_errors``).
+fuse. The agents' ranges are set from outside (``set_ranges``): the rollout's range
+policy (``callwm.comm.ranges``) decides them.
+
+A sender's previous action conditions the h it sends: an agent's is the action it took
+(``set_actions``); a background vehicle SUMO drives is given the table action nearest to
+what it did, its acceleration from its speed change and its steering from its yaw rate
+through the bicycle model (``callwm.sim.dynamics.steering_of``).
 """
 
 from __future__ import annotations
@@ -18,17 +23,18 @@ from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
 from callwm.comm.latent_view import layer_decoder
 from callwm.comm.message import LatentFormat
-from callwm.comm.ranges import RangePolicy
+from callwm.comm.ranges import make_range_policy, policy_class
 from callwm.comm.senders import SenderStates
 from callwm.comm.sharing import Sharing, within_reach
 from callwm.comm.table import KeyTable
 from callwm.config import Config
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
+from callwm.sim.dynamics import Bicycle, nearest_action, steering_of, wrap
 from callwm.sim.world_state import RoadGeometry, WorldState
 
 # (acceleration 0, steering 0) in the paper's 3 x 5 action table (DESIGN.md): the previous
-# action assumed for a sender whose action is unknown (background vehicles SUMO drives)
+# action of a background vehicle not seen the step before
 IDLE_ACTION = 7
 
 
@@ -51,28 +57,56 @@ class LatentFusion:
         self.sharing = Sharing(
             cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", secret, cfg.sim.dt
         )
-        self.policy = RangePolicy(cfg.comm)
+        self.reach = policy_class(cfg.comm).reach(cfg.comm)
+        self.dt, self.car = cfg.sim.dt, Bicycle(max_speed=cfg.sim.agent_max_speed)
         self.senders = SenderStates(model)
         self.decode = layer_decoder(model, self.frame)
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
         self._actions = KeyTable()  # vehicle id -> the action it took last step
+        start = float(make_range_policy(cfg.comm, 1).ranges()[0])  # until set_ranges
+        self._ranges = (np.zeros(0, np.int64), np.zeros(0), start)
+        self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))  # ids, speed, yaw
 
     def set_actions(self, actions: dict[int, int]) -> None:
-        """The agents' actions of the last step, by vehicle id (others: ``IDLE_ACTION``)."""
+        """The agents' actions of the last step, by vehicle id."""
         self._actions = KeyTable()
         self._actions.set(np.array(list(actions), np.int64), np.array(list(actions.values())))
 
+    def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
+        """The ranges (A,) of agents ``ids`` (A,); any other agent listens at ``default``."""
+        order = np.argsort(ids)
+        self._ranges = (np.asarray(ids, np.int64)[order], np.asarray(ranges)[order], default)
+
+    def ranges(self, ids: np.ndarray) -> np.ndarray:
+        """(A,) the range each agent of ``ids`` listens at."""
+        keys, values, default = self._ranges
+        out = np.full(len(ids), default, np.float64)
+        if len(keys):
+            at = np.minimum(np.searchsorted(keys, ids), len(keys) - 1)
+            found = keys[at] == ids
+            out[found] = values[at[found]]
+        return out
+
     def reset(self) -> None:
         self._actions = KeyTable()
+        self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
         self.sharing.reset()
         self.senders.reset()
-        self.policy.reset()
 
-    def observe_errors(self, ids: np.ndarray, errors: np.ndarray) -> np.ndarray:
-        """One step of prediction errors (A,) of the agents ``ids`` (A,); returns their
-        ranges (A,)."""
-        return self.policy.observe(ids, errors)
+    def measured_actions(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
+        """(S,) the table action nearest to what the vehicles at ``rows`` did since the
+        last step (``IDLE_ACTION`` for one not present then)."""
+        ids, speed, yaw = self._last
+        out = np.full(len(rows), IDLE_ACTION, np.int64)
+        if len(ids):
+            at = np.minimum(np.searchsorted(ids, state.ids[rows]), len(ids) - 1)
+            known = ids[at] == state.ids[rows]
+            v0, v1 = speed[at[known]], state.speed[rows[known]]
+            accel = (v1 - v0) / self.dt
+            yaw_rate = wrap(state.yaw[rows[known]] - yaw[at[known]]) / self.dt
+            out[known] = nearest_action(accel, steering_of((v0 + v1) / 2, yaw_rate, self.car))
+        return out
 
     def _local_views(
         self, state: WorldState, send: np.ndarray, rows: np.ndarray, rasters: np.ndarray
@@ -95,13 +129,17 @@ class LatentFusion:
 
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
-        ranges = self.policy.ranges(state.ids[rows])  # (A,)
-        send = np.flatnonzero(within_reach(state, self.policy.reach))
+        ranges = self.ranges(state.ids[rows])  # (A,)
+        send = np.flatnonzero(within_reach(state, self.reach))
         if len(send):
             ids = state.ids[send]
-            acts = self._actions.get(ids, IDLE_ACTION)
+            acts = self._actions.get(ids, -1)
+            driven = acts < 0  # background vehicles: what SUMO made them do
+            acts[driven] = self.measured_actions(state, send[driven])
             z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
             z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
         self.sharing.send(state, send, z, h, ranges)
         rasters[:] = self.sharing.fuse(state, rasters, self.decode)
+        order = np.argsort(state.ids)
+        self._last = (state.ids[order], state.speed[order], state.yaw[order])

@@ -1,16 +1,27 @@
-"""Communication range policies: who each agent listens to.
+"""Communication range policies: how far each agent listens.
 
-``none`` hears no one, ``all`` everyone, ``fixed`` everyone within ``fixed_range``.
-``call`` is the paper's prediction-accuracy-driven sharing: each agent keeps its
-prediction error of the last K steps; every ``eval_every`` steps, an agent whose mean
-error over that window exceeds c widens its range by ``range_step`` (5 m), up to
-``range_max``. Beyond the paper (off unless ``narrow_below`` is set): an agent whose
-error is below ``narrow_below`` narrows its range by ``range_step``, down to
-``range_init``, to save bandwidth. The error's unit (and so c's) is that of the error
-measure fed to ``observe`` (see ``callwm.comm.error``).
+A range belongs to the learner, not to one agent's life: the policy keeps one range per
+agent *slot* (``comm.range_scope: slot``, the default) or one range for the whole
+population (``population``, the homogeneous case), and keeps it across episodes and
+respawns. The rollout feeds it one training step of prediction errors at a time
+(``observe``) and sends each live agent its slot's range.
+
+- ``none`` hears no one, ``all`` everyone, ``fixed`` everyone within ``fixed_range``.
+- ``call``, the paper's prediction-accuracy-driven sharing: every ``eval_every`` steps
+  the range of a slot whose mean prediction error over those steps exceeds c widens by
+  ``range_step`` (5 m), up to ``range_max``.
+- ``call`` with ``narrow_below`` set (beyond the paper): a slot whose mean error is below
+  it narrows by ``range_step``, down to ``range_init``, to save bandwidth.
+
+Adding a policy is one class below and its literal in ``CommConfig.policy``. Every
+policy's state is a JSON-safe dict (``state_dict`` / ``load_state_dict``), saved in each
+checkpoint and beside the final model. The error's unit (and so c's) is that of the
+measure fed to ``observe`` (``callwm.comm.error``).
 """
 
 from __future__ import annotations
+
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -19,71 +30,148 @@ from callwm.errors import UserError
 
 
 class RangePolicy:
-    """Ranges of agents by vehicle id: agents join and leave while the episode runs.
+    """A static range for every slot; subclasses that adapt override ``observe``."""
 
-    Each agent keeps its own K-step error window and its own decision clock (every
-    ``eval_every`` of its own steps); a new agent starts at the policy's initial range.
-    """
+    name: ClassVar[str]
 
-    def __init__(self, cfg: CommConfig) -> None:
-        if cfg.window < 1 or cfg.eval_every < 1:
-            raise UserError("comm.window and comm.eval_every must be at least 1")
+    def __init__(self, cfg: CommConfig, slots: int) -> None:
+        self.cfg, self.slots = cfg, slots
+        self.keys = 1 if cfg.range_scope == "population" else slots  # ranges kept
+        self._ranges = np.full(self.keys, self.reach(cfg), np.float64)
+
+    @classmethod
+    def reach(cls, cfg: CommConfig) -> float:
+        """The farthest any agent can ever listen: who must keep a world-model state."""
+        raise NotImplementedError
+
+    def ranges(self) -> np.ndarray:
+        """(slots,) the current range of every slot, metres."""
+        return np.broadcast_to(self._ranges, (self.slots,)).copy()
+
+    def observe(self, errors: np.ndarray) -> None:
+        """One training step of prediction errors (slots,), NaN where a slot has none."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"policy": self.name, "ranges": self._ranges.tolist()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        ranges = np.asarray(state["ranges"], np.float64)
+        if state["policy"] != self.name or ranges.shape != self._ranges.shape:
+            raise UserError(
+                f"saved ranges are of policy '{state['policy']}' with {ranges.size} ranges; "
+                f"the config makes '{self.name}' with {self._ranges.size} "
+                "(comm.policy, comm.range_scope, sim.agents)"
+            )
+        self._ranges = ranges
+
+
+class NoRange(RangePolicy):
+    name = "none"
+
+    @classmethod
+    def reach(cls, cfg: CommConfig) -> float:
+        return -np.inf
+
+
+class AllRange(RangePolicy):
+    name = "all"
+
+    @classmethod
+    def reach(cls, cfg: CommConfig) -> float:
+        return np.inf
+
+
+class FixedRange(RangePolicy):
+    name = "fixed"
+
+    @classmethod
+    def reach(cls, cfg: CommConfig) -> float:
+        return cfg.fixed_range
+
+
+class CallRange(RangePolicy):
+    """Widen by ``range_step`` where the window's mean error exceeds c."""
+
+    name = "call"
+
+    def __init__(self, cfg: CommConfig, slots: int) -> None:
+        if cfg.eval_every < 1:
+            raise UserError("comm.eval_every must be at least 1")
         if not 0 <= cfg.range_init <= cfg.range_max or cfg.range_step <= 0:
             raise UserError(
                 "comm ranges need 0 <= comm.range_init <= comm.range_max and comm.range_step > 0"
             )
-        self.cfg = cfg
-        start = {"none": -np.inf, "all": np.inf, "fixed": cfg.fixed_range, "call": cfg.range_init}
-        self.start = float(start[cfg.policy])
-        # the farthest any agent can ever listen: who must keep a world-model state
-        self.reach = cfg.range_max if cfg.policy == "call" else self.start
-        self.reset()
+        super().__init__(cfg, slots)
+        self._ranges[:] = cfg.range_init
+        self.step = 0  # training steps observed
+        self._sum = np.zeros(self.keys)  # (keys,) errors summed since the last decision
+        self._count = np.zeros(self.keys, np.int64)
 
-    def reset(self) -> None:
-        self._row: dict[int, int] = {}  # vehicle id -> row of the arrays below
-        self._ranges = np.zeros(0)  # (n,) metres
-        self._errors = np.zeros((self.cfg.window, 0))  # (K, n) ring buffers, NaN = none
-        self._steps = np.zeros(0, np.int64)  # (n,) errors observed per agent
+    @classmethod
+    def reach(cls, cfg: CommConfig) -> float:
+        return cfg.range_max
 
-    def _rows(self, ids: np.ndarray) -> np.ndarray:
-        new = [int(i) for i in ids.tolist() if int(i) not in self._row]
-        for i in new:
-            self._row[i] = len(self._row)
-        if new:
-            k = len(new)
-            self._ranges = np.concatenate([self._ranges, np.full(k, self.start)])
-            self._errors = np.concatenate([self._errors, np.full((self.cfg.window, k), np.nan)], 1)
-            self._steps = np.concatenate([self._steps, np.zeros(k, np.int64)])
-        return np.array([self._row[int(i)] for i in ids.tolist()], np.int64)
+    def window_error(self) -> np.ndarray:
+        """(keys,) mean error since the last decision, NaN where none was observed."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self._count > 0, self._sum / self._count, np.nan)
 
-    def ranges(self, ids: np.ndarray) -> np.ndarray:
-        """(A,) current range of each agent id in ``ids`` (A,)."""
-        rows = self._rows(ids)
-        return self._ranges[rows].copy()
+    def observe(self, errors: np.ndarray) -> None:
+        errors = np.asarray(errors, np.float64).reshape(self.slots)
+        seen = np.isfinite(errors)
+        if self.keys == 1:
+            self._sum += errors[seen].sum()
+            self._count += int(seen.sum())
+        else:
+            self._sum += np.where(seen, errors, 0.0)
+            self._count += seen
+        self.step += 1
+        if self.step % self.cfg.eval_every == 0:
+            err = self.window_error()
+            self._ranges = self._decide(self._ranges, err)
+            self._sum[:], self._count[:] = 0.0, 0
 
-    def window_error(self, ids: np.ndarray) -> np.ndarray:
-        """(A,) mean prediction error over each agent's last K steps (NaN before any)."""
-        rows = self._rows(ids)
-        err = self._errors[:, rows]  # (K, A)
-        seen = ~np.isnan(err)
-        total = np.where(seen, err, 0.0).sum(axis=0)
-        count = seen.sum(axis=0)
-        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    def _decide(self, r: np.ndarray, err: np.ndarray) -> np.ndarray:
+        """New ranges from ranges r and window errors err (keys,); NaN: keep."""
+        cfg = self.cfg
+        return np.where(err > cfg.c, np.minimum(r + cfg.range_step, cfg.range_max), r)
 
-    def observe(self, ids: np.ndarray, errors: np.ndarray) -> np.ndarray:
-        """Record one step's errors (A,) of agents ``ids`` (A,), NaN where undefined;
-        returns their ranges (A,)."""
-        cfg, rows = self.cfg, self._rows(ids)
-        self._errors[self._steps[rows] % cfg.window, rows] = errors
-        self._steps[rows] += 1
-        if cfg.policy == "call":
-            decide = self._steps[rows] % cfg.eval_every == 0  # (A,)
-            due = rows[decide]
-            err = self.window_error(np.asarray(ids)[decide])
-            r = self._ranges[due]
-            r = np.where(err > cfg.c, np.minimum(r + cfg.range_step, cfg.range_max), r)
-            if cfg.narrow_below is not None:
-                narrower = np.maximum(r - cfg.range_step, cfg.range_init)
-                r = np.where(err < cfg.narrow_below, narrower, r)
-            self._ranges[due] = r
-        return self._ranges[rows].copy()
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            **super().state_dict(),
+            "step": self.step,
+            "sum": self._sum.tolist(),
+            "count": self._count.tolist(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.step = int(state["step"])
+        self._sum = np.asarray(state["sum"], np.float64)
+        self._count = np.asarray(state["count"], np.int64)
+
+
+class NarrowingCallRange(CallRange):
+    """``call``, and narrow by ``range_step`` where the window's error is below
+    ``narrow_below`` (down to ``range_init``)."""
+
+    def _decide(self, r: np.ndarray, err: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
+        r = super()._decide(r, err)
+        return np.where(err < cfg.narrow_below, np.maximum(r - cfg.range_step, cfg.range_init), r)
+
+
+POLICIES: dict[str, type[RangePolicy]] = {
+    p.name: p for p in (NoRange, AllRange, FixedRange, CallRange)
+}
+
+
+def policy_class(cfg: CommConfig) -> type[RangePolicy]:
+    if cfg.policy == "call" and cfg.narrow_below is not None:
+        return NarrowingCallRange
+    return POLICIES[cfg.policy]
+
+
+def make_range_policy(cfg: CommConfig, slots: int) -> RangePolicy:
+    """The policy ``comm.policy`` names, for ``slots`` agent slots."""
+    return policy_class(cfg)(cfg, slots)

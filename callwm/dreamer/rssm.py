@@ -74,6 +74,10 @@ class RSSM(nn.Module):
         """(..., D) -> (..., S, K) prior log-probs."""
         return self._logp(self.img_logits(self.img_out(h)))
 
+    def posterior_logp(self, h: torch.Tensor, embed: torch.Tensor) -> torch.Tensor:
+        """h (..., D), embed (..., E) -> (..., S, K) posterior log-probs."""
+        return self._logp(self.obs_logits(self.obs_norm(self.obs_h(h) + self.obs_e(embed))))
+
     def initial(self, batch: int) -> State:
         """The learned initial state: h = tanh(h0), z = mode of its prior."""
         h = torch.tanh(self.h0).expand(batch, -1)
@@ -126,7 +130,7 @@ class RSSM(nn.Module):
         """One posterior step -> (state, (B, S, K) posterior log-probs)."""
         prev, prev_action = self.reset(prev, prev_action, is_first)
         h = self.recurrent(prev, prev_action)
-        logp = self._logp(self.obs_logits(self.obs_norm(self.obs_h(h) + self.obs_e(embed))))
+        logp = self.posterior_logp(h, embed)
         z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
         return State(h, z), logp
 

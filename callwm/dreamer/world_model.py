@@ -90,6 +90,10 @@ class WorldModel(nn.Module):
         )
         return state
 
+    def posterior_logp(self, obs: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """obs (B, C, H, W) uint8 seen with h (B, D) -> (B, S, K) posterior log-probs."""
+        return self.rssm.posterior_logp(h, self.embed(obs))
+
     def decode(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """z (..., S) int indices or (..., S, K) one-hot, h (..., D) -> (..., C, H, W) logits.
 

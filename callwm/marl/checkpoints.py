@@ -3,6 +3,8 @@
 A checkpoint is a directory ``checkpoints/step-<N>`` written under a temporary name and
 renamed when complete; ``checkpoints/latest`` (written atomically) names the newest one.
 A run killed at any moment therefore resumes from a whole checkpoint, never a mix.
+The range policy's state is part of the loop's progress; the state training ended with
+is also written beside the final model (``ranges.json``), where evaluation starts from.
 """
 
 from __future__ import annotations
@@ -56,3 +58,16 @@ def load_progress(path: Path) -> dict[str, Any]:
         return json.loads((path / "progress.json").read_text())
     except (OSError, ValueError) as exc:
         raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None
+
+
+RANGES = "ranges.json"  # the range policy's state training ended with, beside model.pt
+
+
+def save_ranges(run_dir: Path, state: dict[str, Any]) -> None:
+    atomic_write_json(run_dir / RANGES, state)
+
+
+def load_ranges(run_dir: Path) -> dict[str, Any] | None:
+    """The ranges training ended with (None for a run trained before they were saved)."""
+    path = run_dir / RANGES
+    return json.loads(path.read_text()) if path.is_file() else None

@@ -14,6 +14,10 @@ A worker that dies (process killed, node lost) loses only the chunk it was colle
 the driver starts a new worker in its place with the latest weights and a fresh episode,
 whose first steps are ``is_first``, so no replayed sequence crosses the restart; the
 experience already in the replay is untouched. Restarts are counted in ``dist/restarts``.
+
+Each worker's rollout keeps the communication ranges of its own slots; every chunk
+brings their state back, so a checkpoint holds every worker's ranges, a restarted worker
+and a resumed run start from them, and worker 0's are saved beside the final model.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.log import get_logger
-from callwm.marl.checkpoints import load_progress
+from callwm.marl.checkpoints import load_progress, save_ranges
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime, make_trainer
 from callwm.marl.train import Learner, open_run
@@ -92,6 +96,7 @@ class Chunk:
     logs: list[StepLog]  # (k,)
     version: int  # learner updates behind the weights the chunk was collected with
     seconds: float  # spent collecting
+    ranges: dict[str, Any]  # the worker's range policy state at the chunk's end
 
     def steps(self) -> Iterator[tuple[list[tuple], StepLog]]:
         """Per env step: its replay adds (without the step index) and its log."""
@@ -108,8 +113,10 @@ class Chunk:
 class RolloutWorker:
     """One SUMO world and a copy of the policy; runs as a Ray actor."""
 
-    def __init__(self, cfg: Config, seed: int):
+    def __init__(self, cfg: Config, seed: int, ranges: dict[str, Any] | None = None):
         self.rt = build_runtime(cfg, seed=seed)
+        if ranges is not None:
+            self.rt.rollout.ranges.load_state_dict(ranges)
         self.buffer = _Buffer()
         self.rt.rollout.replay = self.buffer
         self.version = -1
@@ -132,7 +139,8 @@ class RolloutWorker:
             self.buffer.step = i
             logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
         calls, self.buffer.calls = self.buffer.calls, []
-        return Chunk(calls, logs, self.version, time.perf_counter() - t0)
+        ranges = self.rt.rollout.ranges.state_dict()
+        return Chunk(calls, logs, self.version, time.perf_counter() - t0, ranges)
 
 
 def _start_error(ray, exc: Exception) -> Exception:
@@ -152,7 +160,9 @@ class WorkerPool:
     not replay the traffic of its first part.
     """
 
-    def __init__(self, ray, cfg: Config, start_step: int = 0):
+    def __init__(
+        self, ray, cfg: Config, start_step: int = 0, ranges: list[dict[str, Any]] | None = None
+    ):
         self.ray = ray
         self.cfg = with_overrides(cfg, ["model.device=cpu"])  # acting is cheap; GPUs learn
         self.n = cfg.train.workers
@@ -163,7 +173,9 @@ class WorkerPool:
         self.failures = np.zeros(self.n, np.int64)  # deaths in a row, per worker slot
         self.weights: tuple[int, Any] | None = None  # (version, object ref)
         self.pending: dict[int, tuple[Any, int]] = {}  # worker -> (chunk ref, k)
-        self.actors = [self._spawn() for _ in range(self.n)]
+        # each worker's latest range policy state (None: the policy's initial ranges)
+        self.ranges: list[dict[str, Any] | None] = list(ranges or [None] * self.n)
+        self.actors = [self._spawn(w) for w in range(self.n)]
         try:
             ray.get([a.pid.remote() for a in self.actors], timeout=START_TIMEOUT)
         except ray.exceptions.GetTimeoutError:
@@ -176,10 +188,11 @@ class WorkerPool:
             self.close()
             raise _start_error(ray, exc) from None
 
-    def _spawn(self):
+    def _spawn(self, w: int):
         seq = np.random.SeedSequence([self.cfg.seed, self.start_step, self.spawned])
         self.spawned += 1
-        actor = self.actor_class.remote(self.cfg, int(seq.generate_state(1)[0] >> 1))
+        seed = int(seq.generate_state(1)[0] >> 1)
+        actor = self.actor_class.remote(self.cfg, seed, self.ranges[w])
         if self.weights is not None:
             actor.set_weights.remote(*self.weights)
         return actor
@@ -211,10 +224,11 @@ class WorkerPool:
                 raise RuntimeError(f"rollout worker {w} died {FAILURES} times running") from None
             log.warning("rollout worker %d died (%s); starting a new one", w, exc.error_msg)
             self.ray.kill(self.actors[w], no_restart=True)
-            self.actors[w] = self._spawn()
+            self.actors[w] = self._spawn(w)
             self.restarts += 1
             return w, None, k
         self.failures[w] = 0
+        self.ranges[w] = chunk.ranges
         return w, chunk, k
 
     def close(self) -> None:
@@ -244,8 +258,8 @@ def _drive(
             pool.submit(w, k, random_steps=tcfg.prefill - issued)
             issued += k
 
-    def progress() -> dict[str, int]:
-        return {"workers": pool.n, "restarts": pool.restarts}
+    def progress() -> dict[str, Any]:
+        return {"workers": pool.n, "restarts": pool.restarts, "worker_ranges": pool.ranges}
 
     t0 = time.perf_counter()
     for w in range(pool.n):
@@ -303,8 +317,11 @@ def train_on_ray(
     ``on_chunk`` is called after each chunk is learned (tests inject faults there).
     """
     with ray_session(address, cfg.train.workers) as ray:
-        start_step = load_progress(ckpt)["step"] if ckpt is not None else 0
-        pool = WorkerPool(ray, cfg, start_step)  # bad maps or settings fail before any file
+        resumed = load_progress(ckpt) if ckpt is not None else {}
+        start_step = resumed.get("step", 0)
+        pool = WorkerPool(
+            ray, cfg, start_step, resumed.get("worker_ranges")
+        )  # bad maps or settings fail before any file
         try:
             run_dir = open_run(cfg, out, resume)
             shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
@@ -321,6 +338,8 @@ def train_on_ray(
                     status="",
                 )
                 timings = _drive(learner, pool, bar, task, on_chunk)
+                if pool.ranges[0] is not None:
+                    save_ranges(run_dir, pool.ranges[0])
         finally:
             pool.close()
     return learner.finish({"workers": pool.n, "restarts": pool.restarts, **timings})

@@ -36,6 +36,7 @@ from callwm.config import Config, load_run_config
 from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from callwm.marl.checkpoints import load_ranges
 from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
 from callwm.marl.rollout import model_view
 from callwm.marl.runtime import OCCUPANCY_CHANNELS, build_runtime, make_trainer
@@ -115,13 +116,16 @@ def _drive(
     on_policy: bool,
     recorder: MetricsRecorder | None = None,
     record: bool = False,
+    ranges: dict[str, Any] | None = None,
 ) -> list[Sequence]:
     """``eval.steps`` steps on traffic ``seed``, by the policy's mode or with every agent
     keeping its lane; ``recorder`` gets the testing metrics, and with ``record`` each
     agent's observations, actions and full-observation truth are returned, one sequence
-    per agent and episode."""
+    per agent and episode. ``ranges``: the range policy's state to start from."""
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
     rt.rollout.recorder = recorder
+    if ranges is not None:  # start from the ranges training ended with; call adapts on
+        rt.rollout.ranges.load_state_dict(ranges)
     seqs: list[Sequence] = []
     open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
@@ -174,17 +178,19 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     seed = cfg.seed + EVAL_SEED_OFFSET
 
     trainer = load_trainer(run_dir, cfg)
+    ranges = load_ranges(run_dir)
     recorder = MetricsRecorder()
     on_policy = ecfg.prediction_drive == "policy"
     with progress_bar() as bar:
         seqs = _drive(
             cfg, seed, trainer, bar, "evaluate", on_policy=True, recorder=recorder,
-            record=on_policy,
+            record=on_policy, ranges=ranges,
         )  # fmt: skip
         if not on_policy:
             seqs = _drive(
-                cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True
-            )
+                cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True,
+                ranges=ranges,
+            )  # fmt: skip
 
     testing = recorder.summary().as_dict()
     pred = _predict(trainer, seqs, ecfg.context, k)

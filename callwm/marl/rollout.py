@@ -5,6 +5,11 @@ the replay has a fixed number of streams, one per agent *slot*: a joining agent 
 free slot, and its first step is marked ``is_first`` so that neither the world model's
 recurrent state nor a replayed sequence crosses from one agent's life into another's.
 
+Each slot also keeps its communication range (``callwm.comm.ranges``): the range belongs
+to the learner's slot, not to one agent's life, so it survives episodes and respawns.
+Every step the policy gets each slot's prediction error and each live agent listens at
+its slot's range.
+
 Replay convention (DreamerV3): each entry is an observation, the action that led to it,
 the reward received on arriving at it, and whether it is the first of an episode or
 terminal (collision, off road, destination). A time-limit truncation is not terminal.
@@ -18,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from callwm.comm.latent_view import model_input
+from callwm.comm.ranges import make_range_policy
 from callwm.config import Config
 from callwm.dreamer.replay import Replay
 from callwm.dreamer.trainer import Trainer
@@ -104,16 +110,19 @@ class Rollout:
         self.ep_reached = np.zeros(self.n, np.int64)
         self.ep_planned = np.zeros(self.n, np.int64)
         self.state = None  # recurrent model state of every slot
+        self.ranges = make_range_policy(cfg.comm, self.n)  # each slot's range, kept over lives
         self.episode_seed = int(self.rng.integers(2**31 - 1))
+        self.errors = np.full(self.n, np.nan)  # (A,) the latest prediction errors
 
     # ------------------------------------------------------------------ episode plumbing
 
     def reset(self) -> None:
         self.sharing.reset()
-        obs, _ = self.env.reset(seed=self.episode_seed)
-        self.episode_seed = int(self.rng.integers(2**31 - 1))
         self.slots = AgentSlots(self.n)
         self.live[:] = False
+        self._share_ranges()
+        obs, _ = self.env.reset(seed=self.episode_seed)
+        self.episode_seed = int(self.rng.integers(2**31 - 1))
         self._join(obs, list(obs))
 
     def _join(self, obs: dict[str, np.ndarray], names: list[str]) -> None:
@@ -141,19 +150,20 @@ class Rollout:
         """(A,) actions of every slot: random, sampled or the policy's mode, or ``fixed``
         for all (the world model still filters and the range policy still sees its
         errors, as under the policy)."""
-        if random:
+        errors = np.full(self.n, np.nan)  # (A,) NaN: no prediction for that slot
+        if random:  # the prefill: no world-model step, no errors
+            self.ranges.observe(errors)
             return self.rng.integers(self.actions, size=self.n)
         action, self.state = self.trainer.policy_step(
             self.obs, self.state, self.prev_action, self.is_first, sample=explore
         )
         live = np.flatnonzero(self.live)
-        name_of = {s: n for n, s in self.slots.of.items()}
-        ids = np.array([vehicle_id(name_of[s]) for s in live], np.int64)
-        errors = prediction_errors(
-            self.trainer.wm, self.state.index(live), self.obs[live], self.sharing.measure
+        errors[live] = prediction_errors(
+            self.trainer.wm, self.state.index(live), self.obs[live], self.cfg.comm.error
         )
-        errors[self.is_first[live]] = np.nan  # nothing was predicted for a first step
-        self.sharing.observe_errors(ids, errors)
+        errors[self.is_first] = np.nan  # nothing was predicted for a first step
+        self.errors = errors
+        self.ranges.observe(errors)
         if fixed is not None:
             return np.full(self.n, fixed, np.int64)
         return action.cpu().numpy()
@@ -167,9 +177,10 @@ class Rollout:
         names = list(self.slots.of)
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}
         self.sharing.set_actions({vehicle_id(n): a for n, a in actions.items()})
+        self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
         log = StepLog(agents=len(names), sent_bytes=self.sharing.step_bytes(self.env.world_state))
-        log.comm = self.sharing.metrics()
+        log.comm = {**self.sharing.metrics(), **self._comm_metrics()}
 
         # transitions of the agents that acted
         acted = [n for n in names if n in rewards]
@@ -212,6 +223,30 @@ class Rollout:
         joined = [n for n in self.env.agents if n not in self.slots.of]
         self._join(obs, joined)
         return log
+
+    def _share_ranges(self) -> None:
+        """Each live agent listens at its slot's range; an agent joining this step, at
+        the range of the first free slot (the one it takes)."""
+        ranges = self.ranges.ranges()
+        names = list(self.slots.of)
+        slots = np.array([self.slots.of[n] for n in names], np.int64)
+        free = np.flatnonzero(~self.live)
+        default = ranges[free[0]] if len(free) else ranges[0]
+        ids = np.array([vehicle_id(n) for n in names], np.int64)
+        self.sharing.set_ranges(ids, ranges[slots], float(default))
+
+    def _comm_metrics(self) -> dict[str, float]:
+        """The mean prediction error of the live slots and, where ranges decide what an
+        agent receives, the slots' ranges (mean, min, max)."""
+        out = {}
+        if np.isfinite(self.errors).any():
+            out["comm/pred_error"] = float(np.nanmean(self.errors))
+        r = self.ranges.ranges()
+        if self.sharing.uses_ranges and np.isfinite(r).all():
+            out.update(
+                {"comm/range": r.mean(), "comm/range_min": r.min(), "comm/range_max": r.max()}
+            )
+        return {k: float(v) for k, v in out.items()}
 
     def _end_episode(self, slot: int, log: StepLog | None) -> None:
         planned = max(int(self.ep_planned[slot]), 1)

@@ -17,7 +17,7 @@ from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
 from callwm.dreamer.trainer import Trainer
 from callwm.marl.rollout import Rollout
-from callwm.marl.sharing import LatentSharing, NoSharing, RawBevSharing
+from callwm.marl.sharing import LatentSharing, NoSharing, OracleSharing, RawBevSharing
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
 
@@ -50,12 +50,14 @@ def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Run
     if cfg.setting in ("lss", "lsi"):
         secret = f"callwm-run-{seed}".encode()  # per-vehicle keys derive from it
         fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7), secret=secret)
-        sharing: NoSharing = LatentSharing(cfg, fusion)
+        sharing: NoSharing = LatentSharing(fusion)
     elif cfg.setting == "full":
         sharing = RawBevSharing(cfg, len(CHANNELS))
     else:
         sharing = NoSharing()
     observer = make_observer(cfg, fusion=fusion)
+    if cfg.setting == "oracle":
+        sharing = OracleSharing(cfg, len(CHANNELS), observer)
     env = make_env(cfg, observer=observer, seed=seed)
     rollout = Rollout(cfg, env, trainer, None, seed=seed, sharing=sharing)
     return Runtime(env, trainer, rollout)

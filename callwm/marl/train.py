@@ -28,7 +28,7 @@ from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger
-from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint
+from callwm.marl.checkpoints import latest_checkpoint, load_progress, save_checkpoint, save_ranges
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
@@ -200,6 +200,7 @@ def train(
             if ckpt is not None:
                 rollout.rng.bit_generator.state = learner.progress["rollout_rng"]
                 rollout.episode_seed = learner.progress["episode_seed"]
+                rollout.ranges.load_state_dict(learner.progress["ranges"])
             total = cfg.train.steps
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""
@@ -209,11 +210,13 @@ def train(
                 return {
                     "rollout_rng": rollout.rng.bit_generator.state,
                     "episode_seed": rollout.episode_seed,
+                    "ranges": rollout.ranges.state_dict(),
                 }
 
             while learner.step < total:
                 learner.add_step(rollout.step(explore=True, random=learner.prefill))
                 learner.end_step(bar, task, progress)
+            save_ranges(run_dir, rollout.ranges.state_dict())
     finally:
         rt.close()
     return learner.finish()
@@ -234,6 +237,7 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
         "wm/kl",
         "comm/bandwidth_mb",
         "comm/range",
+        "comm/pred_error",
     ]
     rows = []
     for k in keys:

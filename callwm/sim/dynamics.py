@@ -64,3 +64,19 @@ def step(
 def wrap(angle: np.ndarray) -> np.ndarray:
     """Angles into [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def steering_of(speed: np.ndarray, yaw_rate: np.ndarray, car: Bicycle) -> np.ndarray:
+    """(A,) the steering angle with which the bicycle model turns at ``yaw_rate`` (rad/s)
+    at ``speed`` (m/s): the inverse of ``step``'s yaw change (0 for a vehicle at rest)."""
+    speed, yaw_rate = np.asarray(speed, np.float64), np.asarray(yaw_rate, np.float64)
+    kappa = np.where(speed > 0.1, yaw_rate / np.maximum(speed, 0.1), 0.0)  # 1/m
+    beta = np.arcsin(np.clip(kappa * car.rear, -1.0, 1.0))
+    return np.arctan(np.tan(beta) * car.wheelbase / car.rear)
+
+
+def nearest_action(accel: np.ndarray, steer: np.ndarray) -> np.ndarray:
+    """(A,) the index of the table action nearest to each (acceleration, steering)."""
+    a = np.abs(np.asarray(accel)[:, None] - np.array(ACCELERATIONS)).argmin(axis=1)
+    d = np.abs(np.asarray(steer)[:, None] - np.array(STEERINGS)).argmin(axis=1)
+    return a * len(STEERINGS) + d
