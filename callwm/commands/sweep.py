@@ -12,7 +12,11 @@ from callwm.commands.compare import jobs_argument
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     config_arguments(parser)
     parser.add_argument("--param", required=True, help="config key to sweep, e.g. comm.c")
-    parser.add_argument("--values", required=True, help="comma-separated values, e.g. 0,10,30")
+    parser.add_argument(
+        "--values",
+        help="comma-separated values, e.g. 0,1,2; comm.c without it: values from always "
+        "widening to never widening, in the unit of comm.error",
+    )
     parser.add_argument("--out", metavar="DIR", help="output directory (default: new in runs/)")
     jobs_argument(parser)
 
@@ -21,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from callwm.marl.compare import parse_values, sweep
 
     cfg = config_from_args(args)
-    out = sweep(cfg, args.param, parse_values(args.values), args.out, jobs=args.jobs)
+    values = parse_values(args.values) if args.values is not None else None
+    out = sweep(cfg, args.param, values, args.out, jobs=args.jobs)
     print(f"report: {out / 'report.md'}")
     return 0

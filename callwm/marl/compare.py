@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from callwm.comm.error import C_SWEEP
 from callwm.config import SETTINGS, Config, with_overrides
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.log import get_logger, setup_logging
+from callwm.marl.checkpoints import load_ranges
 from callwm.marl.evaluate import evaluate
 from callwm.marl.train import train
 from callwm.progress import progress_bar
@@ -133,11 +135,17 @@ def compare(
 def sweep(
     cfg: Config,
     param: str,
-    values: list[str],
+    values: list[str] | None = None,
     out: str | Path | None = None,
     jobs: int | None = None,
 ) -> Path:
-    """Train and evaluate ``cfg`` once per value of ``param`` (and per seed)."""
+    """Train and evaluate ``cfg`` once per value of ``param`` (and per seed). Without
+    ``values``, ``comm.c`` takes ``C_SWEEP`` of its error measure: from always widening to
+    never widening."""
+    if values is None:
+        if param != "comm.c":
+            raise UserError(f"--values is needed to sweep {param} (only comm.c has defaults)")
+        values = [f"{c:g}" for c in C_SWEEP[cfg.comm.error]]
     trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
     out_dir = create_run_dir(cfg, f"sweep-{param}", out)
 
@@ -146,48 +154,62 @@ def sweep(
 
     todo = [(dataclasses.replace(v, seed=s), run_dir(k, s)) for k, v in trials for s in cfg.seeds]
     _run_all(todo, default_jobs(cfg) if jobs is None else jobs, f"sweep {param}")
+    iou = f"iou@{min(cfg.eval.horizons)}"
     rows = []
     for value, _ in trials:
-        returns, bandwidth = [], []
+        row: dict[str, Any] = {"value": value}
         for seed in cfg.seeds:
             m = json.loads((run_dir(value, seed) / "metrics.json").read_text())
-            returns.append(m["avg_return"])
-            bandwidth.append(m["bandwidth_mb"])
-        rows.append((value, returns, bandwidth))
-    _sweep_report(out_dir, param, rows, cfg)
+            ranges = load_ranges(run_dir(value, seed))
+            end = float(np.mean(ranges["ranges"])) if ranges is not None else float("nan")
+            for key, v in (
+                ("returns", m["avg_return"]),
+                ("bandwidth_mb", m["bandwidth_mb"]),
+                (iou, m.get(iou, float("nan"))),
+                ("final_range", end),
+            ):
+                row.setdefault(key, []).append(v)
+        rows.append(row)
+    _sweep_report(out_dir, param, rows, cfg, iou)
     return out_dir
 
 
-def _sweep_report(out_dir: Path, param: str, rows, cfg: Config) -> None:
+SWEEP_PANELS = (  # sweep.json key, axis label
+    ("returns", "average return"),
+    ("bandwidth_mb", "MB per 0.1 s"),
+)
+
+
+def _sweep_report(out_dir: Path, param: str, rows: list[dict], cfg: Config, iou: str) -> None:
     import matplotlib.pyplot as plt
 
     try:
-        x = [float(v) for v, _, _ in rows]
+        x = [float(r["value"]) for r in rows]
     except ValueError:  # non-numeric values: evenly spaced, labelled
         x = list(range(len(rows)))
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    for ax, idx, label in ((axes[0], 1, "average return"), (axes[1], 2, "MB per 0.1 s")):
-        mean = np.array([np.mean(r[idx]) for r in rows])
-        std = np.array([np.std(r[idx]) for r in rows])
+    panels = (*SWEEP_PANELS, (iou, f"prediction IoU at {iou[4:]} steps"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(13, 3.4))
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        mean = np.array([np.mean(r[key]) for r in rows])
+        std = np.array([np.std(r[key]) for r in rows])
         ax.errorbar(x, mean, yerr=std, marker="o", capsize=3)
         ax.set_xlabel(param)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"Return and bandwidth against {param} (setting {cfg.setting})")
+    fig.suptitle(f"Return, bandwidth and prediction accuracy against {param} ({cfg.setting})")
     save_figure(fig, out_dir / "sweep.png")
+    keys = ("returns", "bandwidth_mb", iou, "final_range")
     table = markdown_table(
-        [param, "avg return", "bandwidth (MB / 0.1 s)"],
-        [[v, float(np.mean(r)), float(np.mean(b))] for v, r, b in rows],
+        [param, "avg return", "bandwidth (MB / 0.1 s)", f"IoU @{iou[4:]}", "final range (m)"],
+        [[r["value"], *(float(np.mean(r[k])) for k in keys)] for r in rows],
         digits=4,
     )
-    atomic_write_json(
-        out_dir / "sweep.json",
-        [{"value": v, "returns": r, "bandwidth_mb": b} for v, r, b in rows],
-    )
+    atomic_write_json(out_dir / "sweep.json", rows)
     atomic_write_text(
         out_dir / "report.md",
-        f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`\n\n"
-        f"{table}\n![sweep](sweep.png)\n",
+        f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`, "
+        f"{cfg.train.steps} training steps; final range: the mean over the agent slots "
+        f"of the ranges training ended with\n\n{table}\n![sweep](sweep.png)\n",
     )
 
 

@@ -29,6 +29,9 @@ train:
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000
+comm:
+  c: 2.0  # nats of KL(posterior || prior): see README "Unit of the prediction error"
+  eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
   steps: 400
   horizons: [5, 30, 60]
