@@ -63,7 +63,9 @@ def main() -> None:
         n = (len(a) // w) * w
         win = np.nanmean(a[:n].reshape(-1, w, a.shape[1]), axis=1).ravel() if n else a[:0]
         out["measures"][k] = {
-            "step_quantiles": dict(zip(map(str, q), np.nanpercentile(a, q).round(3).tolist())),
+            "step_quantiles": dict(
+                zip(map(str, q), np.nanpercentile(a, q).round(3).tolist(), strict=True)
+            ),
             "step_mean": round(float(np.nanmean(a)), 3),
             "window_means": np.round(win[np.isfinite(win)], 3).tolist(),
         }
