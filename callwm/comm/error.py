@@ -30,7 +30,7 @@ import numpy as np
 # untrained and a trained ``quick`` model (README, "Unit of the prediction error") to
 # above any of them (never widen)
 C_SWEEP: dict[str, tuple[float, ...]] = {
-    "kl": (0.0, 2.0, 4.0, 6.0, 8.0, 50.0),
+    "kl": (0.0, 1.0, 1.5, 2.0, 3.0, 4.0, 50.0),
     "latent": (0.0, 2.0, 3.0, 4.0, 5.0, 9.0),
     "bev": (0.0, 5.0, 10.0, 20.0, 40.0, 256.0),
 }

@@ -20,7 +20,8 @@ train:
   log_every: 1000
   checkpoint_every: 10000
 comm:
-  eval_every: 2000  # the paper evaluates the range every 2k steps
+  eval_every: 2000  # the paper evaluates the range every 2k steps: of training, so 150
+  # decisions in 300k steps whatever the episode length (sim.max_steps)
 eval:
   steps: 2000
   horizons: [5, 30, 60]
