@@ -89,10 +89,11 @@ class CommConfig:
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
-    c: float = 3.0  # prediction-error threshold, in the unit of `error` (README "Communication")
-    error: Literal["latent", "bev"] = "latent"  # measure behind c: ||X_hat - X|| or BEV pixel MAE
-    window: int = 5  # K: steps of prediction error kept
-    eval_every: int = 20  # steps between range decisions
+    c: float = 2.0  # prediction-error threshold, in the unit of `error` (README "Communication")
+    # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| or BEV pixel MAE
+    error: Literal["kl", "latent", "bev"] = "kl"
+    eval_every: int = 20  # training steps between range decisions (the mean error of those)
+    range_scope: Literal["slot", "population"] = "slot"  # a range per agent slot, or one for all
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
     h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
@@ -217,7 +218,6 @@ RANGES: dict[str, str] = {
     **{f"comm.{k}": "[0, 10000]" for k in ("range_init", "range_step", "range_max")},
     "comm.fixed_range": "[0, 10000]",
     "comm.c": "[0, 1000000]",
-    "comm.window": "[1, 100000]",
     "comm.eval_every": "[1, 1000000]",
     "comm.narrow_below": "[0, 1000000]",
     "comm.tag_bytes": "[4, 32]",

@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
     from callwm.marl.evaluate import idle_metrics, measure
+    from callwm.marl.rollout import Rollout
     from callwm.marl.train import Learner, train
     from callwm.progress import progress_bar
 
@@ -75,14 +76,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "points": points,
     }
 
-    def evaluate_now(learner: Learner) -> None:
+    def evaluate_now(learner: Learner, rollout: Rollout) -> None:
         """Evaluate the current policy; ``learn.json`` holds every point so far."""
         clock["train"] += time.perf_counter() - clock["since"]
         start = time.perf_counter()
         with progress_bar(transient=True) as bar:
             if not reference:
                 reference.update(idle_metrics(cfg, learner.trainer, bar))
-            metrics, _ = measure(cfg, learner.trainer, bar, prediction=prediction)
+            ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
+            metrics, _ = measure(cfg, learner.trainer, bar, prediction, ranges)
         for key in ("pixel_error_curve", "setting", "map", "eval_seed", "steps"):
             metrics.pop(key, None)
         points.append(
@@ -102,11 +104,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         atomic_write_json(learner.run_dir / "learn.json", result)
         clock["since"] = time.perf_counter()
 
-    def on_step(learner: Learner) -> bool:
+    def on_step(learner: Learner, rollout: Rollout) -> bool:
         spent = clock["train"] + time.perf_counter() - clock["since"]
         stop = spent >= args.minutes * 60.0 or learner.step >= cfg.train.steps
         if not points or stop or learner.step % args.eval_every == 0:
-            evaluate_now(learner)
+            evaluate_now(learner, rollout)
         return stop
 
     run_dir = train(cfg, out=args.out, on_step=on_step)

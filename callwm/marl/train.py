@@ -35,8 +35,9 @@ from callwm.marl.checkpoints import (
     progress_value,
     restore_rng,
     save_checkpoint,
+    save_ranges,
 )
-from callwm.marl.rollout import StepLog
+from callwm.marl.rollout import Rollout, StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
 from callwm.runs import create_run_dir, refuse_existing_run
@@ -208,11 +209,12 @@ def train(
     out: str | Path | None = None,
     resume: str | Path | None = None,
     ray_address: str | None = None,
-    on_step: Callable[[Learner], bool] | None = None,
+    on_step: Callable[[Learner, Rollout], bool] | None = None,
 ) -> Path:
     """Train (or resume) a run; returns its directory. With ``train.workers`` > 0 the
     rollouts run on that many Ray workers (``ray_address``: an existing cluster).
-    ``on_step`` (in-process rollouts only) sees the learner after every environment step
+    ``on_step`` (in-process rollouts only) sees the learner and the rollout after every
+    environment step
     and ends training early by returning True (``callwm bench learn`` evaluates there)."""
     ckpt = None
     if resume is not None:
@@ -238,6 +240,9 @@ def train(
             if ckpt is not None:
                 restore_rng(rollout.rng, learner.progress, "rollout_rng", ckpt)
                 rollout.episode_seed = progress_value(learner.progress, "episode_seed", int, ckpt)
+                rollout.ranges.load_state_dict(
+                    progress_value(learner.progress, "ranges", dict, ckpt)
+                )
             total = cfg.train.steps
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""
@@ -247,13 +252,15 @@ def train(
                 return {
                     "rollout_rng": rollout.rng.bit_generator.state,
                     "episode_seed": rollout.episode_seed,
+                    "ranges": rollout.ranges.state_dict(),
                 }
 
             while learner.step < total:
                 learner.add_step(rollout.step(explore=True, random=learner.prefill))
                 learner.end_step(bar, task, progress)
-                if on_step is not None and on_step(learner):
+                if on_step is not None and on_step(learner, rollout):
                     break
+            save_ranges(run_dir, rollout.ranges.state_dict())
     finally:
         rt.close()
     return learner.finish()
@@ -274,6 +281,7 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
         "wm/kl",
         "comm/bandwidth_mb",
         "comm/range",
+        "comm/pred_error",
     ]
     rows = []
     for k in keys:
