@@ -42,7 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, default=10, help="learning agents")
     parser.add_argument("--steps", type=int, default=500, help="timed steps per measurement")
     parser.add_argument(
-        "--map", default="four_lane", help="built-in or imported map name, or an .xodr file"
+        "--map",
+        default="four_lane",
+        help="a name from callwm maps list (e.g. Town04), or an .xodr file",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(

@@ -8,7 +8,8 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run directory made by callwm train")
     parser.add_argument(
-        "--map", help="evaluate on another map (a built-in, imported or .xodr map: held-out roads)"
+        "--map",
+        help="evaluate on another map (a name from callwm maps list, or an .xodr file: held-out roads)",
     )
 
 

@@ -7,7 +7,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="maps_command", metavar="ACTION", required=True)
-    sub.add_parser("list", help="built-in and imported maps")
+    sub.add_parser("list", help="built-in, CARLA and imported maps, with their source")
     imp = sub.add_parser("import", help="import an OpenDRIVE (.xodr) map")
     imp.add_argument("file", metavar="FILE.xodr")
     imp.add_argument("--name", help="name to store it under (default: the file's stem)")

@@ -23,7 +23,9 @@ SETTINGS = ("local", "oracle", "full")  # lss and lsi need a trained world model
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     config_arguments(parser)
-    parser.add_argument("--map", help="road network (overrides sim.map)")
+    parser.add_argument(
+        "--map", help="a name from callwm maps list, or an .xodr file (overrides sim.map)"
+    )
     parser.add_argument("--agents", type=int, help="number of agents (overrides sim.agents)")
     parser.add_argument("--steps", type=int, default=100, help="steps to render")
     parser.add_argument(

@@ -1,13 +1,17 @@
-"""Road networks by name: built-in generators, imported OpenDRIVE maps, a content-hashed cache.
+"""Road networks by name: built-in generators, CARLA's towns, imported OpenDRIVE maps, a cache.
 
-The cache lives in ``$CALLWM_CACHE/maps`` (default ``~/.cache/callwm/maps``):
-``builtin/NAME-HASH.net.xml`` for generated roads and ``imported/NAME.net.xml`` (with
-``NAME.json``: source file and hash) for imports. The hash covers the input (plain XML or
-xodr bytes), the netconvert options and SUMO's version, so a change in any rebuilds.
+CARLA's Town01, Town03 and Town04 ship with the package as gzip-compressed OpenDRIVE files
+(``callwm/sim/data/maps``, MIT, licence text beside them) and resolve by name like the
+generated roads. The cache lives in ``$CALLWM_CACHE/maps`` (default ``~/.cache/callwm/maps``):
+``builtin/NAME-HASH.net.xml`` for generated roads and CARLA's towns, and
+``imported/NAME.net.xml`` (with ``NAME.json``: source file and hash) for imports. The hash
+covers the input (plain XML or xodr bytes), the netconvert options and SUMO's version, so a
+change in any rebuilds.
 """
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import os
@@ -16,6 +20,7 @@ import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 from callwm.errors import UserError
@@ -28,6 +33,8 @@ log = get_logger(__name__)
 
 _PLAIN_OPTIONS = ["--no-turnarounds", "true", "--offset.disable-normalization", "true"]
 _XODR_OPTIONS = ["--no-turnarounds", "true", "--opendrive.internal-shapes", "true"]
+_CARLA = resources.files("callwm.sim") / "data" / "maps"
+CARLA_TOWNS = ("Town01", "Town03", "Town04")
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,7 @@ class MapInfo:
     name: str
     net_path: Path
     section: Section | None  # the agents' task section, None for imported maps
-    source: str  # "builtin" or the imported file
+    source: str  # "builtin", "carla" or the imported file
 
 
 def cache_root() -> Path:
@@ -114,6 +121,33 @@ def _check_xodr(path: Path) -> bytes:
     return data
 
 
+def _convert_xodr(data: bytes, out: Path, what: str) -> None:
+    """netconvert OpenDRIVE bytes into ``out``; an error here if nothing drivable comes out."""
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "map.xodr"
+        src.write_bytes(data)
+        _netconvert(["--opendrive-files", str(src), *_XODR_OPTIONS], out, what)
+    from callwm.sim.network import read_network
+
+    read_network(out)
+
+
+def carla_xodr_gz(name: str) -> bytes:
+    """The gzip-compressed OpenDRIVE file of one of CARLA's towns, as shipped."""
+    return (_CARLA / f"{name}.xodr.gz").read_bytes()
+
+
+def carla_town(name: str) -> MapInfo:
+    """One of CARLA's towns shipped with the package, converted once into the cache."""
+    data = gzip.decompress(carla_xodr_gz(name))
+    key = _digest(data, " ".join(_XODR_OPTIONS).encode(), _sumo_version().encode())
+    out = cache_root() / "builtin" / f"{name}-{key}.net.xml"
+    if not out.is_file():
+        _convert_xodr(data, out, f"CARLA's {name}")
+        log.info("converted CARLA's %s -> %s", name, out)
+    return MapInfo(name=name, net_path=out, section=None, source="carla")
+
+
 def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
     """Convert an OpenDRIVE map with netconvert and store it under ``name`` (default: stem)."""
     path = Path(file)
@@ -123,7 +157,7 @@ def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
         raise UserError(
             f"map name '{name}' may use only letters, digits, '_', '.' and '-'; pass --name"
         )
-    if name in GENERATORS:
+    if name in GENERATORS or name in CARLA_TOWNS:
         raise UserError(
             f"'{name}' is a built-in map name; pass --name to store the import under another"
         )
@@ -131,13 +165,7 @@ def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
     folder = cache_root() / "imported"
     out, meta = folder / f"{name}.net.xml", folder / f"{name}.json"
     if not (out.is_file() and meta.is_file() and json.loads(meta.read_text()).get("hash") == key):
-        with tempfile.TemporaryDirectory() as tmp:
-            src = Path(tmp) / "map.xodr"
-            src.write_bytes(data)
-            _netconvert(["--opendrive-files", str(src), *_XODR_OPTIONS], out, f"'{path}'")
-        from callwm.sim.network import read_network
-
-        read_network(out, name)  # fails here, not at first use, if nothing drivable came out
+        _convert_xodr(data, out, f"'{path}'")
         atomic_write_json(meta, {"name": name, "source": str(path.resolve()), "hash": key})
         log.info("imported %s as map '%s'", path, name)
     return MapInfo(name=name, net_path=out, section=None, source=str(path))
@@ -157,6 +185,7 @@ def imported_names() -> list[str]:
 def list_maps() -> list[tuple[str, str]]:
     """(name, source) of every map ``resolve`` accepts by name."""
     rows = [(n, "builtin") for n in GENERATORS]
+    rows += [(n, "carla") for n in CARLA_TOWNS]
     for n in imported_names():
         meta = json.loads((cache_root() / "imported" / f"{n}.json").read_text())
         rows.append((n, meta.get("source", "?")))
@@ -164,9 +193,11 @@ def list_maps() -> list[tuple[str, str]]:
 
 
 def resolve(spec: str) -> MapInfo:
-    """A built-in name, an imported map's name, or a path to an ``.xodr`` file."""
+    """A built-in name, a CARLA town, an imported map's name, or a path to an ``.xodr`` file."""
     if spec in GENERATORS:
         return builtin(spec)
+    if spec in CARLA_TOWNS:
+        return carla_town(spec)
     if spec.endswith(".xodr"):
         if not Path(spec).is_file():
             raise UserError(f"OpenDRIVE file '{spec}' not found")

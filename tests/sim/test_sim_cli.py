@@ -26,7 +26,7 @@ def test_maps_import_list_show(tmp_path, carla_maps):
     assert proc.returncode == 0, proc.stderr
     assert "in junctions" in proc.stdout
     listed = cli("maps", "list").stdout.split()
-    assert {"four_lane", "two_lane", "crossroad", "t1"} <= set(listed)
+    assert {"four_lane", "two_lane", "crossroad", "Town01", "Town03", "Town04", "t1"} <= set(listed)
     out = tmp_path / "t1.png"
     assert cli("maps", "show", "t1", "--out", str(out)).returncode == 0
     img = cv2.imread(str(out))

@@ -33,19 +33,39 @@ def test_builtins_are_cached_by_content():
     assert all(len(net.edges[e]) == 2 for e in net.edges)
 
 
-def test_import_town01_keeps_junction_lanes_and_lists_it(carla_maps):
-    info = maps.import_xodr(carla_maps / "Town01.xodr")
-    assert ("Town01", str((carla_maps / "Town01.xodr").resolve())) in maps.list_maps()
+@pytest.mark.parametrize("town", maps.CARLA_TOWNS)
+def test_carla_towns_resolve_by_name_with_junction_lanes(town):
+    assert (town, "carla") in maps.list_maps()
+    info = maps.resolve(town)
+    assert info.source == "carla" and info.section is None
+    assert info.net_path.is_relative_to(maps.cache_root())
     net = read_network(info.net_path)
     internal = [lane for lane in net.lanes.values() if lane.internal]
     assert len(internal) > 20
     # every junction lane links onwards, so routes can cross junctions
     assert all(net.next_lanes(lane.id) for lane in internal)
-    assert maps.resolve("Town01").net_path == info.net_path
+    stamp = info.net_path.stat().st_mtime_ns
+    assert maps.resolve(town).net_path.stat().st_mtime_ns == stamp  # converted once
 
 
-def test_town03_elevation_is_dropped_to_planar_shapes(carla_maps):
-    info = maps.import_xodr(carla_maps / "Town03.xodr")
+def test_import_an_xodr_file_and_list_it(carla_maps):
+    info = maps.import_xodr(carla_maps / "Town01.xodr", "my_town")
+    assert ("my_town", str((carla_maps / "Town01.xodr").resolve())) in maps.list_maps()
+    assert maps.resolve("my_town").net_path == info.net_path
+    # the same map as the shipped town, converted the same way
+    assert (
+        read_network(info.net_path).lanes.keys()
+        == read_network(maps.resolve("Town01").net_path).lanes.keys()
+    )
+
+
+def test_a_carla_town_name_is_not_taken_by_an_import(carla_maps):
+    with pytest.raises(UserError, match="'Town03' is a built-in map name"):
+        maps.import_xodr(carla_maps / "Town03.xodr")
+
+
+def test_town03_elevation_is_dropped_to_planar_shapes():
+    info = maps.resolve("Town03")
     assert re.search(r'shape="[-\d.]+,[-\d.]+,[-\d.]+ ', info.net_path.read_text())  # SUMO kept z
     net = read_network(info.net_path)
     assert all(lane.shape.shape[1] == 2 for lane in net.lanes.values())

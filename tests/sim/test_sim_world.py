@@ -128,11 +128,9 @@ def test_background_intentions_follow_the_lane_ahead():
         w.close()
 
 
-@pytest.mark.parametrize("town, seed", [("Town01", 2), ("Town03", 0), ("Town03", 1)])
-def test_carla_town_import_drives_an_agent_for_100_steps(carla_maps, town, seed):
-    w = World(
-        SimConfig(map=str(carla_maps / f"{town}.xodr"), vehicles=40, agents=1, section_length=120.0)
-    )
+@pytest.mark.parametrize("town, seed", [("Town01", 2), ("Town03", 0), ("Town03", 1), ("Town04", 0)])
+def test_carla_town_drives_an_agent_for_100_steps(town, seed):
+    w = World(SimConfig(map=town, vehicles=40, agents=1, section_length=120.0))
     try:
         w.reset(seed)
         first = int(w.fleet.ids[0])
@@ -163,9 +161,9 @@ def test_sumo_failing_to_start_is_a_user_error(tmp_path):
         SumoSession(bad, 0, 0.1, "libsumo")
 
 
-def test_junction_lanes_make_junctions_drivable(carla_maps):
+def test_junction_lanes_make_junctions_drivable():
     """Overlapping junction lanes must add up, not cancel out (even-odd filling)."""
-    w = World(SimConfig(map=str(carla_maps / "Town03.xodr"), agents=1))
+    w = World(SimConfig(map="Town03", agents=1))
     internal = [lane for lane in w.net.lanes.values() if lane.internal]
     mids = np.array([lane.shape[len(lane.shape) // 2] for lane in internal])
     assert w.drivable.contains(mids).all()
