@@ -88,3 +88,13 @@ def test_verbosity_flags_work_before_and_after_the_command():
     assert _log_level(parse(["-v", "doctor", "-v"])) == 2
     with pytest.raises(UserError, match="-q and -v"):
         _log_level(parse(["-q", "doctor", "-v"]))
+
+
+def test_version_is_the_installed_package_version():
+    from importlib.metadata import version
+
+    import callwm
+
+    proc = run_cli("--version")
+    assert proc.returncode == 0
+    assert proc.stdout.strip() == f"callwm {callwm.__version__}" == f"callwm {version('callwm')}"
