@@ -21,7 +21,7 @@ from callwm.errors import UserError
 from callwm.io import atomic_write_bytes
 from callwm.sim.world_state import WorldState
 
-SUFFIXES = (".gif", ".mp4")
+SUFFIXES = (".gif", ".mp4", ".png")  # .png: the last frame, as a still
 MIN_TILE = 128  # px: small BEVs are enlarged to at least this for viewing
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -82,13 +82,15 @@ def film(observer: BevObserver, states: list[WorldState]) -> list[np.ndarray]:
 def check_suffix(path: str | os.PathLike) -> Path:
     path = Path(path)
     if path.suffix.lower() not in SUFFIXES:
-        raise UserError(f"output '{path}' must end in {' or '.join(SUFFIXES)}")
+        raise UserError(f"output '{path}' must end in {', '.join(SUFFIXES[:-1])} or {SUFFIXES[-1]}")
     return path
 
 
 def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: float = 10.0) -> Path:
-    """Write RGB frames (H, W, 3) as a GIF or MP4 (chosen by the suffix), atomically."""
+    """Write RGB frames (H, W, 3) as a GIF or MP4, or the last as a PNG (by the suffix), atomically."""
     path = check_suffix(path)
+    if path.suffix.lower() == ".png":
+        return atomic_write_bytes(path, iio.imwrite("<bytes>", frames[-1], extension=".png"))
     if path.suffix.lower() == ".gif":
         data = iio.imwrite(
             "<bytes>", np.stack(frames), extension=".gif", duration=1000 / fps, loop=0

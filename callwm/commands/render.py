@@ -31,7 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--setting", default="oracle", choices=SETTINGS, help="information setting (oracle)"
     )
-    parser.add_argument("--out", required=True, help="output file: .gif or .mp4")
+    parser.add_argument(
+        "--out", required=True, help="output file: .gif, .mp4, or .png (the last frame)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -29,11 +29,17 @@ def test_gif_and_mp4_hold_every_frame(tmp_path):
     while cap.read()[0]:
         count += 1
     assert count == 3
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.mp4"]  # no temp files
+    png = write_animation(tmp_path / "a.png", frames)
+    assert np.array_equal(iio.imread(png)[..., :3], frames[-1])  # the last frame, lossless
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "a.gif",
+        "a.mp4",
+        "a.png",
+    ]  # no temp files
 
 
 def test_unknown_suffix_is_refused_before_writing(tmp_path):
-    with pytest.raises(UserError, match=r"\.gif or \.mp4"):
+    with pytest.raises(UserError, match=r"\.gif, \.mp4 or \.png"):
         write_animation(tmp_path / "a.avi", _frames())
     assert not any(tmp_path.iterdir())
 

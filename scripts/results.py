@@ -1,0 +1,224 @@
+"""Benchmark figures as data: record ``callwm bench ... --json`` runs, render the docs' tables.
+
+    python scripts/results.py record NAME --note TEXT -- callwm bench sim ... --json [-- ...]
+    python scripts/results.py render           # rewrite the tables in docs/ from results/
+    python scripts/results.py render --check   # exit 1 if a table differs from its JSON
+
+``record`` runs each command (``--`` separates them) under ``nice``, and writes
+``results/NAME.json``: the date, the machine (CPU model, cores, load, Python, torch, SUMO
+and callwm versions), the note, and every command with the JSON object it printed. In
+``docs/*.md`` a table lives between ``<!-- results NAME TABLE -->`` and
+``<!-- /results -->``; ``render`` replaces what is between them with ``TABLES[TABLE]``
+applied to ``results/NAME.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import re
+import shlex
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS, DOCS = ROOT / "results", ROOT / "docs"
+BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", re.S)
+
+
+def machine() -> dict:
+    import sumo
+    import torch
+
+    import callwm
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "sumo": getattr(sumo, "__version__", "unknown"),
+        "callwm": callwm.__version__,
+    }
+
+
+def record(name: str, note: str, commands: list[list[str]]) -> Path:
+    runs = []
+    load_before = os.getloadavg()
+    for cmd in commands:
+        print("$", shlex.join(cmd), file=sys.stderr)
+        out = subprocess.run(["nice", "-n", "10", *cmd], capture_output=True, text=True)
+        if out.returncode != 0:
+            sys.exit(f"results: {shlex.join(cmd)} failed: {out.stderr.strip()[-500:]}")
+        runs.append({"command": shlex.join(cmd), "result": json.loads(out.stdout)})
+    data = {
+        "name": name,
+        "date": dt.datetime.now(dt.UTC).date().isoformat(),
+        "machine": {**machine(), "load_avg_1min": [load_before[0], os.getloadavg()[0]]},
+        "note": note,
+        "runs": runs,
+    }
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return path
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _source(data: dict) -> str:
+    m = data["machine"]
+    return (
+        f"\n{data['date']}, {m['cpu']} ({m['cores']} cores), torch {m['torch']}, "
+        f"SUMO {m['sumo']}; {data['note']} Source: `results/{data['name']}.json`.\n"
+    )
+
+
+def _sim(data: dict) -> str:
+    keys = ["env_steps_per_s", "agent_steps_per_s", "sumo_only_steps_per_s"]
+    keys += ["sumo_read_poses_steps_per_s", "env_over_sumo_only", "collisions", "teleports"]
+    header = ["command", *[f"`{k}`" for k in keys]]
+    rows = [[f"`{r['command']}`", *[_fmt(r["result"].get(k)) for k in keys]] for r in data["runs"]]
+    return _table(header, rows) + _source(data)
+
+
+def _bev(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append([f"`{r['command']}`", _fmt(res["bev_per_s"]), _fmt(res["env_steps_per_s"])])
+    return _table(["command", "`bev_per_s`", "`env_steps_per_s`"], rows) + _source(data)
+
+
+def _comm(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res, cmd = r["result"], shlex.split(r["command"])
+        rng = cmd[cmd.index("--range") + 1] if "--range" in cmd else "30"
+        s = res
+        rows.append(
+            [
+                "all" if rng == "inf" else f"{rng} m",
+                _fmt(s["lsi"]["messages_per_step"]),
+                _fmt(s["lsi"]["message_bytes"]),
+                _fmt(s["lsi"]["mb_per_step"], 3),
+                _fmt(s["lss"]["mb_per_step"], 3),
+                f"{_fmt(s['full']['mb_per_step'])} / {_fmt(s['full_packed']['mb_per_step'])}",
+            ]
+        )
+    header = ["range", "lsi messages / step", "lsi message B", "lsi MB / step"]
+    header += ["lss MB / step", "full MB / step (raw / 1-bit)"]
+    return _table(header, rows) + _source(data)
+
+
+def _model(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append(
+            [
+                f"`{r['command']}`",
+                res.get("precision", "?"),
+                _fmt(res["s_per_update"]),
+                _fmt(res["transitions_per_s"]),
+                _fmt(res["policy_step_ms"]),
+            ]
+        )
+    header = ["command", "precision", "s per update", "transitions/s", "policy step ms"]
+    return _table(header, rows) + _source(data)
+
+
+def _train(data: dict) -> str:
+    keys = ["env_steps_per_s", "agent_transitions_per_s", "updates_per_s", "worker_step_ms"]
+    keys += ["update_ms", "learner_busy"]
+    rows = []
+    for r in data["runs"]:
+        for w in r["result"]["runs"]:
+            rows.append([w["workers"], *[_fmt(w[k]) for k in keys]])
+    return _table(["workers", *[f"`{k}`" for k in keys]], rows) + _source(data)
+
+
+TABLES: dict[str, Callable[[dict], str]] = {
+    "sim": _sim,
+    "bev": _bev,
+    "comm": _comm,
+    "model": _model,
+    "train": _train,
+}
+
+
+def _fmt(x, digits: int | None = None) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        if digits is not None:
+            return f"{x:.{digits}f}"
+        return f"{x:,.0f}" if abs(x) >= 100 else f"{x:.3g}"
+    return f"{x:,}" if isinstance(x, int) else str(x)
+
+
+def render(text: str) -> str:
+    def one(m: re.Match) -> str:
+        data = json.loads((RESULTS / f"{m.group(2)}.json").read_text())
+        return m.group(1) + TABLES[m.group(3)](data) + m.group(5)
+
+    return BLOCK.sub(one, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="action", required=True)
+    rec = sub.add_parser("record", help="run bench commands and write results/NAME.json")
+    rec.add_argument("name")
+    rec.add_argument("--note", required=True, help="how the machine was used meanwhile")
+    rec.add_argument("commands", nargs=argparse.REMAINDER, help="-- callwm bench ... [-- ...]")
+    ren = sub.add_parser("render", help="rewrite the results tables in docs/")
+    ren.add_argument("--check", action="store_true", help="only report tables that differ")
+    args = parser.parse_args(argv)
+    if args.action == "record":
+        commands, cur = [], []
+        for word in args.commands:
+            if word == "--":
+                if cur:
+                    commands.append(cur)
+                cur = []
+            else:
+                cur.append(word)
+        if cur:
+            commands.append(cur)
+        print(record(args.name, args.note, commands))
+        return 0
+    stale = []
+    for path in sorted(DOCS.glob("*.md")):
+        text = path.read_text()
+        new = render(text)
+        if new != text:
+            stale.append(path.relative_to(ROOT))
+            if not args.check:
+                path.write_text(new)
+    for path in stale:
+        print(f"{'stale' if args.check else 'rendered'}: {path}")
+    return 1 if stale and args.check else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
