@@ -32,7 +32,8 @@ BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", 
 
 
 def machine() -> dict:
-    import sumo
+    from importlib.metadata import version
+
     import torch
 
     import callwm
@@ -52,7 +53,7 @@ def machine() -> dict:
         "os": platform.platform(),
         "python": platform.python_version(),
         "torch": torch.__version__,
-        "sumo": getattr(sumo, "__version__", "unknown"),
+        "sumo": version("eclipse-sumo"),
         "callwm": callwm.__version__,
     }
 
@@ -114,19 +115,22 @@ def _comm(data: dict) -> str:
     for r in data["runs"]:
         res, cmd = r["result"], shlex.split(r["command"])
         rng = cmd[cmd.index("--range") + 1] if "--range" in cmd else "30"
-        s = res
         rows.append(
             [
                 "all" if rng == "inf" else f"{rng} m",
-                _fmt(s["lsi"]["messages_per_step"]),
-                _fmt(s["lsi"]["message_bytes"]),
-                _fmt(s["lsi"]["mb_per_step"], 3),
-                _fmt(s["lss"]["mb_per_step"], 3),
-                f"{_fmt(s['full']['mb_per_step'])} / {_fmt(s['full_packed']['mb_per_step'])}",
+                _fmt(res["lsi"]["messages_per_step"]),
+                _fmt(res["lsi"]["message_bytes"]),
+                _fmt(res["lsi"]["mb_per_step"], 3),
+                _fmt(res["lss"]["mb_per_step"], 3),
+                f"{_fmt(res['full']['mb_per_step'])} / {_fmt(res['full_packed']['mb_per_step'])}",
+                _fmt(res["lsi"]["received_mb_per_agent_step"], 3),
+                _fmt(res["send_ms_per_step"]),
+                _fmt(res["fuse_ms_per_step"]),
             ]
         )
-    header = ["range", "lsi messages / step", "lsi message B", "lsi MB / step"]
-    header += ["lss MB / step", "full MB / step (raw / 1-bit)"]
+    header = ["range", "lsi messages / step", "lsi mean message B", "lsi MB / step"]
+    header += ["lss MB / step", "full MB / step (raw / 1-bit)", "lsi MB received / agent"]
+    header += ["send ms / step", "fuse ms / step"]
     return _table(header, rows) + _source(data)
 
 
@@ -147,6 +151,17 @@ def _model(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _params(data: dict) -> str:
+    parts = ["world_model", "actor", "critic", "total"]
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append(
+            [res["size"], res["image"], *[f"{res[f'params_{p}'] / 1e6:.1f}M" for p in parts]]
+        )
+    return _table(["size", "image", *parts], rows) + _source(data)
+
+
 def _train(data: dict) -> str:
     keys = ["env_steps_per_s", "agent_transitions_per_s", "updates_per_s", "worker_step_ms"]
     keys += ["update_ms", "learner_busy"]
@@ -162,6 +177,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "bev": _bev,
     "comm": _comm,
     "model": _model,
+    "params": _params,
     "train": _train,
 }
 
@@ -190,21 +206,21 @@ def main(argv: list[str] | None = None) -> int:
     rec = sub.add_parser("record", help="run bench commands and write results/NAME.json")
     rec.add_argument("name")
     rec.add_argument("--note", required=True, help="how the machine was used meanwhile")
-    rec.add_argument("commands", nargs=argparse.REMAINDER, help="-- callwm bench ... [-- ...]")
     ren = sub.add_parser("render", help="rewrite the results tables in docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    cut = argv.index("--") if "--" in argv else len(argv)
+    args = parser.parse_args(argv[:cut])
     if args.action == "record":
         commands, cur = [], []
-        for word in args.commands:
-            if word == "--":
-                if cur:
-                    commands.append(cur)
-                cur = []
-            else:
+        for word in [*argv[cut:], "--"]:
+            if word != "--":
                 cur.append(word)
-        if cur:
-            commands.append(cur)
+            elif cur:
+                commands.append(cur)
+                cur = []
+        if not commands:
+            parser.error("record needs commands after --, e.g. -- callwm bench sim --json")
         print(record(args.name, args.note, commands))
         return 0
     stale = []

@@ -1,0 +1,91 @@
+"""The README and docs/: commands that parse, links that resolve, tables that match results/."""
+
+import importlib.util
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from callwm.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.S | re.M)
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def _commands(page: Path) -> list[list[str]]:
+    """Every ``callwm ...`` command in the page's code blocks, and in the README's inline code."""
+    text = page.read_text()
+    lines = []
+    for block in FENCE.findall(text):
+        lines += block.replace("\\\n", " ").splitlines()
+    if page.name == "README.md":
+        lines += re.findall(r"`(callwm [^`]+)`", FENCE.sub("", text))
+    found = []
+    for line in lines:
+        line = line.strip().removeprefix("$ ")
+        if not re.search(r"(^|&& |-- )callwm ", line):
+            continue  # not a command line (code, output, an error message)
+        for part in re.split(r"&&|\|\||;|\||\s--\s", line.split(" #")[0]):
+            words = shlex.split(part)
+            if words[:1] == ["callwm"]:
+                found.append(words[1:])
+    return found
+
+
+COMMANDS = [(p.relative_to(ROOT), c) for p in PAGES for c in _commands(p)]
+
+
+def test_the_pages_show_commands():
+    assert len(COMMANDS) > 30
+    assert {c[0] for _, c in COMMANDS if c} >= {"compare", "train", "maps", "render", "bench"}
+
+
+@pytest.mark.parametrize("page, args", COMMANDS, ids=[" ".join(c) for _, c in COMMANDS])
+def test_a_shown_command_parses_and_its_help_works(page, args, capsys):
+    parser = build_parser()
+    try:
+        parser.parse_args(args)  # an unknown command, flag or value is a UserError here
+    except SystemExit as done:  # --version
+        assert done.code == 0
+    path = [a for a in args if not a.startswith("-")][:1]
+    if path and path[0] in ("bench", "maps"):
+        path = [a for a in args if not a.startswith("-")][:2]
+    with pytest.raises(SystemExit) as done:
+        parser.parse_args([*path, "--help"])
+    assert done.value.code == 0, f"{page}: callwm {' '.join(path)} --help"
+    assert "usage: callwm" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+def test_relative_links_resolve_to_files(page):
+    for target in LINK.findall(page.read_text()):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        path = (page.parent / target.split("#")[0]).resolve()
+        assert path.is_file() and path.is_relative_to(ROOT), f"{page.name}: broken link {target}"
+
+
+def _results_script():
+    spec = importlib.util.spec_from_file_location("results", ROOT / "scripts" / "results.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_performance_tables_are_rendered_from_results_json():
+    results = _results_script()
+    blocks = 0
+    for page in PAGES:
+        text = page.read_text()
+        blocks += len(results.BLOCK.findall(text))
+        assert results.render(text) == text, f"{page.name}: run python scripts/results.py render"
+    assert blocks >= 5
+    for path in sorted((ROOT / "results").glob("*.json")):
+        data = json.loads(path.read_text())
+        assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", data["date"])
+        assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
+        assert all(r["command"].startswith("callwm bench") for r in data["runs"])
