@@ -134,6 +134,26 @@ def _comm(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _receiver(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        q = res.get("lsi_perfect_decoding", {})
+        rows.append(
+            [
+                f"`{r['command']}`",
+                _fmt(res["lsi"]["links_fused_per_step"]),
+                _fmt(q.get("shared_recall"), 2),
+                _fmt(q.get("shared_precision"), 2),
+                _fmt(res.get("decode_ms_per_message")),
+                _fmt(res.get("receiver_ms_per_agent_step")),
+            ]
+        )
+    header = ["command", "lsi links fused / step", "shared recall", "shared precision"]
+    header += ["decode ms / message", "receiver ms / agent step"]
+    return _table(header, rows) + _source(data)
+
+
 def _model(data: dict) -> str:
     rows = []
     for r in data["runs"]:
@@ -176,6 +196,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "sim": _sim,
     "bev": _bev,
     "comm": _comm,
+    "receiver": _receiver,
     "model": _model,
     "params": _params,
     "train": _train,
