@@ -43,6 +43,6 @@ def test_render_writes_one_frame_per_step(tmp_path):
     assert frames.shape[0] == 4  # the reset state and three steps
     assert frames.shape[2] == 2 * 128  # two agents' views side by side
     assert (
-        main(["render", "--preset", "smoke", "--steps", "3", "--out", str(tmp_path / "x.png")]) == 2
+        main(["render", "--preset", "smoke", "--steps", "3", "--out", str(tmp_path / "x.avi")]) == 2
     )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.gif"]
