@@ -88,9 +88,11 @@ def _table(header: list[str], rows: list[list]) -> str:
 
 def _source(data: dict) -> str:
     m = data["machine"]
+    load = "-".join(f"{x:.1f}" for x in m["load_avg_1min"])
     return (
-        f"\n{data['date']}, {m['cpu']} ({m['cores']} cores), torch {m['torch']}, "
-        f"SUMO {m['sumo']}; {data['note']} Source: `results/{data['name']}.json`.\n"
+        f"\n{data['date']}, {m['cpu']} ({m['cores']} cores, load average {load}), "
+        f"torch {m['torch']}, SUMO {m['sumo']}. {data['note']} "
+        f"Source: `results/{data['name']}.json`.\n"
     )
 
 
