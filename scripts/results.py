@@ -1,10 +1,13 @@
 """Benchmark figures as data: record ``callwm bench ... --json`` runs, render the docs' tables.
 
     python scripts/results.py record NAME --note TEXT -- callwm bench sim ... --json [-- ...]
+    python scripts/results.py add NAME --note TEXT RUN_DIR/learn.json [...]
     python scripts/results.py render           # rewrite the tables in docs/ from results/
     python scripts/results.py render --check   # exit 1 if a table differs from its JSON
 
-``record`` runs each command (``--`` separates them) under ``nice``, and writes
+``add`` files what ``callwm bench learn`` wrote into its run directories (long runs are
+started by hand, not by ``record``) in the same form. ``record`` runs each command (``--``
+separates them) under ``nice``, and writes
 ``results/NAME.json``: the date, the machine (CPU model, cores, load, Python, torch, SUMO
 and callwm versions), the note, and every command with the JSON object it printed. In
 ``docs/*.md`` a table lives between ``<!-- results NAME TABLE -->`` and
@@ -67,10 +70,24 @@ def record(name: str, note: str, commands: list[list[str]]) -> Path:
         if out.returncode != 0:
             sys.exit(f"results: {shlex.join(cmd)} failed: {out.stderr.strip()[-500:]}")
         runs.append({"command": shlex.join(cmd), "result": json.loads(out.stdout)})
+    return _write(name, note, runs, [load_before[0], os.getloadavg()[0]])
+
+
+def add(name: str, note: str, files: list[Path]) -> Path:
+    """``results/NAME.json`` from ``learn.json`` files, each with the command that made it."""
+    runs = []
+    for file in files:
+        result = json.loads(file.read_text())
+        runs.append({"command": result.pop("command"), "result": result})
+    load = os.getloadavg()[0]
+    return _write(name, note, runs, [load, load])
+
+
+def _write(name: str, note: str, runs: list[dict], load: list[float]) -> Path:
     data = {
         "name": name,
         "date": dt.datetime.now(dt.UTC).date().isoformat(),
-        "machine": {**machine(), "load_avg_1min": [load_before[0], os.getloadavg()[0]]},
+        "machine": {**machine(), "load_avg_1min": load},
         "note": note,
         "runs": runs,
     }
@@ -194,6 +211,23 @@ def _train(data: dict) -> str:
     return _table(["workers", *[f"`{k}`" for k in keys]], rows) + _source(data)
 
 
+def _learn(data: dict) -> str:
+    keys = ["success_rate", "collision_rate", "avg_return"]
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        idle = res["idle_reference"]
+        rows.append([f"`{r['command']}`", "idle", "-", "-", *[_fmt(idle[k], 1) for k in keys]])
+        for p in res["points"]:
+            rows.append(
+                ["", p["step"], p["updates"], _fmt(p["train_minutes"], 1)]
+                + [_fmt(p[k], 1) for k in keys]
+            )
+    header = ["command", "env steps", "updates", "training min", "success %"]
+    header += ["collisions % steps", "return"]
+    return _table(header, rows) + _source(data)
+
+
 TABLES: dict[str, Callable[[dict], str]] = {
     "sim": _sim,
     "bev": _bev,
@@ -202,6 +236,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "model": _model,
     "params": _params,
     "train": _train,
+    "learn": _learn,
 }
 
 
@@ -229,6 +264,10 @@ def main(argv: list[str] | None = None) -> int:
     rec = sub.add_parser("record", help="run bench commands and write results/NAME.json")
     rec.add_argument("name")
     rec.add_argument("--note", required=True, help="how the machine was used meanwhile")
+    new = sub.add_parser("add", help="file bench learn's learn.json files as results/NAME.json")
+    new.add_argument("name")
+    new.add_argument("--note", required=True, help="how the machine was used meanwhile")
+    new.add_argument("files", nargs="+", type=Path, help="RUN_DIR/learn.json files")
     ren = sub.add_parser("render", help="rewrite the results tables in docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
     argv = sys.argv[1:] if argv is None else argv
@@ -245,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         if not commands:
             parser.error("record needs commands after --, e.g. -- callwm bench sim --json")
         print(record(args.name, args.note, commands))
+        return 0
+    if args.action == "add":
+        print(add(args.name, args.note, args.files))
         return 0
     stale = []
     for path in sorted(DOCS.glob("*.md")):

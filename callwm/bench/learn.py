@@ -15,6 +15,8 @@ are written into the run directory.
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -64,6 +66,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     prediction = not args.no_prediction
     reference: dict[str, Any] = {}
     result: dict[str, Any] = {
+        "command": shlex.join(["callwm", *sys.argv[1:]]),
         "preset": cfg.preset,
         "setting": cfg.setting,
         "map": cfg.sim.map,
