@@ -78,14 +78,16 @@ def _results_script():
 
 def test_performance_tables_are_rendered_from_results_json():
     results = _results_script()
-    blocks = 0
+    rendered = set()  # the results files a page's table is rendered from
     for page in PAGES:
         text = page.read_text()
-        blocks += len(results.BLOCK.findall(text))
+        rendered |= {m.group(2) for m in results.BLOCK.finditer(text)}
         assert results.render(text) == text, f"{page.name}: run python scripts/results.py render"
-    assert blocks >= 5
+    assert len(rendered) >= 5
     for path in sorted((ROOT / "results").glob("*.json")):
         data = json.loads(path.read_text())
-        assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", data["date"])
+        assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", data["date"]), path.name
+        if path.stem not in rendered:
+            continue  # a study's own record (e.g. the range error measurements)
         assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
         assert all(r["command"].startswith("callwm bench") for r in data["runs"])

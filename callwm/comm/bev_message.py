@@ -2,7 +2,7 @@
 
 Layout: header (1 B), sender (4 B), seq (4 B), timestamp (4 B), pose (12 B float32),
 the BEV as C x H x W uint8 masks (raw, as the simulator holds it) or packed to one bit
-per mask pixel, then the same truncated HMAC tag as latent messages.
+per mask pixel, then the same tag as latent messages (``comm.auth``), when a keyring signs.
 """
 
 from __future__ import annotations

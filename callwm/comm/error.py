@@ -27,7 +27,7 @@ import numpy as np
 
 # c values ``callwm sweep --param comm.c`` takes without --values, per measure: from 0
 # (every window exceeds it: always widen) through the measured window means of an
-# untrained and a trained ``quick`` model (README, "Unit of the prediction error") to
+# untrained and a trained ``quick`` model (results/2026-12-15-range-error.json) to
 # above any of them (never widen)
 C_SWEEP: dict[str, tuple[float, ...]] = {
     "kl": (0.0, 1.0, 1.5, 2.0, 3.0, 4.0, 50.0),

@@ -16,7 +16,8 @@ rollout feeds each training step with every agent's prediction error (paper,
 prediction of the agent's latent state (the prior from h_t) against the posterior given
 what it then saw, measured as ``comm.error`` says (``callwm.comm.error``). The intention
 term of the ``latent`` error is zero here: an agent's planned waypoints are fixed
-between replans, so its own prediction of them is exact (see README, "Training").
+between replans, so its own prediction of them is exact (docs/communication.md, "Range
+policies").
 """
 
 from __future__ import annotations

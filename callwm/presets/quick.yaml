@@ -17,8 +17,8 @@ model:
   size: XS
   image: 32
   wm_lr: 3.0e-4  # 3x the paper's 1e-4: a short CPU run needs the world model to learn fast
-  threads: 1  # measured: 2 threads on 2 shared cores stall each other (25x slower);
-  # compare then trains one run per core (--jobs)
+  threads: 1  # on a CPU shared with other jobs, one thread avoids oversubscribing it
+  # (docs/world-model.md, "Speed"); compare then trains one run per core (--jobs)
   vehicle_weight: 5.0  # without it the XS model predicts empty roads at this budget
 train:
   steps: 2000
@@ -30,7 +30,7 @@ train:
   log_every: 50
   checkpoint_every: 1000
 comm:
-  c: 2.0  # nats of KL(posterior || prior): see README "Unit of the prediction error"
+  c: 2.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
   steps: 400
