@@ -20,7 +20,7 @@ def smoke(tmp_path, *extra):
     return load_config("smoke", overrides=[*SMOKE, f"run_root={tmp_path}", *extra])
 
 
-@pytest.mark.parametrize("c,expected", [(0.0, 20.0), (1e9, 5.0)])
+@pytest.mark.parametrize("c,expected", [(0.0, 20.0), (1e6, 5.0)])
 def test_c_zero_reaches_range_max_and_a_huge_c_stays_at_range_init(tmp_path, c, expected):
     run = train(smoke(tmp_path, f"comm.c={c}", "comm.range_max=20"), out=tmp_path / "run")
     assert load_ranges(run)["ranges"] == [expected, expected]
