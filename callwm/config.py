@@ -68,6 +68,9 @@ class SimConfig:
     warmup_steps: int = 50  # SUMO steps of background traffic before agents join
     backend: Literal["auto", "libsumo", "traci"] = "auto"  # auto: libsumo, traci if it is busy
     intention_range: float = 150.0  # m: background waypoints only within this of an agent
+    # true: an agent that ends is replaced under a new name (callwm's training); false: a
+    # fixed cohort of sim.agents names, the episode ends when all have ended (docs/rl-libraries.md)
+    respawn: bool = True
     reward: RewardConfig = field(default_factory=RewardConfig)
 
 

@@ -1,4 +1,5 @@
-"""Top-down PNG of a road network: lanes, junction lanes, markings, driving direction."""
+"""Top-down pictures of a road network (lanes, junction lanes, markings, driving direction),
+with the vehicles of a ``WorldState`` on it for ``TrafficEnv.render``."""
 
 from __future__ import annotations
 
@@ -9,25 +10,41 @@ import numpy as np
 
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes
-from callwm.sim.world_state import RoadGeometry
+from callwm.sim.collision import box_corners
+from callwm.sim.world_state import RoadGeometry, WorldState
 
 ROAD, MARKING, CENTRE, BACKGROUND = (90, 90, 90), (255, 255, 255), (60, 160, 230), (30, 30, 30)
+AGENT, VEHICLE = (40, 40, 230), (200, 200, 200)  # BGR
+
+
+class MapView:
+    """World metres to pixels for a picture of the whole of ``road``, north up, at most
+    ``max_pixels`` per side: ``shape`` (H, W) and ``px`` for (P, 2) points."""
+
+    MARGIN = 5.0  # m around the road
+
+    def __init__(self, road: RoadGeometry, max_pixels: int):
+        self.xmin, _, _, self.ymax = road.bounds
+        xmin, ymin, xmax, ymax = road.bounds
+        m = self.MARGIN
+        self.ppm = max_pixels / max(xmax - xmin + 2 * m, ymax - ymin + 2 * m)
+        self.shape = (
+            int(np.ceil((ymax - ymin + 2 * m) * self.ppm)),
+            int(np.ceil((xmax - xmin + 2 * m) * self.ppm)),
+        )
+
+    def px(self, pts: np.ndarray) -> np.ndarray:
+        """(..., 2) world -> (..., 2) int32 pixels with 2 fractional bits (OpenCV ``shift=2``)."""
+        u = (pts[..., 0] - self.xmin + self.MARGIN) * self.ppm
+        v = (self.ymax + self.MARGIN - pts[..., 1]) * self.ppm
+        return np.round(np.stack([u, v], axis=-1) * 4).astype(np.int32)
 
 
 def draw_road(road: RoadGeometry, max_pixels: int = 1600) -> np.ndarray:
     """(H, W, 3) uint8 BGR image of ``road``, north up, at most ``max_pixels`` per side."""
-    xmin, ymin, xmax, ymax = road.bounds
-    margin = 5.0
-    ppm = max_pixels / max(xmax - xmin + 2 * margin, ymax - ymin + 2 * margin)
-    w = int(np.ceil((xmax - xmin + 2 * margin) * ppm))
-    h = int(np.ceil((ymax - ymin + 2 * margin) * ppm))
-
-    def px(pts: np.ndarray) -> np.ndarray:  # (P, 2) world -> (P, 2) int pixel, y flipped
-        u = (pts[:, 0] - xmin + margin) * ppm
-        v = (ymax + margin - pts[:, 1]) * ppm
-        return np.round(np.stack([u, v], axis=1) * 4).astype(np.int32)  # 2 fractional bits
-
-    img = np.full((h, w, 3), BACKGROUND, np.uint8)
+    view = MapView(road, max_pixels)
+    px = view.px
+    img = np.full((*view.shape, 3), BACKGROUND, np.uint8)
     for p in road.lane_polygons:  # one by one: overlapping lanes would cancel out (even-odd)
         cv2.fillPoly(img, [px(p)], ROAD, lineType=cv2.LINE_AA, shift=2)
     cv2.polylines(img, [px(m) for m in road.markings], False, MARKING, 1, cv2.LINE_AA, shift=2)
@@ -35,6 +52,16 @@ def draw_road(road: RoadGeometry, max_pixels: int = 1600) -> np.ndarray:
         cv2.polylines(img, [px(c)], False, CENTRE, 1, cv2.LINE_AA, shift=2)
         end = px(c[-1:])[0]
         cv2.circle(img, tuple(int(v) for v in end), 8, CENTRE, -1, cv2.LINE_AA, shift=2)
+    return img
+
+
+def draw_vehicles(road_img: np.ndarray, view: MapView, state: WorldState) -> np.ndarray:
+    """A copy of ``road_img`` (BGR, drawn by ``draw_road`` for ``view``) with every vehicle of
+    ``state`` as its box: agents red, background traffic light gray."""
+    img = road_img.copy()
+    boxes = view.px(box_corners(state.pos, state.yaw, state.size))  # (N, 4, 2)
+    for box, agent in zip(boxes, state.is_agent.tolist(), strict=True):
+        cv2.fillConvexPoly(img, box, AGENT if agent else VEHICLE, cv2.LINE_AA, 2)
     return img
 
 

@@ -1,23 +1,51 @@
 """The PettingZoo ``ParallelEnv`` over the traffic world.
 
-Agent names are ``agent_<vehicle id>``; agents are numbered in the order they join an
-episode, so ``possible_agents`` is the finite list of every name an episode can use
-(``sim.agents`` at the start plus at most ``sim.agents`` joins per step). An agent whose
-episode ends (collision, off road, destination) is reported terminated once and leaves;
-a new agent joins under the next name. At ``sim.max_steps`` every live agent is truncated
-and the episode ends. Actions: ``Discrete(15)`` over ``dynamics.ACTIONS``.
+Agent names are ``agent_<vehicle id>``, numbered in the order agents join an episode. Two
+modes (``sim.respawn``):
+
+- respawning (the default, callwm's own training): an agent whose episode ends
+  (collision, off road, destination) is reported terminated once and leaves; a new agent
+  joins under the next name, so ``possible_agents`` is the finite list of every name an
+  episode can use (``sim.agents`` at the start plus at most ``sim.agents`` joins per step).
+- fixed cohort (``sim.respawn: false``, for other RL libraries): ``possible_agents`` is
+  exactly the ``sim.agents`` names placed at reset; they leave as they end and the episode
+  ends when all have ended.
+
+In both, at ``sim.max_steps`` every live agent is truncated and the episode ends.
+
+Actions: ``Discrete(15)`` over ``dynamics.ACTIONS``, a Python or numpy integer per live
+agent; a live agent given no action takes ``IDLE``. A value out of range, a float or a
+string, or a name that is not live, raises ``gymnasium.error.InvalidAction`` naming the
+agent. ``step`` before ``reset`` raises ``gymnasium.error.ResetNeeded``, and so does
+``step`` with actions once the episode has ended; ``step({})`` then returns five empty
+dicts and simulates nothing (what wrappers that pad ended agents, like SuperSuit's
+``black_death_v3``, send).
 
 Observations come from an ``Observer`` (default: ``VectorObserver``). ``env.world_state``
-is the current ``WorldState`` (all vehicles, their waypoints, the road geometry).
+is the current ``WorldState`` (all vehicles, their waypoints, the road geometry);
+``state()`` a fixed-size vector of it for centralised critics (``state_space``).
+``render_mode="rgb_array"``: ``render()`` returns the whole map with every vehicle, an
+(H, W, 3) uint8 RGB image whose longer side is ``RENDER_PIXELS``.
+
+Copies in one process: SUMO's in-process library holds one simulation per process, so a
+second env in the same process runs on traci (a ``sumo`` subprocess, several times
+slower) and warns; run one env per process for speed. Each copy made by pickling (what
+vector-env libraries do) draws its own episodes.
 """
 
 from __future__ import annotations
 
+import itertools
+import numbers
+
 import gymnasium
 import numpy as np
+from gymnasium.error import InvalidAction, ResetNeeded
 from pettingzoo import ParallelEnv
 
 from callwm.config import Config, SimConfig
+from callwm.errors import UserError
+from callwm.sim.draw import MapView, draw_road, draw_vehicles
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.observer import Observer
 from callwm.sim.vector_observer import VectorObserver
@@ -25,6 +53,11 @@ from callwm.sim.world import World
 from callwm.sim.world_state import WorldState
 
 IDLE = 7  # action index of (acceleration 0, steering 0), for agents given no action
+RENDER_PIXELS = 800  # px: the longer side of a rendered frame
+STATE_FEATURES = ("present", "x", "y", "cos_yaw", "sin_yaw", "speed")
+STATE_SPEED_MAX = 100.0  # m/s: the state's speed bound (speeds are clipped to it)
+
+_copies = itertools.count(1)  # pickled copies made in this process
 
 
 def agent_name(vehicle_id: int) -> str:
@@ -36,17 +69,42 @@ def vehicle_id(name: str) -> int:
 
 
 class TrafficEnv(ParallelEnv):
-    metadata = {"name": "callwm_traffic_v0", "render_modes": []}
+    metadata = {"name": "callwm_traffic_v0", "render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, cfg: SimConfig, seed: int = 0, observer: Observer | None = None):
+    def __init__(
+        self,
+        cfg: SimConfig,
+        seed: int | list[int] = 0,
+        observer: Observer | None = None,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            modes = ", ".join(self.metadata["render_modes"])
+            raise UserError(f"render_mode '{render_mode}' is not supported; use None or {modes}")
         self.cfg = cfg
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
         self.world = World(cfg)
         self.observer = observer if observer is not None else VectorObserver()
-        self.possible_agents = [agent_name(i) for i in range(cfg.agents * (cfg.max_steps + 1))]
+        names = cfg.agents if not cfg.respawn else cfg.agents * (cfg.max_steps + 1)
+        self.possible_agents = [agent_name(i) for i in range(names)]
         self.agents: list[str] = []
         self._obs_space = self.observer.observation_space()
         self._action_spaces: dict[str, gymnasium.spaces.Space] = {}
+        self._seed = seed
         self._seeds = np.random.default_rng(seed)
+        self._running = False  # between reset and the end of the episode
+        self._reset_once = False
+        self._map_view: tuple[MapView, np.ndarray] | None = None
+        self.state_space = self._state_space()
+
+    def __reduce__(self):
+        """Pickled copies (SuperSuit, SB3 and RLlib copy envs this way) are new envs, each
+        seeded with its own stream: ``[seed, k]`` for the k-th copy made in a process."""
+        base = self._seed if isinstance(self._seed, list) else [self._seed]
+        return _copy_of, (self.cfg, base, self.observer, self.render_mode)
+
+    # ------------------------------------------------------------ spaces
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Space:
         return self._obs_space
@@ -58,12 +116,64 @@ class TrafficEnv(ParallelEnv):
             space = self._action_spaces[agent] = gymnasium.spaces.Discrete(len(ACTIONS))
         return space
 
+    def _state_space(self) -> gymnasium.spaces.Box:
+        xmin, ymin, xmax, ymax = self.world.road.bounds
+        half = max(xmax - xmin, ymax - ymin) / 2 + 10.0  # m: the road's half extent, padded
+        row_low = np.array([0.0, -half, -half, -1.0, -1.0, 0.0], np.float32)
+        row_high = np.array([1.0, half, half, 1.0, 1.0, STATE_SPEED_MAX], np.float32)
+        rows = self.cfg.agents + self.cfg.vehicles
+        return gymnasium.spaces.Box(np.tile(row_low, rows), np.tile(row_high, rows))
+
+    # ------------------------------------------------------------ world views
+
     @property
     def world_state(self) -> WorldState:
         return self.world.state
 
     def state_snapshot(self) -> WorldState:
         return self.world.state
+
+    def state(self) -> np.ndarray:
+        """The global state for centralised critics: ``STATE_FEATURES`` for ``sim.agents``
+        agent rows, then ``sim.vehicles`` background rows, flattened (``state_space``).
+        Positions are metres from the road's centre; rows with ``present`` 0 are empty. The
+        agent rows hold the live agents: in a fixed cohort row i is ``agent_i``, otherwise
+        the live agents in the order they joined."""
+        if not self._reset_once:
+            raise ResetNeeded("call reset() before state()")
+        s = self.world.state
+        xmin, ymin, xmax, ymax = s.road.bounds
+        centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+        live = set(self.agents)  # the state also holds the agents that just left
+        agents = np.array(
+            [r for r in s.agent_rows.tolist() if agent_name(int(s.ids[r])) in live], np.int64
+        )
+        bg = np.flatnonzero(~s.is_agent)[: self.cfg.vehicles]
+        rows = np.concatenate([agents, bg])
+        slot = s.ids[agents] if not self.cfg.respawn else np.arange(len(agents))
+        at = np.concatenate([slot, self.cfg.agents + np.arange(len(bg))]).astype(np.int64)
+        out = np.zeros((self.cfg.agents + self.cfg.vehicles, len(STATE_FEATURES)), np.float32)
+        yaw = s.yaw[rows]
+        out[at] = np.column_stack(
+            [np.ones(len(rows)), s.pos[rows] - centre, np.cos(yaw), np.sin(yaw), s.speed[rows]]
+        )
+        return np.clip(out.reshape(-1), self.state_space.low, self.state_space.high)
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the whole map, north up, agents red and background traffic gray,
+        as (H, W, 3) uint8 RGB with the longer side ``RENDER_PIXELS``; None without a
+        render mode."""
+        if self.render_mode is None:
+            return None
+        if not self._reset_once:
+            raise ResetNeeded("call reset() before render()")
+        if self._map_view is None:
+            road = self.world.road
+            self._map_view = (MapView(road, RENDER_PIXELS), draw_road(road, RENDER_PIXELS))
+        view, road_img = self._map_view
+        return np.ascontiguousarray(draw_vehicles(road_img, view, self.world.state)[..., ::-1])
+
+    # ------------------------------------------------------------ episodes
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
@@ -72,6 +182,7 @@ class TrafficEnv(ParallelEnv):
         state = self.world.reset(episode_seed)
         self.observer.reset(state)
         self.agents = [agent_name(i) for i in state.ids[state.agent_rows]]
+        self._running = self._reset_once = True
         obs = self._observe(state)
         infos = {a: {"vehicle_id": vehicle_id(a)} for a in self.agents}
         return obs, infos
@@ -79,12 +190,43 @@ class TrafficEnv(ParallelEnv):
     def _observe(self, state: WorldState) -> dict[str, np.ndarray]:
         return {agent_name(k): v for k, v in self.observer.observe(state).items()}
 
+    def _actions(self, actions: dict[str, int]) -> np.ndarray:
+        """(A,) action indices in ``world.fleet.ids`` order, after checking every entry."""
+        ids = self.world.fleet.ids.tolist()
+        row = {agent_name(i): k for k, i in enumerate(ids)}
+        out = np.full(len(ids), IDLE, np.int64)
+        n = len(ACTIONS)
+        for name, action in actions.items():
+            if name not in row:
+                live = ", ".join(self.agents[:4]) + (", ..." if len(self.agents) > 4 else "")
+                raise InvalidAction(
+                    f"action for '{name}', which is not a live agent (live: {live}); "
+                    "give actions only for env.agents"
+                )
+            a = action.item() if isinstance(action, np.ndarray) and action.ndim == 0 else action
+            if isinstance(a, bool | np.bool_) or not isinstance(a, numbers.Integral):
+                raise InvalidAction(
+                    f"action for '{name}' is {action!r} ({type(action).__name__}); "
+                    f"give an integer in [0, {n}) (Discrete({n}))"
+                )
+            if not 0 <= int(a) < n:
+                raise InvalidAction(f"action for '{name}' is {int(a)}; give one in [0, {n})")
+            out[row[name]] = int(a)
+        return out
+
     def step(self, actions: dict[str, int]):
+        if not self._running:
+            if self._reset_once and not actions:
+                return {}, {}, {}, {}, {}
+            raise ResetNeeded(
+                "the episode has ended; call reset() first"
+                if self._reset_once
+                else "call reset() before step()"
+            )
         world = self.world
-        ids = world.fleet.ids
-        acts = np.array([int(actions.get(agent_name(i), IDLE)) for i in ids.tolist()], np.int64)
+        acts = self._actions(actions)
         last = world.steps + 1 >= self.cfg.max_steps
-        res = world.step(acts, join=not last)
+        res = world.step(acts, join=self.cfg.respawn and not last)
         state = world.state  # holds agents that just left (final pose) and that just joined
         names = [agent_name(i) for i in res.ids.tolist()]
         rewards = {n: float(r) for n, r in zip(names, res.reward, strict=True)}
@@ -93,6 +235,7 @@ class TrafficEnv(ParallelEnv):
         infos = dict(zip(names, res.info, strict=True))
         obs = self._observe(state)
         self.agents = [] if last else [agent_name(i) for i in world.fleet.ids.tolist()]
+        self._running = bool(self.agents)
         for n in self.agents:
             if n not in rewards:  # joined this step
                 rewards[n], terminated[n], truncated[n] = 0.0, False, False
@@ -103,11 +246,22 @@ class TrafficEnv(ParallelEnv):
         self.world.close()
 
 
+def _copy_of(
+    cfg: SimConfig, seed: list[int], observer: Observer, render_mode: str | None
+) -> TrafficEnv:
+    return TrafficEnv(cfg, seed=[*seed, next(_copies)], observer=observer, render_mode=render_mode)
+
+
 def make_env(
-    config: Config | SimConfig, observer: Observer | None = None, seed: int | None = None
+    config: Config | SimConfig,
+    observer: Observer | None = None,
+    seed: int | None = None,
+    render_mode: str | None = None,
 ) -> TrafficEnv:
     """The PettingZoo env for ``config`` (a full ``Config`` or its ``sim`` section)."""
     if isinstance(config, Config):
         seed = config.seed if seed is None else seed
         config = config.sim
-    return TrafficEnv(config, seed=0 if seed is None else seed, observer=observer)
+    return TrafficEnv(
+        config, seed=0 if seed is None else seed, observer=observer, render_mode=render_mode
+    )

@@ -1,9 +1,9 @@
 """One SUMO simulation, through libsumo (in-process) or traci (a ``sumo`` subprocess).
 
 Libsumo is several times faster but holds one simulation per process; ``backend="auto"``
-takes libsumo unless this process already runs a libsumo simulation, and then traci, so
-that two envs can live side by side (PettingZoo's seed test builds two at once). Both
-expose the same domain API (``vehicle``, ``simulation``, ``route``).
+takes libsumo unless this process already runs a libsumo simulation, and then traci (with
+a ``RuntimeWarning``), so that two envs can live side by side (PettingZoo's seed test builds
+two at once). Both expose the same domain API (``vehicle``, ``simulation``, ``route``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import io
 import itertools
 import os
 import subprocess
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -83,6 +84,14 @@ class SumoSession:
         global _libsumo_busy
         if backend == "auto":
             backend = "traci" if _libsumo_busy else "libsumo"
+            if _libsumo_busy:
+                warnings.warn(
+                    "libsumo already runs a simulation in this process, so this one runs on "
+                    "traci (a sumo subprocess, several times slower); for full speed run one "
+                    "env per process (SuperSuit num_cpus >= copies, SB3 SubprocVecEnv)",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
         if backend == "libsumo" and _libsumo_busy:
             raise UserError(
                 "libsumo already runs a simulation in this process; use sim.backend=traci"

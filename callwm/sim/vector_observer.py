@@ -2,7 +2,9 @@
 
 Per agent, in its own frame (x forward, y left), float32:
 ``[speed, next 3 waypoints (x, y) ..., then for the K nearest vehicles (dx, dy, dvx, dvy)]``
-with missing neighbours or waypoints as zeros, K = 4: shape (1 + 6 + 4 K,).
+with missing neighbours or waypoints as zeros, K = 4: shape (1 + 6 + 4 K,). Every entry is
+clipped to [-LIMIT, LIMIT] (metres or m/s), the bounds of the observation space: a
+neighbour farther than that is reported at the limit.
 """
 
 from __future__ import annotations
@@ -14,12 +16,13 @@ from callwm.sim.world_state import WorldState
 
 WAYPOINTS = 3
 NEIGHBOURS = 4
+LIMIT = 100.0
 
 
 class VectorObserver:
     def __init__(self) -> None:
         n = 1 + 2 * WAYPOINTS + 4 * NEIGHBOURS
-        self._space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
+        self._space = gymnasium.spaces.Box(-LIMIT, LIMIT, shape=(n,), dtype=np.float32)
 
     def observation_space(self) -> gymnasium.spaces.Space:
         return self._space
@@ -64,4 +67,5 @@ class VectorObserver:
             y[:, WAYPOINTS : WAYPOINTS + k],
         )
         neigh[..., 2], neigh[..., 3] = x[:, WAYPOINTS + k :], y[:, WAYPOINTS + k :]
+        np.clip(obs, -LIMIT, LIMIT, out=obs)
         return dict(zip(state.ids[rows].tolist(), obs, strict=True))

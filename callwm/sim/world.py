@@ -43,6 +43,7 @@ BACKGROUND_ID0 = 1 << 31
 SLOT = 8.0  # m of lane per agent start slot (a 5 m car and a 3 m gap)
 FREE_AHEAD, FREE_BEHIND = 3.0, 10.0  # m of free lane a joining agent needs
 JOIN_RETRY = 5  # steps to wait after finding no free start point
+COHORT_ROUNDS = 100  # rounds of start-point draws for a fixed cohort (sim.respawn false)
 
 
 @dataclass
@@ -122,9 +123,19 @@ class World:
             self._sumo_step()
         self.bg = self.traffic.read()
         self.bg_intentions = self.traffic.intentions()  # all: agents have not joined yet
-        for _ in range(10):  # the episode starts with its agents where there is room
+        # the episode starts with its agents where there is room; a fixed cohort
+        # (sim.respawn false) must start complete, so it looks harder
+        for _ in range(10 if cfg.respawn else COHORT_ROUNDS):
             self._next_join = 0
             self._join()
+            if len(self.fleet) == cfg.agents:
+                break
+        if not cfg.respawn and len(self.fleet) < cfg.agents:
+            self.close()
+            raise UserError(
+                f"only {len(self.fleet)} of sim.agents={cfg.agents} found a free start point "
+                f"on map '{self.map.name}'; lower sim.agents or sim.vehicles"
+            )
         self._snapshot()
         return self.state
 

@@ -30,7 +30,8 @@ def test_seed_test_runs_two_worlds_at_once_through_traci():
         made.append(make_env(CFG))
         return made[-1]
 
-    parallel_seed_test(factory, num_cycles=40)
+    with pytest.warns(RuntimeWarning, match="runs on traci"):
+        parallel_seed_test(factory, num_cycles=40)
     assert [e.world.session is None for e in made] == [True, True]
 
 
@@ -38,7 +39,8 @@ def test_second_env_in_a_process_uses_traci_and_matches_libsumo():
     a, b = make_env(CFG), make_env(CFG)
     try:
         oa, _ = a.reset(seed=4)
-        ob, _ = b.reset(seed=4)
+        with pytest.warns(RuntimeWarning, match="one env per process"):
+            ob, _ = b.reset(seed=4)
         assert (a.world.session.backend, b.world.session.backend) == ("libsumo", "traci")
         for _ in range(30):
             acts = {n: int(n.split("_")[1]) % 15 for n in a.agents}
