@@ -7,4 +7,16 @@ def __getattr__(name: str):
         from callwm.sim.env import make_env
 
         return make_env
+    if name == "make_vec_env":
+        try:
+            from callwm.sim.vec_env import make_vec_env
+        except ModuleNotFoundError as exc:
+            if exc.name != "stable_baselines3":
+                raise
+            from callwm.errors import UserError
+
+            raise UserError(
+                "callwm.sim.make_vec_env needs stable-baselines3; pip install 'callwm[rl]'"
+            ) from None
+        return make_vec_env
     raise AttributeError(name)
