@@ -24,8 +24,8 @@ dicts and simulates nothing (what wrappers that pad ended agents, like SuperSuit
 Observations come from an ``Observer`` (default: ``VectorObserver``). ``env.world_state``
 is the current ``WorldState`` (all vehicles, their waypoints, the road geometry);
 ``state()`` a fixed-size vector of it for centralised critics (``state_space``).
-``render_mode="rgb_array"``: ``render()`` returns the whole map with every vehicle, an
-(H, W, 3) uint8 RGB image whose longer side is ``RENDER_PIXELS``.
+``render_mode="rgb_array"``: ``render()`` returns a top-down RGB picture that follows the
+agents, (300, 600, 3) uint8 (``RENDER_SIZE``, 150 m x 75 m, north up).
 
 Copies in one process: SUMO's in-process library holds one simulation per process, so a
 second env in the same process runs on traci (a ``sumo`` subprocess, several times
@@ -45,7 +45,7 @@ from pettingzoo import ParallelEnv
 
 from callwm.config import Config, SimConfig
 from callwm.errors import UserError
-from callwm.sim.draw import MapView, draw_road, draw_vehicles
+from callwm.sim.draw import MapView, draw_road, draw_window
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.observer import Observer
 from callwm.sim.vector_observer import VectorObserver
@@ -53,7 +53,8 @@ from callwm.sim.world import World
 from callwm.sim.world_state import WorldState
 
 IDLE = 7  # action index of (acceleration 0, steering 0), for agents given no action
-RENDER_PIXELS = 800  # px: the longer side of a rendered frame
+RENDER_SIZE = (300, 600)  # px (height, width) of a rendered frame
+RENDER_PPM = 4.0  # px per metre: a frame shows 150 m x 75 m
 STATE_FEATURES = ("present", "x", "y", "cos_yaw", "sin_yaw", "speed")
 STATE_SPEED_MAX = 100.0  # m/s: the state's speed bound (speeds are clipped to it)
 
@@ -95,7 +96,8 @@ class TrafficEnv(ParallelEnv):
         self._seeds = np.random.default_rng(seed)
         self._running = False  # between reset and the end of the episode
         self._reset_once = False
-        self._map_view: tuple[MapView, np.ndarray] | None = None
+        self._map_view: tuple[MapView, np.ndarray] | None = None  # built by the first render
+        self._render_centre = np.zeros(2)
         self.state_space = self._state_space()
 
     def __reduce__(self):
@@ -160,18 +162,26 @@ class TrafficEnv(ParallelEnv):
         return np.clip(out.reshape(-1), self.state_space.low, self.state_space.high)
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: the whole map, north up, agents red and background traffic gray,
-        as (H, W, 3) uint8 RGB with the longer side ``RENDER_PIXELS``; None without a
-        render mode."""
+        """``rgb_array``: a ``RENDER_SIZE`` (300, 600, 3) uint8 RGB picture, north up at
+        ``RENDER_PPM``, centred on the live agents (agents red, background traffic gray);
+        None without a render mode."""
         if self.render_mode is None:
             return None
         if not self._reset_once:
             raise ResetNeeded("call reset() before render()")
+        s = self.world.state
         if self._map_view is None:
-            road = self.world.road
-            self._map_view = (MapView(road, RENDER_PIXELS), draw_road(road, RENDER_PIXELS))
+            view = MapView(s.road, RENDER_PPM)
+            xmin, ymin, xmax, ymax = s.road.bounds
+            self._map_view = (view, draw_road(s.road, view))
+            self._render_centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
         view, road_img = self._map_view
-        return np.ascontiguousarray(draw_vehicles(road_img, view, self.world.state)[..., ::-1])
+        live = np.isin(s.ids, [vehicle_id(n) for n in self.agents]) & s.is_agent
+        if live.any():  # follow the agents; keep the last centre while none is live
+            pos = s.pos[live]
+            self._render_centre = (pos.min(axis=0) + pos.max(axis=0)) / 2
+        frame = draw_window(road_img, view, s, self._render_centre, RENDER_SIZE)
+        return np.ascontiguousarray(frame[..., ::-1])
 
     # ------------------------------------------------------------ episodes
 

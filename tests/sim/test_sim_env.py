@@ -122,3 +122,153 @@ def test_unknown_map_in_config_fails_before_sumo_starts():
 
     with pytest.raises(UserError, match="unknown map"):
         make_env(SimConfig(map="atlantis"))
+
+
+COHORT = SimConfig(vehicles=20, agents=3, max_steps=60, respawn=False)
+
+
+def test_a_fixed_cohort_passes_the_parallel_api_and_seed_tests_without_warnings():
+    env = make_env(COHORT)
+    try:
+        assert env.possible_agents == ["agent_0", "agent_1", "agent_2"]
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "not all possible_agents are done" included
+            parallel_api_test(env, num_cycles=200)
+    finally:
+        env.close()
+    made = []
+
+    def factory():
+        made.append(make_env(COHORT))
+        return made[-1]
+
+    with pytest.warns(RuntimeWarning, match="runs on traci"):
+        parallel_seed_test(factory, num_cycles=40)
+
+
+def test_a_cohort_starts_complete_and_its_agents_leave_for_good():
+    env = make_env(COHORT)
+    try:
+        env.reset(seed=2)
+        assert env.agents == env.possible_agents
+        seen, ended = set(env.agents), set()
+        while env.agents:
+            _, _, term, trunc, _ = env.step(dict.fromkeys(env.agents, 14))  # brake hard, left
+            ended |= {n for n in term if term[n] or trunc[n]}
+            assert set(env.agents) <= seen - ended
+        assert ended == seen
+        assert env.world_state.step <= COHORT.max_steps
+    finally:
+        env.close()
+
+
+def test_a_cohort_that_cannot_start_complete_is_a_clear_error():
+    from callwm.errors import UserError
+
+    env = make_env(SimConfig(vehicles=300, agents=32, section_length=150.0, respawn=False))
+    try:
+        with pytest.raises(UserError, match="free start point.*lower sim.agents"):
+            env.reset(seed=0)
+        assert env.world.session is None
+    finally:
+        env.close()
+
+
+def test_bad_actions_name_the_agent_and_the_space():
+    from gymnasium.error import InvalidAction
+
+    env = make_env(COHORT)
+    try:
+        env.reset(seed=0)
+        for bad, why in ((-1, r"-1; give one in \[0, 15\)"), (15, "15"),
+                         (3.7, r"3.7 \(float\)"), ("3", r"'3' \(str\)"), (True, "True")):  # fmt: skip
+            with pytest.raises(InvalidAction, match=f"'agent_1' is {why}"):
+                env.step({"agent_0": 7, "agent_1": bad})
+        with pytest.raises(InvalidAction, match="'agent_9', which is not a live agent"):
+            env.step({"agent_9": 7})
+        assert env.world.steps == 0  # nothing was simulated
+        env.step({"agent_0": np.int64(3), "agent_1": np.array(4), "agent_2": 7})
+        assert env.world.steps == 1
+    finally:
+        env.close()
+
+
+def test_step_before_reset_and_after_the_end_raises_and_empty_steps_simulate_nothing():
+    from gymnasium.error import ResetNeeded
+
+    env = make_env(SimConfig(vehicles=20, agents=2, max_steps=5))
+    try:
+        with pytest.raises(ResetNeeded, match="call reset"):
+            env.step({})
+        env.reset(seed=0)
+        for _ in range(5):
+            live = list(env.agents)
+            _, rew, _, trunc, _ = env.step({})
+        assert env.agents == [] and set(rew) == set(live) and all(trunc.values())
+        assert env.step({}) == ({}, {}, {}, {}, {})
+        assert env.world.steps == 5
+        with pytest.raises(ResetNeeded, match="episode has ended"):
+            env.step({live[0]: 7})
+    finally:
+        env.close()
+
+
+def test_render_gives_the_documented_rgb_frame_and_modes_are_declared():
+    from callwm.errors import UserError
+
+    with pytest.raises(UserError, match="render_mode 'human' is not supported"):
+        make_env(COHORT, render_mode="human")
+    assert make_env(COHORT).render() is None
+    env = make_env(COHORT, render_mode="rgb_array")
+    try:
+        assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == 10
+        env.reset(seed=0)
+        frame = env.render()
+        assert frame.dtype == np.uint8 and frame.shape == (300, 600, 3)
+        red = (frame[..., 0] > 200) & (frame[..., 1] < 80) & (frame[..., 2] < 80)
+        assert red.sum() > 10  # the agents' boxes
+        env.step(dict.fromkeys(env.agents, 12))
+        assert not np.array_equal(env.render(), frame)
+    finally:
+        env.close()
+
+
+def test_state_is_a_fixed_size_vector_in_its_space_with_the_cohort_in_its_rows():
+    from callwm.sim.env import STATE_FEATURES
+
+    env = make_env(COHORT)
+    try:
+        env.reset(seed=1)
+        s = env.state()
+        k = len(STATE_FEATURES)
+        assert s.shape == env.state_space.shape == ((3 + 20) * k,)
+        assert env.state_space.contains(s) and np.isfinite(env.state_space.high).all()
+        rows = s.reshape(-1, k)
+        assert rows[:3, 0].tolist() == [1.0, 1.0, 1.0]
+        speed = {int(i): v for i, v in zip(env.world_state.ids, env.world_state.speed, strict=True)}
+        assert np.allclose(rows[:3, 5], [speed[i] for i in range(3)], atol=1e-5)
+        while env.agents == env.possible_agents:
+            env.step(dict.fromkeys(env.agents, 14))
+        rows = env.state().reshape(-1, k)
+        gone = [vehicle for vehicle in range(3) if agent_name(vehicle) not in env.agents]
+        assert gone and all(rows[g].tolist() == [0.0] * k for g in gone)
+    finally:
+        env.close()
+
+
+def test_pickled_copies_draw_their_own_episodes():
+    import pickle
+
+    env = make_env(CFG)
+    a, b = pickle.loads(pickle.dumps(env)), pickle.loads(pickle.dumps(env))
+    try:
+        a.reset()
+        with pytest.warns(RuntimeWarning, match="runs on traci"):
+            b.reset()
+        assert a.world.session.backend == "libsumo"
+        assert a.world_state.pos.shape != b.world_state.pos.shape or not np.allclose(
+            a.world_state.pos, b.world_state.pos
+        )
+    finally:
+        a.close()
+        b.close()
