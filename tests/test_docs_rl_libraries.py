@@ -1,0 +1,52 @@
+"""docs/rl-libraries.md: every Python example on the page runs as written, each in its own
+process (SUMO's in-process library holds one simulation per process)."""
+
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "rl-libraries.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", PAGE.read_text(), flags=re.S)
+CLIENTS = {"supersuit": "supersuit", "stable_baselines3": "stable-baselines3", "ray.rllib": "RLlib"}
+
+
+def _importable(module: str) -> bool:
+    """``module`` imports (RLlib ships inside ray but needs the ``ray[rllib]`` extras)."""
+    if importlib.util.find_spec(module.split(".")[0]) is None:
+        return False
+    proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True)
+    return proc.returncode == 0
+
+
+def _missing(code: str) -> list[str]:
+    """The RL clients an example imports that are not installed."""
+    return [
+        name
+        for module, name in CLIENTS.items()
+        if re.search(rf"^(from|import) {re.escape(module)}\b", code, flags=re.M)
+        and not _importable(module)
+    ]
+
+
+def test_the_page_has_its_examples():
+    assert len(BLOCKS) == 4
+    assert sum("ray.rllib" in b for b in BLOCKS) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("code", BLOCKS, ids=[f"example{i + 1}" for i in range(len(BLOCKS))])
+def test_example_runs(code, tmp_path):
+    missing = _missing(code)
+    if missing:
+        pytest.skip(
+            f"{', '.join(missing)} not installed (pip install -e '.[rl]'; RLlib: 'ray[rllib]')"
+        )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip(), "every example prints what it measured"
