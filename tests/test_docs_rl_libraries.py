@@ -11,6 +11,13 @@ import pytest
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "rl-libraries.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", PAGE.read_text(), flags=re.S)
+# what each example's last printed line must show
+PRINTS = [
+    r"[1-9]\d* agent episodes, mean return -?\d+\.\d+",  # SuperSuit + SB3
+    r"\{'r': -?\d.*'l': \d+, 't': [\d.]+\}",  # make_vec_env: SB3's last episode record
+    r"Box\(0, 255, \(\d+, 64, 64\), uint8\)",  # the BEV space CnnPolicy trains on
+    r"[4-9]\d\d|\d{4,}",  # RLlib: env steps sampled in one iteration (400 asked)
+]
 CLIENTS = {"supersuit": "supersuit", "stable_baselines3": "stable-baselines3", "ray.rllib": "RLlib"}
 
 
@@ -38,8 +45,10 @@ def test_the_page_has_its_examples():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("code", BLOCKS, ids=[f"example{i + 1}" for i in range(len(BLOCKS))])
-def test_example_runs(code, tmp_path):
+@pytest.mark.parametrize(
+    ("code", "prints"), zip(BLOCKS, PRINTS, strict=True), ids=[f"example{i + 1}" for i in range(4)]
+)
+def test_example_runs(code, prints, tmp_path):
     missing = _missing(code)
     if missing:
         pytest.skip(
@@ -49,4 +58,5 @@ def test_example_runs(code, tmp_path):
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.strip(), "every example prints what it measured"
+    lines = proc.stdout.strip().splitlines()
+    assert lines and re.fullmatch(prints, lines[-1]), proc.stdout[-2000:]
