@@ -124,11 +124,14 @@ class Rasteriser:
             )
 
     def draw_speed_cues(self, state: WorldState, rows: np.ndarray, out: np.ndarray) -> None:
-        """Fill each agent's speed cue into its ego layer out (A, S, S)."""
-        front = state.size[rows, 0] / 2  # (A,) m ahead of the centre
-        length = state.speed[rows] * SPEED_CUE_S
-        for i in np.flatnonzero(length * self.frame.ppm >= 0.5).tolist():
-            x0, x1, w = front[i], front[i] + length[i], SPEED_CUE_WIDTH / 2
+        """Fill each agent's speed cue into its ego layer out (A, S, S), covering the pixels
+        whose centres lie inside it (half a pixel less on each side, as the boxes)."""
+        half_px = 0.5 / self.frame.ppm
+        front = state.size[rows, 0] / 2 + half_px  # (A,) m ahead of the centre
+        length = state.speed[rows] * SPEED_CUE_S - 2 * half_px
+        w = SPEED_CUE_WIDTH / 2 - half_px
+        for i in np.flatnonzero(length > 0).tolist():
+            x0, x1 = front[i], front[i] + length[i]
             bar = np.array([[x0, w], [x1, w], [x1, -w], [x0, -w]])  # ego frame, metres
             cv2.fillConvexPoly(
                 out[i], to_fixed(self.frame.ego_to_pixel(bar)), 255, cv2.LINE_8, SHIFT
