@@ -96,6 +96,9 @@ class CommConfig:
     range_scope: Literal["slot", "population"] = "slot"  # a range per agent slot, or one for all
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
     h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
+    # h in every message, or in keyframes only (receivers roll it forward: docs/keyframes.md)
+    h_wire: Literal["full", "keyframe"] = "keyframe"
+    keyframe_every: int = 20  # keyframe: messages between a sender's periodic keyframes
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"
     tag_bytes: int = 16  # hmac: truncated tag length (4-32)
@@ -221,6 +224,7 @@ RANGES: dict[str, str] = {
     "comm.eval_every": "[1, 1000000]",
     "comm.narrow_below": "[0, 1000000]",
     "comm.tag_bytes": "[4, 32]",
+    "comm.keyframe_every": "[1, 100000]",
     "comm.latency_steps": "[0, 1000]",
     "comm.drop_prob": "[0, 1]",
     "comm.max_age_steps": "[0, 1000]",

@@ -54,14 +54,25 @@ class Channel:
         ranges: np.ndarray,
     ) -> None:
         """sender_ids (S,), sender_pos (S, 2), receivers (A,), receiver_pos (A, 2), ranges (A,)."""
-        dist = np.linalg.norm(receiver_pos[:, None, :] - sender_pos[None, :, :], axis=-1)  # (A, S)
-        heard = (dist <= ranges[:, None]) & (receivers[:, None] != sender_ids[None, :])
+        heard = self.heard(sender_ids, sender_pos, receivers, receiver_pos, ranges)
         lost = self.rng.random(heard.shape) < self.drop_prob
         mask = heard & ~lost
         if self.meter is not None:
             self.meter.record(payloads, heard, mask, receivers)
         delivery = Delivery(step, payloads, receivers, receiver_pos, ranges, mask)
         self._queue.append((step + self.latency, delivery))
+
+    @staticmethod
+    def heard(
+        sender_ids: np.ndarray,
+        sender_pos: np.ndarray,
+        receivers: np.ndarray,
+        receiver_pos: np.ndarray,
+        ranges: np.ndarray,
+    ) -> np.ndarray:
+        """(A, S) bool: receiver a is in range of sender s (before loss)."""
+        dist = np.linalg.norm(receiver_pos[:, None, :] - sender_pos[None, :, :], axis=-1)
+        return (dist <= ranges[:, None]) & (receivers[:, None] != sender_ids[None, :])
 
     def receive(self, step: int) -> list[Delivery]:
         """Deliveries due at ``step`` (sent ``latency_steps`` earlier), oldest first."""

@@ -2,19 +2,22 @@
 
 Layout (big-endian, one message):
 
-    header     1 B   version (high 6 bits) | h precision code (low 2 bits)
+    header     1 B   version (high 6 bits) | kind (low 2 bits): the h precision code of a
+                     keyframe (0 float32, 1 float16, 2 int8), or 3 for a delta
     sender     4 B   uint32 vehicle id
     seq        4 B   uint32 sequence number
     timestamp  4 B   uint32 ms of the run clock (it goes on across episodes)
     pose      12 B   float32 x, y, yaw
     z               G indices of ceil(log2(classes)) bits, packed (32 x 5 bits = 20 B)
-    h               D x float16 | D x float32 | float32 scale + D x int8
+    h               keyframe: D x float16 | D x float32 | float32 scale + D x int8
+    action     1 B   delta: the action that led to this state (its h is the receiver's to
+                     roll forward, ``callwm.comm.keyframes``)
     waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
     tag             the sender's signature (64 B: Ed25519, or ECDSA P-256 r and s), or
                     HMAC-SHA256 truncated to ``comm.tag_bytes``; absent with ``comm.auth: none``
 
 The waypoint count makes the length variable; a receiver knows every other size from the
-shared world model, so a message of any other length is malformed.
+header and the shared world model, so a message of any other length is malformed.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Message, Messages
 
 VERSION = 1
 H_CODES = {"float32": 0, "float16": 1, "int8": 2}
+DELTA_CODE = 3  # the header's kind bits of a delta
 WAYPOINT_BITS = 14  # 7 bits per axis of the 128x128 grid
 _AXIS_BITS = WAYPOINT_BITS // 2
 assert 1 << _AXIS_BITS == WAYPOINT_GRID
@@ -60,18 +64,27 @@ class Codec:
         self.fmt = fmt
         self.keyring = keyring
         self.tag_bytes = 0 if keyring is None else keyring.tag_bytes
-        self.sizes = {
-            **HEADER_BYTES,
-            "z": packed_bytes(fmt.groups, fmt.z_bits),
-            "h": _h_bytes(fmt),
-        }
-        self.fixed = sum(self.sizes.values())  # bytes before the waypoint count
+        z = {**HEADER_BYTES, "z": packed_bytes(fmt.groups, fmt.z_bits)}
+        self.sizes = {**z, "h": _h_bytes(fmt)}  # a keyframe's fields before the waypoints
+        self.delta_sizes = {**z, "action": 1}  # a delta's
         self.header_byte = (VERSION << 2) | H_CODES[fmt.h_dtype]
+        self.delta_byte = (VERSION << 2) | DELTA_CODE
+        # header byte -> (fields, bytes before the waypoint count)
+        self._kinds = {
+            b: (sizes, sum(sizes.values()))
+            for b, sizes in ((self.header_byte, self.sizes), (self.delta_byte, self.delta_sizes))
+        }
+        self.fixed = self._kinds[self.header_byte][1]
         # waypoint payload bytes -> waypoint count (ceil(1.75 n) is strictly increasing)
         self._count_of = {packed_bytes(n, WAYPOINT_BITS): n for n in range(fmt.max_waypoints + 1)}
 
-    def length(self, n_waypoints: int) -> int:
-        return self.fixed + 1 + packed_bytes(n_waypoints, WAYPOINT_BITS) + self.tag_bytes
+    def length(self, n_waypoints: int, keyframe: bool = True) -> int:
+        fixed = self._kinds[self.header_byte if keyframe else self.delta_byte][1]
+        return fixed + 1 + packed_bytes(n_waypoints, WAYPOINT_BITS) + self.tag_bytes
+
+    def kind(self, data: bytes) -> str:
+        """The kind of message the header says: "delta" or "keyframe"."""
+        return "delta" if data[:1] == bytes([self.delta_byte]) else "keyframe"
 
     # ------------------------------------------------------------ encode
 
@@ -97,18 +110,23 @@ class Codec:
             raise ValueError(f"z indices must be in [0, {fmt.classes})")
         if count and m.n_waypoints.max() > fmt.max_waypoints:
             raise ValueError(f"at most {fmt.max_waypoints} waypoints per message")
+        delta = ~m.keyframe
+        if delta.any() and (m.action[delta].min() < 0 or m.action[delta].max() >= fmt.actions):
+            raise ValueError(f"a delta's action must be in [0, {fmt.actions})")
+        start = [
+            _be(m.sender[:, None], ">u4"),
+            _be(m.seq[:, None] % (1 << 32), ">u4"),
+            _be(m.time_ms[:, None], ">u4"),
+            _be(m.pose, ">f4"),
+            pack_uint(m.z, fmt.z_bits),
+        ]
+        key = np.concatenate(
+            [np.full((count, 1), self.header_byte, np.uint8), *start, self._h_field(m.h)], axis=1
+        )  # (M, fixed) keyframe bodies
         body = np.concatenate(
-            [
-                np.full((count, 1), self.header_byte, np.uint8),
-                _be(m.sender[:, None], ">u4"),
-                _be(m.seq[:, None] % (1 << 32), ">u4"),
-                _be(m.time_ms[:, None], ">u4"),
-                _be(m.pose, ">f4"),
-                pack_uint(m.z, fmt.z_bits),
-                self._h_field(m.h),
-            ],
+            [np.full((count, 1), self.delta_byte, np.uint8), *start, _be(m.action[:, None], "u1")],
             axis=1,
-        )  # (M, fixed)
+        )  # (M, delta fixed) delta bodies
         slot = np.arange(fmt.max_waypoints)[None, :]
         cells = np.clip(m.waypoints, 0, WAYPOINT_GRID - 1)
         code = (cells[..., 0] << _AXIS_BITS) | cells[..., 1]  # (M, W) 14-bit values
@@ -117,9 +135,8 @@ class Codec:
         out = []
         for i in range(count):
             n = int(m.n_waypoints[i])
-            data = (
-                body[i].tobytes() + bytes([n]) + wp[i, : packed_bytes(n, WAYPOINT_BITS)].tobytes()
-            )
+            head = key[i] if m.keyframe[i] else body[i]
+            data = head.tobytes() + bytes([n]) + wp[i, : packed_bytes(n, WAYPOINT_BITS)].tobytes()
             if self.keyring is not None:
                 data += self.keyring.tag(int(m.sender[i]), data)
             out.append(data)
@@ -133,7 +150,8 @@ class Codec:
     def split(self, data: bytes) -> dict[str, bytes]:
         """The fields of one encoded message, as bytes (for byte accounting)."""
         out, at = {}, 0
-        for name, size in self.sizes.items():
+        sizes = self.delta_sizes if self.kind(data) == "delta" else self.sizes
+        for name, size in sizes.items():
             out[name], at = data[at : at + size], at + size
         end = len(data) - self.tag_bytes
         out["waypoints"], out["tag"] = data[at:end], data[end:]
@@ -146,26 +164,27 @@ class Codec:
         rejections counted by reason ("length", "format", "tag", "value").
         """
         rejected: Counter = Counter()
-        by_length: dict[int, list[int]] = {}
+        groups: dict[tuple[int, int], list[int]] = {}
         for i, p in enumerate(payloads):
-            by_length.setdefault(len(p), []).append(i)
+            groups.setdefault((p[0] if p else -1, len(p)), []).append(i)
         parts, index = [], []
-        for length, idx in by_length.items():
-            n = self._count_of.get(length - self.fixed - 1 - self.tag_bytes)
+        for (kind, length), idx in groups.items():
+            if kind not in self._kinds:
+                rejected["format"] += len(idx)
+                continue
+            fixed = self._kinds[kind][1]
+            n = self._count_of.get(length - fixed - 1 - self.tag_bytes)
             if n is None:
                 rejected["length"] += len(idx)
                 continue
             idx = np.asarray(idx)
             raw = np.frombuffer(b"".join(payloads[i] for i in idx), np.uint8)
             raw = raw.reshape(len(idx), length)  # (M, L)
-            ok = raw[:, self.fixed] == n
+            ok = raw[:, fixed] == n
             rejected["length"] += int((~ok).sum())
-            good = raw[:, 0] == self.header_byte
-            rejected["format"] += int((ok & ~good).sum())
-            ok &= good
             if self.keyring is not None:
                 ok &= self._verify(raw, ok, rejected)
-            m = self._parse(raw[ok], n)
+            m = self._parse(raw[ok], n, kind == self.header_byte)
             bad = self._impossible(m)
             rejected["value"] += int(bad.sum())
             parts.append(m.take(~bad))
@@ -189,11 +208,15 @@ class Codec:
         rejected["tag"] += int((ok & ~valid).sum())
         return valid
 
-    def _parse(self, raw: np.ndarray, n: int) -> Messages:
+    def _parse(self, raw: np.ndarray, n: int, keyframe: bool) -> Messages:
         fmt, at, cols = self.fmt, 0, {}
-        for name, size in self.sizes.items():
+        for name, size in (self.sizes if keyframe else self.delta_sizes).items():
             cols[name], at = raw[:, at : at + size], at + size
-        if fmt.h_dtype == "int8":
+        action = np.zeros(raw.shape[0], np.int64)
+        if not keyframe:  # h is the receiver's to roll forward
+            h = np.zeros((raw.shape[0], fmt.deter), np.float32)
+            action = cols["action"][:, 0].astype(np.int64)
+        elif fmt.h_dtype == "int8":
             scale = _from_be(cols["h"][:, :4], ">f4")
             with np.errstate(invalid="ignore", over="ignore"):  # bad scales -> "value"
                 h = _from_be(cols["h"][:, 4:], "i1").astype(np.float32) * scale
@@ -213,6 +236,8 @@ class Codec:
             h=h.astype(np.float32),
             waypoints=wp,
             n_waypoints=np.full(raw.shape[0], n, np.int64),
+            action=action,
+            keyframe=np.full(raw.shape[0], keyframe),
         )
 
     def _impossible(self, m: Messages) -> np.ndarray:
@@ -221,4 +246,5 @@ class Codec:
             ~np.isfinite(m.pose).all(axis=1)
             | ~np.isfinite(m.h).all(axis=1)
             | (m.z >= self.fmt.classes).any(axis=1)
+            | (m.action >= self.fmt.actions)
         )

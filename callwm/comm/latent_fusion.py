@@ -3,8 +3,8 @@
 Each step: the vehicles within reach of an agent (the farthest its range policy can
 ever listen: ``comm.range_max`` for ``call``) render their local BEVs (agents' are
 the observer's local rasters), step their world-model state on them in one batch, and
-send (z, h) and, under ``lsi``, their waypoints; the agents receive, check, decode and
-fuse. The agents' ranges are set from outside (``set_ranges``): the rollout's range
+send (z, h) (h in keyframes only under ``comm.h_wire: keyframe``) and, under ``lsi``,
+their waypoints; the agents receive, check, decode and fuse. The agents' ranges are set from outside (``set_ranges``): the rollout's range
 policy (``callwm.comm.ranges``) decides them.
 
 A sender's previous action conditions the h it sends: an agent's is the action it took
@@ -21,6 +21,7 @@ from callwm.bev.frame import BevFrame
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
+from callwm.comm.keyframes import roll
 from callwm.comm.latent_view import layer_decoder
 from callwm.comm.message import LatentFormat
 from callwm.comm.ranges import make_range_policy, policy_class
@@ -51,9 +52,10 @@ class LatentFusion:
         self.frame = BevFrame(size=b.size, meters=b.meters, ego_offset=b.ego_offset)
         self.sensor = Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion)
         fmt = LatentFormat(
-            rssm.stoch, rssm.classes, rssm.deter, cfg.comm.h_dtype, cfg.sim.waypoints
+            rssm.stoch, rssm.classes, rssm.deter, cfg.comm.h_dtype, cfg.sim.waypoints, rssm.actions
         )
-        self.sharing = Sharing(cfg.comm, self.frame, fmt, rng, cfg.setting == "lsi", cfg.sim.dt)
+        lsi = cfg.setting == "lsi"
+        self.sharing = Sharing(cfg.comm, self.frame, fmt, rng, lsi, cfg.sim.dt, roll(model))
         self.reach = policy_class(cfg.comm).reach(cfg.comm)
         self.dt, self.car = cfg.sim.dt, Bicycle(max_speed=cfg.sim.agent_max_speed)
         self.senders = SenderStates(model)
@@ -128,15 +130,15 @@ class LatentFusion:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
         ranges = self.ranges(state.ids[rows])  # (A,)
         send = np.flatnonzero(within_reach(state, self.reach))
+        ids = state.ids[send]
+        acts = self._actions.get(ids, -1)
+        driven = acts < 0  # background vehicles: what SUMO made them do
+        acts[driven] = self.measured_actions(state, send[driven])
         if len(send):
-            ids = state.ids[send]
-            acts = self._actions.get(ids, -1)
-            driven = acts < 0  # background vehicles: what SUMO made them do
-            acts[driven] = self.measured_actions(state, send[driven])
             z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
             z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
-        self.sharing.send(state, send, z, h, ranges)
+        self.sharing.send(state, send, z, h, ranges, actions=acts)
         rasters[:] = self.sharing.fuse(state, rasters, self.decode)
         order = np.argsort(state.ids)
         self._last = (state.ids[order], state.speed[order], state.yaw[order])

@@ -1,5 +1,9 @@
 """What a vehicle shares each step: its latent state (z, h) and latent intention (waypoints).
 
+A message is a keyframe, which carries h, or a delta, which carries instead the action
+that led from the sender's previous state to this one: a receiver that holds the previous
+state rolls h forward itself with the shared RSSM (``callwm.comm.keyframes``).
+
 ``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
 of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
 window (7 bits per axis, 14 bits per waypoint, as the paper counts them), whatever the
@@ -28,6 +32,7 @@ class LatentFormat:
     deter: int = 2048  # D: size of the recurrent state h (the paper's model: 2048)
     h_dtype: HDtype = "float16"  # precision h travels in
     max_waypoints: int = 10  # W: waypoints per message at most
+    actions: int = 15  # size of the action table a delta's action indexes
 
     @property
     def z_bits(self) -> int:
@@ -44,6 +49,8 @@ class Message:
     z: np.ndarray  # (G,) category index of each stochastic variable
     h: np.ndarray  # (D,) recurrent state
     waypoints: np.ndarray  # (n, 2) (column, row) cells of the sender's waypoint grid, n <= W
+    action: int = 0  # the action that led to this state (carried by a delta)
+    keyframe: bool = True  # carries h; otherwise a delta
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +65,8 @@ class Messages:
     h: np.ndarray  # (M, D) float32
     waypoints: np.ndarray  # (M, W, 2) int64 cells
     n_waypoints: np.ndarray  # (M,) int64
+    action: np.ndarray  # (M,) int64 the action that led to this state
+    keyframe: np.ndarray  # (M,) bool: carries h (a delta's h is the receiver's to roll)
 
     def __len__(self) -> int:
         return int(self.sender.shape[0])
@@ -75,6 +84,8 @@ class Messages:
             z=self.z[i],
             h=self.h[i],
             waypoints=self.waypoints[i, :n],
+            action=int(self.action[i]),
+            keyframe=bool(self.keyframe[i]),
         )
 
     @staticmethod
@@ -92,6 +103,8 @@ class Messages:
             h=np.array([msg.h for msg in messages], np.float32).reshape(m, fmt.deter),
             waypoints=wp,
             n_waypoints=np.array([len(msg.waypoints) for msg in messages], np.int64),
+            action=np.array([msg.action for msg in messages], np.int64),
+            keyframe=np.array([msg.keyframe for msg in messages], bool),
         )
 
     @staticmethod

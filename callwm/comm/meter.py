@@ -15,10 +15,18 @@ import numpy as np
 
 
 class BandwidthMeter:
-    def __init__(self, dt: float = 0.1, split: Callable[[bytes], dict] | None = None) -> None:
+    def __init__(
+        self,
+        dt: float = 0.1,
+        split: Callable[[bytes], dict] | None = None,
+        kind: Callable[[bytes], str] | None = None,
+    ) -> None:
         self.dt = dt
         self.split = split  # payload -> {field: bytes}: per-field accounting when set
+        self.kind = kind  # payload -> its kind (keyframe, delta): per-kind accounting when set
         self.field_bytes: Counter = Counter()  # field -> bytes transmitted
+        self.kind_bytes: Counter = Counter()  # kind -> bytes transmitted
+        self.kind_messages: Counter = Counter()  # kind -> messages transmitted
         self.steps = 0
         self.on_air = 0  # bytes transmitted
         self.delivered = 0  # bytes received, summed over receivers
@@ -35,6 +43,11 @@ class BandwidthMeter:
         if self.split is not None:
             for i in np.flatnonzero(sent):
                 self.field_bytes.update({k: len(v) for k, v in self.split(payloads[i]).items()})
+        if self.kind is not None:
+            for i in np.flatnonzero(sent):
+                k = self.kind(payloads[i])
+                self.kind_bytes[k] += len(payloads[i])
+                self.kind_messages[k] += 1
         self.steps += 1
         self.on_air += int(sizes[sent].sum())
         self.messages += int(sent.sum())
@@ -61,4 +74,6 @@ class BandwidthMeter:
             "bytes_by_field": {
                 k: v / max(self.messages, 1) for k, v in self.field_bytes.items()
             },  # mean per transmitted message
+            "mb_per_step_by_kind": {k: v / steps / 1e6 for k, v in self.kind_bytes.items()},
+            "messages_per_step_by_kind": {k: v / steps for k, v in self.kind_messages.items()},
         }

@@ -3,13 +3,16 @@
 ``Sharing`` is what the ``lss`` (states only) and ``lsi`` (states and intentions, CALL)
 settings run each step. Senders are the agents and the connected background vehicles;
 each sends the (z, h) its world model computed from its own local BEV and, under
-``lsi``, its planned waypoints. Every receiver decodes an accepted message's latents
+``lsi``, its planned waypoints; under ``comm.h_wire: keyframe`` h travels in keyframes only
+and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``).
+Every receiver decodes an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
 for every receiver), warps it into its own frame and fuses it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from collections.abc import Callable
 
@@ -21,6 +24,7 @@ from callwm.comm.auth import Keyring
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
 from callwm.comm.fusion import Fusion
+from callwm.comm.keyframes import Chains, KeyframeSchedule, Roll
 from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.table import KeyTable
@@ -53,15 +57,24 @@ class Sharing:
         rng: np.random.Generator,
         intentions: bool,
         dt: float = 0.1,
+        roll: Roll | None = None,
     ) -> None:
+        """``roll``: the shared RSSM's recurrent step (``keyframes.roll``), which
+        ``comm.h_wire: keyframe`` needs to roll the senders' h forward."""
         if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
             raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
+        if cfg.h_wire == "keyframe" and roll is None:
+            raise ValueError("comm.h_wire keyframe needs the shared RSSM's roll")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = None if cfg.auth == "none" else Keyring(cfg.auth, cfg.tag_bytes)
         self.codec = Codec(fmt, self.keyring)
-        self.meter = BandwidthMeter(dt, split=self.codec.split)
+        self.meter = BandwidthMeter(dt, split=self.codec.split, kind=self.codec.kind)
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
-        self.admission = Admission(max_age_ms=round(cfg.max_age_steps * dt * 1000))
+        max_age_ms = round(cfg.max_age_steps * dt * 1000)
+        self.admission = Admission(max_age_ms)
+        keyframes = cfg.h_wire == "keyframe"
+        self.schedule = KeyframeSchedule(cfg.keyframe_every) if keyframes else None
+        self.chains = Chains(roll, max_age_ms) if keyframes else None
         self.fusion = Fusion(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
@@ -79,6 +92,9 @@ class Sharing:
     def reset(self) -> None:
         """A new episode: what is in flight is lost; the run clock goes on a step later."""
         self.channel.reset()
+        if self.schedule is not None:
+            self.schedule.reset()
+            self.chains.reset()
         self._epoch_ms = self._now_ms + self._step_ms
 
     def clock_ms(self, state: WorldState) -> int:
@@ -87,9 +103,16 @@ class Sharing:
         return self._now_ms
 
     def messages(
-        self, state: WorldState, rows: np.ndarray, z: np.ndarray, h: np.ndarray
+        self,
+        state: WorldState,
+        rows: np.ndarray,
+        z: np.ndarray,
+        h: np.ndarray,
+        actions: np.ndarray | None = None,
+        keyframe: np.ndarray | None = None,
     ) -> Messages:
-        """The messages of the vehicles at ``rows`` (S,), with z (S, G) and h (S, D)."""
+        """The messages of the vehicles at ``rows`` (S,), with z (S, G), h (S, D), the
+        actions (S,) that led to them (None: 0) and which are keyframes (None: all)."""
         ids = state.ids[rows]
         seq = self._seq.get(ids, -1) + 1  # (S,) per-sender counters
         self._seq.set(ids, seq)
@@ -108,6 +131,8 @@ class Sharing:
             h=np.asarray(h, np.float32),
             waypoints=cells,
             n_waypoints=n,
+            action=np.zeros(len(rows), np.int64) if actions is None else np.asarray(actions),
+            keyframe=np.ones(len(rows), bool) if keyframe is None else keyframe,
         )
 
     def send(
@@ -118,19 +143,26 @@ class Sharing:
         h: np.ndarray,
         ranges: np.ndarray,
         extra: list[tuple[bytes, np.ndarray]] = (),
+        actions: np.ndarray | None = None,
     ) -> list[bytes]:
-        """Encode and transmit; ``ranges`` (A,) are the agents' current ranges.
+        """Encode and transmit; ``ranges`` (A,) are the agents' current ranges, ``actions``
+        (S,) the senders' actions that led to z and h (None: 0).
 
         ``extra`` are raw transmissions (payload, transmitter position (2,)) from radios
         that are not vehicles of the world, e.g. an attacker's.
         """
-        payloads = self.codec.encode(self.messages(state, rows, z, h))
         ids, pos = state.ids[rows], state.pos[rows]
+        agents = state.agent_rows
+        msgs = self.messages(state, rows, z, h, actions)
+        if self.schedule is not None:
+            heard = self.channel.heard(ids, pos, state.ids[agents], state.pos[agents], ranges)
+            key = self.schedule.due(ids, msgs.seq, state.ids[agents], heard)
+            msgs = dataclasses.replace(msgs, keyframe=key)
+        payloads = self.codec.encode(msgs)
         if extra:
             payloads = payloads + [p for p, _ in extra]
             ids = np.concatenate([ids, np.full(len(extra), -1)])
             pos = np.concatenate([pos, np.array([xy for _, xy in extra]).reshape(-1, 2)])
-        agents = state.agent_rows
         self.channel.send(
             state.step, payloads, ids, pos, state.ids[agents], state.pos[agents], ranges
         )
@@ -148,8 +180,12 @@ class Sharing:
             ok, refused = self.admission.admit(
                 now, d.receivers, d.receiver_pos, d.ranges, msgs, d.mask[:, got[idx]]
             )
+            if self.chains is not None:
+                taken = ok.sum()
+                msgs, ok = self.chains.follow(now, d.receivers, msgs, ok)
+                refused["chain"] = int(taken - ok.sum())  # deltas of a chain they lost
             self.rejected.update(rejected)
-            self.rejected.update(refused)
+            self.rejected.update(+refused)
             here = np.zeros((len(agents), len(msgs)), bool)
             for a, vid in enumerate(d.receivers.tolist()):
                 if vid in row_of:

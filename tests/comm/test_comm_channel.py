@@ -89,6 +89,8 @@ def msgs(sender, seq, time_ms, x):
         h=np.zeros((m, 4), np.float32),
         waypoints=np.zeros((m, 0, 2), int),
         n_waypoints=np.zeros(m, int),
+        action=np.zeros(m, int),
+        keyframe=np.ones(m, bool),
     )
 
 

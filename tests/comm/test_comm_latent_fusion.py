@@ -70,7 +70,7 @@ def test_sender_states_carry_h_across_steps(state_factory, world_model):
 
 def test_thirty_percent_loss_through_the_observer(state_factory, road, world_model):
     def run(drop):
-        cfg, fusion = fusion_for("lsi", world_model, drop_prob=drop)
+        cfg, fusion = fusion_for("lsi", world_model, drop_prob=drop, h_wire="full")
         observer = make_observer(cfg, fusion=fusion)
         for t in range(12):
             observer.batch(scene(state_factory, road, t))

@@ -42,6 +42,7 @@ def run(state_factory, road, drop, steps=6, seed=0):
     oracle = make_observer(cfg)
     local = make_observer(load_config("smoke", overrides=["setting=local"]))
     cfg.comm.drop_prob = drop
+    cfg.comm.h_wire = "full"  # each message's latent names its sender: no h to roll
     share = Sharing(cfg.comm, frame, FMT, np.random.default_rng(seed), True)
     hits = truth = drawn = 0
     for t in range(steps):

@@ -33,7 +33,8 @@ def latents(wm, n, seed):
 
 
 def sharing(intentions=True, **cfg):
-    cfg = dataclasses.replace(CommConfig(), **cfg)
+    """Today's wire format, h in every message (keyframes: test_comm_keyframes.py)."""
+    cfg = dataclasses.replace(CommConfig(h_wire="full"), **cfg)
     return Sharing(cfg, FRAME, FMT, np.random.default_rng(0), intentions)
 
 
@@ -76,7 +77,7 @@ def phantom(sender_id, ghost, wm, auth):
     """A forged message: a vehicle that is not there, 6 m ahead of agent 0, tagged by a
     forger with credentials of its own making (its own run authority)."""
     z, h = latents(wm, 1, seed=99)
-    fake = Sharing(CommConfig(auth=auth), FRAME, FMT, np.random.default_rng(1), True)
+    fake = Sharing(CommConfig(auth=auth, h_wire="full"), FRAME, FMT, np.random.default_rng(1), True)
     m = fake.messages(ghost, np.array([0]), z, h)
     m = dataclasses.replace(m, sender=np.array([sender_id]), seq=np.array([10**6]))
     return fake.codec.encode(m)[0]

@@ -1,0 +1,182 @@
+"""Send h once: keyframes, deltas, and the receivers' tracked state of each sender.
+
+In DreamerV3, h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}) is a deterministic function of what came
+before, and every vehicle holds the same weights. So under ``comm.h_wire: keyframe`` a
+sender sends its full state (h, z) only in a keyframe and otherwise a delta: z and the
+action that led to the new state. A receiver that holds the sender's previous (h, z)
+rolls h forward itself (``roll``) and decodes as if h had travelled.
+
+Sender side, ``KeyframeSchedule``: a message is a keyframe when the sender's own chain
+restarts (it did not send the step before, e.g. at an episode start), when a receiver
+that did not hear it the step before hears it now (one that joins its range), or when
+``comm.keyframe_every`` messages have gone since its last keyframe (a receiver that
+lost a delta gets back on).
+
+Receiver side, ``Chains``: one tracked state per sender, advanced once per delta in one
+batch over all senders (the weights are shared, so every receiver that followed the
+chain computes the same h), and a record per (receiver, sender) link of the last message
+that receiver took in. A receiver decodes a delta only when it took in every message of
+the chain since its keyframe; after a loss, a refusal or a replay it decodes nothing of
+that sender until the next keyframe, so no one decodes from a state that may have drifted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from callwm.comm.message import Messages
+from callwm.comm.table import KeyTable
+from callwm.dreamer.rssm import State
+from callwm.dreamer.world_model import WorldModel
+
+# h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
+Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def link_keys(receivers: np.ndarray, senders: np.ndarray) -> np.ndarray:
+    """(P,) int64 keys of (receiver, sender) pairs: receiver << 32 | sender."""
+    return np.asarray(receivers, np.int64) << 32 | np.asarray(senders, np.int64)
+
+
+def roll(model: WorldModel) -> Roll:
+    """The shared RSSM's recurrent step, as a receiver runs it on a tracked state."""
+    rssm = model.rssm
+    param = next(model.parameters())
+
+    @torch.no_grad()
+    def step(h: np.ndarray, z: np.ndarray, action: np.ndarray) -> np.ndarray:
+        ht = torch.as_tensor(h, device=param.device, dtype=torch.float32)
+        zt = F.one_hot(torch.as_tensor(z, device=param.device), rssm.classes).float()
+        at = rssm.one_hot(torch.as_tensor(action, device=param.device))
+        return rssm.recurrent(State(ht, zt), at).float().cpu().numpy()
+
+    return step
+
+
+class KeyframeSchedule:
+    """Decides, per sender and step, whether its message is a keyframe."""
+
+    def __init__(self, every: int) -> None:
+        self.every = every
+        self._last_key = KeyTable()  # sender id -> seq of its last keyframe
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: every chain restarts."""
+        self._sent = np.zeros(0, np.int64)  # sorted ids that sent the step before
+        self._heard = np.zeros(0, np.int64)  # sorted link keys heard the step before
+
+    def due(
+        self, ids: np.ndarray, seq: np.ndarray, receivers: np.ndarray, heard: np.ndarray
+    ) -> np.ndarray:
+        """(S,) bool keyframes for senders ``ids`` (S,) sending ``seq`` (S,), given which
+        receivers (A,) hear them now: heard (A, S)."""
+        ids = np.asarray(ids, np.int64)
+        restart = ~np.isin(ids, self._sent)
+        a, s = np.nonzero(heard)
+        keys = link_keys(receivers[a], ids[s])
+        joined = np.zeros(len(ids), bool)
+        joined[s[~np.isin(keys, self._heard)]] = True
+        period = seq - self._last_key.get(ids, -(1 << 40)) >= self.every
+        key = restart | joined | period
+        self._last_key.set(ids[key], seq[key])
+        self._sent, self._heard = np.unique(ids), np.unique(keys)
+        return key
+
+
+class Chains:
+    """The receivers' tracked state of each sender and who follows it."""
+
+    def __init__(self, roll_step: Roll, max_age_ms: int) -> None:
+        self.roll = roll_step
+        self.max_age_ms = max_age_ms
+        self.rolled = 0  # RSSM steps run on tracked states, whole run (one per delta)
+        self.reset()
+
+    def reset(self) -> None:
+        self._ids = np.zeros(0, np.int64)  # (K,) sorted sender ids tracked
+        self._seq = np.zeros(0, np.int64)  # (K,) seq of the state held
+        self._when = np.zeros(0, np.int64)  # (K,) its timestamp
+        self._h: np.ndarray | None = None  # (K, D) float32
+        self._z: np.ndarray | None = None  # (K, G)
+        self._links = KeyTable()  # (receiver, sender) -> seq of the last message taken in
+
+    def __len__(self) -> int:
+        """Senders tracked."""
+        return len(self._ids)
+
+    @property
+    def links(self) -> int:
+        """(receiver, sender) links that hold their sender's current state."""
+        return len(self._links.keys)
+
+    def _held(self, senders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P,) row of each sender's chain and the seq held (-2 where none is)."""
+        if not len(self._ids):
+            return np.zeros(len(senders), np.int64), np.full(len(senders), -2, np.int64)
+        at = np.minimum(np.searchsorted(self._ids, senders), len(self._ids) - 1)
+        return at, np.where(self._ids[at] == senders, self._seq[at], -2)
+
+    def follow(
+        self, now_ms: int, receivers: np.ndarray, msgs: Messages, accepted: np.ndarray
+    ) -> tuple[Messages, np.ndarray]:
+        """Take in authentic messages ``msgs`` (M,) that receivers (A,) accepted (A, M).
+
+        Returns the messages with each decodable delta's h filled in from its sender's
+        tracked state, and accepted (A, M) narrowed to the links that can decode.
+        """
+        m = len(msgs)
+        if self._h is None:
+            self._h = np.zeros((0, msgs.h.shape[1]), np.float32)
+            self._z = np.zeros((0, msgs.z.shape[1]), np.int64)
+        # one head row per sender, its newest message here; older copies are replays
+        order = np.lexsort((-msgs.seq, msgs.sender))
+        start = np.diff(msgs.sender[order], prepend=-1) != 0
+        first = order[start]
+        same = np.empty(m, np.int64)  # row -> its sender's head row
+        same[order] = first[np.cumsum(start) - 1]
+        head = np.zeros(m, bool)
+        head[first] = True
+        at, held = self._held(msgs.sender)
+        # a delta continues its sender's chain when it is the next message after the state
+        # held; a keyframe newer than the state held restarts the chain
+        key = msgs.keyframe
+        cont = head & ~key & (held >= 0) & (msgs.seq == held + 1)
+        sync = head & key & (msgs.seq > held)
+        h = msgs.h.copy()
+        rows = np.flatnonzero(cont)
+        if len(rows):
+            h[rows] = self.roll(self._h[at[rows]], self._z[at[rows]], msgs.action[rows])
+            self.rolled += len(rows)
+        rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
+        h[rolled] = h[same[rolled]]
+        # a receiver decodes a delta when it took in the message just before it
+        a, j = np.nonzero(accepted)
+        keys = link_keys(receivers[a], msgs.sender[j])
+        ok = key[j] | (rolled[j] & (self._links.get(keys, -1) == msgs.seq[j] - 1))
+        out = accepted.copy()
+        out[a[~ok], j[~ok]] = False
+        self._links.set(keys[ok], msgs.seq[j[ok]])  # one accepted copy per link
+        # chains move to their new heads; one with a gap (a lost delta) is no longer held
+        moved = np.flatnonzero(cont | sync)
+        gap = head & ~key & (held >= 0) & (msgs.seq > held + 1)
+        drop = np.isin(self._ids, np.r_[msgs.sender[gap], msgs.sender[moved]])
+        drop |= self._when < now_ms - self.max_age_ms  # too old for any delta to continue
+        ids = np.r_[self._ids[~drop], msgs.sender[moved]]
+        order = np.argsort(ids)
+        self._ids = ids[order]
+        self._seq = np.r_[self._seq[~drop], msgs.seq[moved]][order]
+        self._when = np.r_[self._when[~drop], msgs.time_ms[moved]][order]
+        self._h = np.concatenate([self._h[~drop], h[moved]])[order]
+        self._z = np.concatenate([self._z[~drop], msgs.z[moved]])[order]
+        # links that fell behind their sender's chain can decode nothing until a keyframe
+        links = self._links
+        _, held = self._held(links.keys & 0xFFFFFFFF)
+        keep = held == links.values
+        links.keys, links.values = links.keys[keep], links.values[keep]
+        return dataclasses.replace(msgs, h=h), out
