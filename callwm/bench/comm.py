@@ -27,7 +27,8 @@ from callwm.comm.auth import SUITES, Keyring, Scheme
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
-from callwm.comm.latent_view import layer_decoder
+from callwm.comm.keyframes import roll
+from callwm.comm.latent_view import VEHICLE_CHANNELS, layer_decoder
 from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Messages
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.sharing import Sharing, within_reach
@@ -56,6 +57,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--model-size", default="L", choices=sorted(SIZES), help="sets D, the size of h"
     )
     parser.add_argument("--h-dtype", default="float16", choices=["float16", "float32", "int8"])
+    parser.add_argument(
+        "--h-wire",
+        default="full",
+        choices=["full", "keyframe"],
+        help="h in every message (today's format) or in keyframes only (docs/keyframes.md)",
+    )
+    parser.add_argument(
+        "--keyframe-every",
+        type=int,
+        default=CommConfig().keyframe_every,
+        help="--h-wire keyframe: messages between a sender's periodic keyframes",
+    )
     parser.add_argument(
         "--auth", default=CommConfig().auth, choices=typing.get_args(Scheme), help="message tags"
     )
@@ -155,31 +168,121 @@ def scene(args: argparse.Namespace) -> list[WorldState]:
     return [advance(s0, t) for t in range(args.steps)]
 
 
-def _latent_run(args, states, fmt, rng, intentions):
-    cfg = CommConfig(drop_prob=args.drop, auth=args.auth)
+class SenderLatents:
+    """What the senders share each step: z drawn at random (its content does not change
+    a size), the action that led to the state drawn at random, and h rolled forward by the
+    model's RSSM from the sender's previous (h, z, action), so that a receiver can roll it
+    too; z's first two indices name the sender (id mod 1024), for the bench to check what
+    a receiver decoded."""
+
+    def __init__(self, model: WorldModel, fmt: LatentFormat, seed: int) -> None:
+        self.model, self.fmt, self.seed = model, fmt, seed
+        self.step_h = roll(model)
+
+    def __call__(self, states: list[WorldState], radius: float) -> list[tuple]:
+        """Per state: (rows, z, h, actions) of the vehicles within ``radius`` of an agent."""
+        fmt, rng = self.fmt, np.random.default_rng(self.seed)
+        h0 = torch.tanh(self.model.rssm.h0).detach().float().numpy()
+        prev: dict[int, tuple] = {}
+        out = []
+        for s in states:
+            rows = np.flatnonzero(within_reach(s, radius))
+            ids = s.ids[rows]
+            z = rng.integers(0, fmt.classes, (len(rows), fmt.groups))
+            z[:, 0], z[:, 1] = np.divmod(ids % 1024, 32)
+            act = rng.integers(0, fmt.actions, len(rows))
+            h = np.tile(h0, (len(rows), 1))
+            go = np.array([int(i) in prev for i in ids], bool)
+            if go.any():
+                last = [prev[int(i)] for i in ids[go]]
+                h[go] = self.step_h(
+                    np.stack([p[0] for p in last]), np.stack([p[1] for p in last]), act[go]
+                )
+            prev = {int(i): (h[k], z[k]) for k, i in enumerate(ids)}
+            out.append((rows, z, h, act))
+        return out
+
+
+def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=None):
+    cfg = CommConfig(
+        drop_prob=args.drop, auth=args.auth, h_wire=wire, keyframe_every=args.keyframe_every
+    )
     frame = BevFrame(size=args.bev_size)
-    share = Sharing(cfg, frame, fmt, rng, intentions, dt=DT)
+    share = Sharing(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
+    decoded = []  # per step: (sender ids, z, h) decoded
     send_s = fuse_s = 0.0
-    for s in states:
+
+    def layers(z, h):
+        decoded[-1] = (z[:, 0] * 32 + z[:, 1], z, h)
+        return pool[: len(z)]
+
+    for s, (rows, z, h, act) in zip(states, latents, strict=True):
         n_agents = len(s.agent_rows)
         ranges = np.full(n_agents, args.range)
-        rows = np.flatnonzero(within_reach(s, args.range))
-        z = rng.integers(0, fmt.classes, (len(rows), fmt.groups))
-        h = rng.normal(0, 1, (len(rows), fmt.deter)).astype(np.float32)
         t0 = time.perf_counter()
-        share.send(s, rows, z, h, ranges)
+        share.send(s, rows, z, h, ranges, actions=act)
         t1 = time.perf_counter()
         bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
-        share.fuse(s, bev, lambda z, h: pool[: len(z)])
+        decoded.append((np.zeros(0, np.int64), z[:0], h[:0]))
+        share.fuse(s, bev, layers)
         fuse_s += time.perf_counter() - t1
         send_s += t1 - t0
     out = _summary(share.meter)
     out["links_accepted_per_step"] = share.accepted / args.steps
     out["links_fused_per_step"] = share.fused / args.steps  # within window reach
     out["dropped"] = dict(share.rejected)
-    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps
+    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps, share, decoded
+
+
+def _keyframe_costs(args, states, latents, runs, model, agents: float) -> dict:
+    """What the keyframe wire costs and buys beside today's format, on the same latents.
+
+    ``runs``: (share, decoded) of the keyframe run and today's; ``decoded`` per step
+    (sender ids mod 1024, z, h) as the receivers decoded them.
+    """
+    (share, decoded), (_, full_decoded) = runs
+    m = share.meter.summary()
+    kinds, count = m["mb_per_step_by_kind"], m["messages_per_step_by_kind"]
+    refused = share.rejected.get("chain", 0)
+    out = {
+        "keyframe_every": args.keyframe_every,
+        "keyframes_per_step": count.get("keyframe", 0.0),
+        "deltas_per_step": count.get("delta", 0.0),
+        "keyframe_mb_per_step": kinds.get("keyframe", 0.0),
+        "delta_mb_per_step": kinds.get("delta", 0.0),
+        # of the links that passed every check, the share whose sender's h was known
+        "decodable_share": share.accepted / max(share.accepted + refused, 1),
+        # each receiver rolls every sender it follows: one RSSM step per decoded delta link
+        "rssm_steps_per_agent_step": share.chains.rolled_links / args.steps / agents,
+        "rssm_steps_shared_per_step": share.chains.rolled / args.steps,  # once per sender
+    }
+    err_tx = err_full = 0.0
+    sample = []  # (z, h decoded from keyframes, h today's format decodes)
+    for s, (rows, _, h, _), (ids, z, h_rx), (ids_f, _, h_f) in zip(
+        states, latents, decoded, full_decoded, strict=True
+    ):
+        at = {int(i) % 1024: k for k, i in enumerate(s.ids[rows])}
+        if len(ids):
+            err_tx = max(err_tx, float(np.abs(h_rx - h[[at[int(i)] for i in ids]]).max()))
+        full = {int(i): k for k, i in enumerate(ids_f)}
+        both = [k for k, i in enumerate(ids) if int(i) in full]
+        if both:
+            h_today = h_f[[full[int(ids[k])] for k in both]]
+            err_full = max(err_full, float(np.abs(h_rx[both] - h_today).max()))
+            sample += [(z[k], h_rx[k], h_today[n]) for n, k in enumerate(both[:2])]
+    out["h_max_abs_error_vs_sender"] = err_tx
+    out["h_max_abs_error_vs_full"] = err_full
+    if sample:
+        z, h_rx, h_today = (torch.as_tensor(np.stack(c)) for c in zip(*sample[:32], strict=True))
+        vehicles = [CHANNEL_INDEX[c] for c in VEHICLE_CHANNELS]
+        with torch.no_grad():
+            a = model.decode(z, h_rx.float())[:, vehicles] > 0
+            b = model.decode(z, h_today.float())[:, vehicles] > 0
+        out["decoded_compared"] = len(a)
+        out["decoded_px_differ_share"] = float((a != b).float().mean())
+    return out
 
 
 def _full_run(args, states, rng, packed):
@@ -229,7 +332,7 @@ def _quality(args, states: list[WorldState]) -> dict:
     fmt = LatentFormat(deter=1, max_waypoints=args.waypoints)
     frame = local.frame
     share = Sharing(
-        CommConfig(drop_prob=args.drop, auth=args.auth),
+        CommConfig(drop_prob=args.drop, auth=args.auth, h_wire="full"),  # z names the sender
         frame,
         fmt,
         np.random.default_rng(args.seed),
@@ -274,6 +377,8 @@ def _auth_costs(args, fmt: LatentFormat, senders: int, verified_per_agent_step: 
         h=rng.normal(0, 1, (senders, fmt.deter)).astype(np.float32),
         waypoints=rng.integers(0, WAYPOINT_GRID, (senders, w, 2)),
         n_waypoints=np.full(senders, w),
+        action=np.zeros(senders, np.int64),
+        keyframe=np.ones(senders, bool),
     )
     bodies = Codec(fmt).encode(msgs)
     out = {}
@@ -314,6 +419,8 @@ def _summary(meter: BandwidthMeter) -> dict:
 def run(args: argparse.Namespace) -> dict:
     if args.vehicles < 1 or not 1 <= args.agents <= args.vehicles:
         raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
+    if args.keyframe_every < 1:
+        raise UserError("bench comm needs --keyframe-every >= 1")
     if args.steps < 1 or not 0.0 <= args.drop <= 1.0 or not 0.0 <= args.connected_rate <= 1.0:
         raise UserError("bench comm needs --steps >= 1, --drop and --connected-rate in [0, 1]")
     if args.scene == "sumo" and args.agents > 32:
@@ -323,10 +430,17 @@ def run(args: argparse.Namespace) -> dict:
         deter=SIZES[args.model_size].deter, h_dtype=args.h_dtype, max_waypoints=args.waypoints
     )
     local = {"bytes_by_field": {}, "message_bytes": 0, "messages_per_step": 0, "mb_per_step": 0.0}
-    lss, _, _ = _latent_run(args, states, fmt, np.random.default_rng(args.seed), intentions=False)
-    lsi, send_ms, fuse_ms = _latent_run(
-        args, states, fmt, np.random.default_rng(args.seed), intentions=True
-    )
+    torch.manual_seed(args.seed)
+    model = WorldModel(SIZES[args.model_size], len(CHANNELS), args.image, fmt.actions).eval()
+    latents = SenderLatents(model, fmt, args.seed)(states, args.range)
+    keyed = model if args.h_wire == "keyframe" else None
+
+    def latent_run(intentions, wire=args.h_wire):
+        rng = np.random.default_rng(args.seed)
+        return _latent_run(args, states, latents, fmt, rng, intentions, wire, keyed)
+
+    lss = latent_run(False)[0]
+    lsi, send_ms, fuse_ms, share, decoded = latent_run(True)
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
     agents = float(np.mean([len(s.agent_rows) for s in states]))  # SUMO lets agents join
@@ -341,6 +455,7 @@ def run(args: argparse.Namespace) -> dict:
         "model_size": args.model_size,
         "h_dim": fmt.deter,
         "h_dtype": args.h_dtype,
+        "h_wire": args.h_wire,
         "bev_size": args.bev_size,
         "drop": args.drop,
         "connected_rate": args.connected_rate,
@@ -357,6 +472,12 @@ def run(args: argparse.Namespace) -> dict:
         "decodes_per_agent_step": lsi["links_fused_per_step"] / agents,
         "paper_mb_per_step": PAPER_MB_PER_STEP,
     }
+    if args.h_wire == "keyframe":
+        today = latent_run(True, "full")
+        runs = (share, decoded), (today[3], today[4])
+        out["keyframes"] = _keyframe_costs(args, states, latents, runs, model, agents)
+        out["keyframes"]["full_mb_per_step"] = today[0]["mb_per_step"]
+        out["keyframes"]["roll_ms_per_step"] = 1000 * share.chains.roll_s / args.steps
     senders = max(1, round(lsi["messages_per_step"]))
     out["auth"] = args.auth
     out["auth_costs"] = _auth_costs(args, fmt, senders, lsi["links_accepted_per_step"] / agents)

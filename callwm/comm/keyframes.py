@@ -23,6 +23,7 @@ that sender until the next keyframe, so no one decodes from a state that may hav
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -96,6 +97,8 @@ class Chains:
         self.roll = roll_step
         self.max_age_ms = max_age_ms
         self.rolled = 0  # RSSM steps run on tracked states, whole run (one per delta)
+        self.rolled_links = 0  # deltas decoded, per receiving link: each receiver's own roll
+        self.roll_s = 0.0  # seconds spent rolling
         self.reset()
 
     def reset(self) -> None:
@@ -151,7 +154,9 @@ class Chains:
         h = msgs.h.copy()
         rows = np.flatnonzero(cont)
         if len(rows):
+            start = time.perf_counter()
             h[rows] = self.roll(self._h[at[rows]], self._z[at[rows]], msgs.action[rows])
+            self.roll_s += time.perf_counter() - start
             self.rolled += len(rows)
         rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
         h[rolled] = h[same[rolled]]
@@ -161,6 +166,7 @@ class Chains:
         ok = key[j] | (rolled[j] & (self._links.get(keys, -1) == msgs.seq[j] - 1))
         out = accepted.copy()
         out[a[~ok], j[~ok]] = False
+        self.rolled_links += int((ok & ~key[j]).sum())
         self._links.set(keys[ok], msgs.seq[j[ok]])  # one accepted copy per link
         # chains move to their new heads; one with a gap (a lost delta) is no longer held
         moved = np.flatnonzero(cont | sync)

@@ -110,3 +110,23 @@ def test_bench_counts_signature_bytes_and_verification_per_scheme():
     for c in costs.values():
         assert c["sign_ms_per_message"] > 0 and c["verify_ms_per_message"] > 0
         assert abs(c["verify_ms_per_agent_step"] - c["verify_ms_per_message"] * per_agent) < 1e-9
+
+
+def test_keyframe_wire_beside_todays_with_the_same_keys():
+    kw = dict(vehicles=40, agents=4, steps=6, model_size="XS", range=25)
+    full, key = bench(**kw), bench(**kw, h_wire="keyframe", keyframe_every=3)
+    assert set(key["lsi"]) == set(full["lsi"]) and set(key["lss"]) == set(full["lss"])
+    k = key["keyframes"]
+    assert k["full_mb_per_step"] == full["lsi"]["mb_per_step"]
+    assert key["lsi"]["mb_per_step"] < full["lsi"]["mb_per_step"] / 2
+    assert k["keyframes_per_step"] + k["deltas_per_step"] == key["lsi"]["messages_per_step"]
+    assert (
+        abs(k["keyframe_mb_per_step"] + k["delta_mb_per_step"] - key["lsi"]["mb_per_step"]) < 1e-9
+    )
+    assert (
+        key["lsi"]["bytes_by_field"]["action"] > 0 and "action" not in full["lsi"]["bytes_by_field"]
+    )
+    assert k["decodable_share"] == 1.0 and k["rssm_steps_per_agent_step"] > 0
+    assert k["h_max_abs_error_vs_sender"] <= 2.5e-4  # the float16 keyframe's rounding
+    lossy = bench(**kw, h_wire="keyframe", keyframe_every=3, drop=0.3)["keyframes"]
+    assert 0.0 < lossy["decodable_share"] < 0.9
