@@ -36,6 +36,8 @@ def test_env_runs_with_latent_sharing(world_model, setting):
     assert meter.steps >= 8 and meter.messages > 0
     assert fusion.sharing.accepted > 0 and not fusion.sharing.rejected
     assert (intentions > 0) == (setting == "lsi")
-    per_msg = meter.summary()["message_bytes"]
-    fixed = fusion.sharing.codec.length(0)
-    assert per_msg == fixed if setting == "lss" else per_msg > fixed
+    # comm.h_wire keyframe: h in keyframes, deltas in between
+    kinds, codec = meter.kind_messages, fusion.sharing.codec
+    assert kinds["keyframe"] > 0 and kinds["delta"] > 0
+    fixed = kinds["keyframe"] * codec.length(0) + kinds["delta"] * codec.length(0, keyframe=False)
+    assert meter.on_air == fixed if setting == "lss" else meter.on_air > fixed
