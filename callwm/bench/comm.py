@@ -172,8 +172,8 @@ class SenderLatents:
     """What the senders share each step: z drawn at random (its content does not change
     a size), the action that led to the state drawn at random, and h rolled forward by the
     model's RSSM from the sender's previous (h, z, action), so that a receiver can roll it
-    too; z's first two indices name the sender (id mod 1024), for the bench to check what
-    a receiver decoded."""
+    too; z's first two indices name the sender (its row in the state, mod 1024), for the
+    bench to check what a receiver decoded."""
 
     def __init__(self, model: WorldModel, fmt: LatentFormat, seed: int) -> None:
         self.model, self.fmt, self.seed = model, fmt, seed
@@ -189,7 +189,7 @@ class SenderLatents:
             rows = np.flatnonzero(within_reach(s, radius))
             ids = s.ids[rows]
             z = rng.integers(0, fmt.classes, (len(rows), fmt.groups))
-            z[:, 0], z[:, 1] = np.divmod(ids % 1024, 32)
+            z[:, 0], z[:, 1] = np.divmod(rows % 1024, 32)
             act = rng.integers(0, fmt.actions, len(rows))
             h = np.tile(h0, (len(rows), 1))
             go = np.array([int(i) in prev for i in ids], bool)
@@ -211,7 +211,7 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
     share = Sharing(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
-    decoded = []  # per step: (sender ids, z, h) decoded
+    decoded = []  # per step: (sender rows mod 1024, z, h) decoded
     send_s = fuse_s = 0.0
 
     def layers(z, h):
@@ -236,11 +236,11 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
     return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps, share, decoded
 
 
-def _keyframe_costs(args, states, latents, runs, model, agents: float) -> dict:
+def _keyframe_costs(args, latents, runs, model, agents: float) -> dict:
     """What the keyframe wire costs and buys beside today's format, on the same latents.
 
     ``runs``: (share, decoded) of the keyframe run and today's; ``decoded`` per step
-    (sender ids mod 1024, z, h) as the receivers decoded them.
+    (sender rows mod 1024, z, h) as the receivers decoded them.
     """
     (share, decoded), (_, full_decoded) = runs
     m = share.meter.summary()
@@ -260,10 +260,10 @@ def _keyframe_costs(args, states, latents, runs, model, agents: float) -> dict:
     }
     err_tx = err_full = 0.0
     sample = []  # (z, h decoded from keyframes, h today's format decodes)
-    for s, (rows, _, h, _), (ids, z, h_rx), (ids_f, _, h_f) in zip(
-        states, latents, decoded, full_decoded, strict=True
+    for (rows, _, h, _), (ids, z, h_rx), (ids_f, _, h_f) in zip(
+        latents, decoded, full_decoded, strict=True
     ):
-        at = {int(i) % 1024: k for k, i in enumerate(s.ids[rows])}
+        at = {int(r) % 1024: k for k, r in enumerate(rows)}
         if len(ids):
             err_tx = max(err_tx, float(np.abs(h_rx - h[[at[int(i)] for i in ids]]).max()))
         full = {int(i): k for k, i in enumerate(ids_f)}
@@ -421,6 +421,8 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
     if args.keyframe_every < 1:
         raise UserError("bench comm needs --keyframe-every >= 1")
+    if args.h_wire == "keyframe" and args.vehicles > 1024:
+        raise UserError("bench comm --h-wire keyframe checks at most 1024 --vehicles")
     if args.steps < 1 or not 0.0 <= args.drop <= 1.0 or not 0.0 <= args.connected_rate <= 1.0:
         raise UserError("bench comm needs --steps >= 1, --drop and --connected-rate in [0, 1]")
     if args.scene == "sumo" and args.agents > 32:
@@ -475,7 +477,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.h_wire == "keyframe":
         today = latent_run(True, "full")
         runs = (share, decoded), (today[3], today[4])
-        out["keyframes"] = _keyframe_costs(args, states, latents, runs, model, agents)
+        out["keyframes"] = _keyframe_costs(args, latents, runs, model, agents)
         out["keyframes"]["full_mb_per_step"] = today[0]["mb_per_step"]
         out["keyframes"]["roll_ms_per_step"] = 1000 * share.chains.roll_s / args.steps
     senders = max(1, round(lsi["messages_per_step"]))
