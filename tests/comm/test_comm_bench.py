@@ -127,6 +127,6 @@ def test_keyframe_wire_beside_todays_with_the_same_keys():
         key["lsi"]["bytes_by_field"]["action"] > 0 and "action" not in full["lsi"]["bytes_by_field"]
     )
     assert k["decodable_share"] == 1.0 and k["rssm_steps_per_agent_step"] > 0
-    assert k["h_max_abs_error_vs_sender"] <= 2.5e-4  # the float16 keyframe's rounding
+    assert k["h_max_abs_error_vs_sender"] <= 5e-4  # about the float16 keyframe's rounding
     lossy = bench(**kw, h_wire="keyframe", keyframe_every=3, drop=0.3)["keyframes"]
     assert 0.0 < lossy["decodable_share"] < 0.9

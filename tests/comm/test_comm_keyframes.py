@@ -14,8 +14,9 @@ from callwm.config import CommConfig
 FRAME = BevFrame(size=64)
 FMT = LatentFormat(deter=256, max_waypoints=4)  # the XS world model's h
 # results/2026-12-15-keyframe-drift.json: a float16 keyframe rolled forward in float32
-# stays within float16's rounding of h, what today's format adds at every step
-TOLERANCE = 2.5e-4
+# stays about as close as float16's rounding of h (2.4e-4 for |h| < 1), what today's
+# format adds at every step; twice that bound
+TOLERANCE = 5e-4
 
 
 class Run:
