@@ -100,7 +100,7 @@ class CommConfig:
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
     h_dtype: Literal["float16", "float32", "int8"] = "float16"  # precision h travels in
     # h in every message, or in keyframes only (receivers roll it forward: docs/keyframes.md)
-    h_wire: Literal["full", "keyframe"] = "keyframe"
+    h_wire: Literal["full", "keyframe"] = "full"
     keyframe_every: int = 20  # keyframe: messages between a sender's periodic keyframes
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"

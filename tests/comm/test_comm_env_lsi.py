@@ -20,6 +20,7 @@ def test_env_runs_with_latent_sharing(world_model, setting):
             "sim.vehicles=60",
             "comm.policy=fixed",
             "comm.fixed_range=40",
+            "comm.h_wire=keyframe",
         ],
     )
     fusion = LatentFusion(cfg, world_model, np.random.default_rng(0))
