@@ -2,9 +2,7 @@
 
 Which vehicles go into which channel is decided by the caller (the observers) as
 (A, N) masks; this module only draws. Vehicles are filled rotated boxes, waypoints are
-polylines from the vehicle's centre through its valid planned waypoints. The ego channel
-also holds the ego's speed cue: a bar ahead of its box whose length grows with its speed
-(the motion cue of ChauffeurNet's rendered past poses, in one frame).
+polylines from the vehicle's centre through its valid planned waypoints.
 """
 
 from __future__ import annotations
@@ -20,9 +18,6 @@ from callwm.bev.road import DRIVABLE_BIT, MARKING_BIT, SHIFT, RoadCanvas, line_p
 from callwm.sim.world_state import WorldState
 
 PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
-# The ego's speed cue: a bar ahead of its box, as long as the ego drives in this time and
-# this wide, so one frame shows how fast the ego goes (the road looks the same at any speed)
-SPEED_CUE_S, SPEED_CUE_WIDTH = 0.5, 1.0
 
 
 @dataclass(frozen=True)
@@ -123,20 +118,6 @@ class Rasteriser:
                 out[a[start]], lines[start:end], False, 255, self.path_px, cv2.LINE_8, SHIFT
             )
 
-    def draw_speed_cues(self, state: WorldState, rows: np.ndarray, out: np.ndarray) -> None:
-        """Fill each agent's speed cue into its ego layer out (A, S, S), covering the pixels
-        whose centres lie inside it (half a pixel less on each side, as the boxes)."""
-        half_px = 0.5 / self.frame.ppm
-        front = state.size[rows, 0] / 2 + half_px  # (A,) m ahead of the centre
-        length = state.speed[rows] * SPEED_CUE_S - 2 * half_px
-        w = SPEED_CUE_WIDTH / 2 - half_px
-        for i in np.flatnonzero(length > 0).tolist():
-            x0, x1 = front[i], front[i] + length[i]
-            bar = np.array([[x0, w], [x1, w], [x1, -w], [x0, -w]])  # ego frame, metres
-            cv2.fillConvexPoly(
-                out[i], to_fixed(self.frame.ego_to_pixel(bar)), 255, cv2.LINE_8, SHIFT
-            )
-
     def render(
         self,
         state: WorldState,
@@ -164,7 +145,6 @@ class Rasteriser:
         masks = [ego, seen & ~ego, shared & ~ego & ~seen]
         layers = [out[:, CHANNEL_INDEX[name]] for name in ("ego", "seen", "shared")]
         self.draw_boxes(state, rows, proj, masks, layers)
-        self.draw_speed_cues(state, rows, layers[0])
         self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
         self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out

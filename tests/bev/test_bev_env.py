@@ -29,14 +29,9 @@ def test_env_serves_each_agent_its_bev():
         o = obs[agent_name(state.ids[r])]
         assert space.contains(o)
         assert np.array_equal(o, again.rasters[i])  # the env's observation is this state's
-        # heading up, ego 12 m above the bottom: its box is centred on (row 40, column 32);
-        # the speed cue ahead of it is narrower than the car
-        ego = o[CHANNEL_INDEX["ego"]] > 0
-        box = ego & (ego.sum(axis=1, keepdims=True) > 2)
-        ys, xs = np.nonzero(box)
+        # heading up, ego 12 m above the bottom: its box is centred on (row 40, column 32)
+        ys, xs = np.nonzero(o[CHANNEL_INDEX["ego"]])
         assert abs(ys.mean() - 39.5) < 0.6 and abs(xs.mean() - 31.5) < 0.6
-        cue = np.nonzero(ego & ~box)[0]
-        assert cue.size and cue.max() < ys.min()  # the agents move: a cue ahead of the box
         assert (o[CHANNEL_INDEX["drivable"]][ys, xs] > 0).mean() > 0.9  # it drives on the road
         assert o[CHANNEL_INDEX["markings"]].any() and o[CHANNEL_INDEX["ego_route"]].any()
 

@@ -20,10 +20,11 @@ TOLERANCE = 5e-4
 
 
 class Run:
-    """A sender vehicle (id 11) driving past agent 10, its h from the world model."""
+    """A sender vehicle (id 11) driving past agent 10, its h from the world model; the
+    keyframe wire format unless told otherwise."""
 
     def __init__(self, world_model, state_factory, **cfg):
-        cfg = dataclasses.replace(CommConfig(), **cfg)
+        cfg = dataclasses.replace(CommConfig(h_wire="keyframe"), **cfg)
         self.share = Sharing(
             cfg, FRAME, FMT, np.random.default_rng(0), True, roll=roll(world_model)
         )
