@@ -211,23 +211,6 @@ def _train(data: dict) -> str:
     return _table(["workers", *[f"`{k}`" for k in keys]], rows) + _source(data)
 
 
-def _learn(data: dict) -> str:
-    keys = ["success_rate", "collision_rate", "avg_return"]
-    rows = []
-    for r in data["runs"]:
-        res = r["result"]
-        idle = res["idle_reference"]
-        rows.append([f"`{r['command']}`", "idle", "-", "-", *[_fmt(idle[k], 1) for k in keys]])
-        for p in res["points"]:
-            rows.append(
-                ["", p["step"], p["updates"], _fmt(p["train_minutes"], 1)]
-                + [_fmt(p[k], 1) for k in keys]
-            )
-    header = ["command", "env steps", "updates", "training min", "success %"]
-    header += ["collisions % steps", "return"]
-    return _table(header, rows) + _source(data)
-
-
 TABLES: dict[str, Callable[[dict], str]] = {
     "sim": _sim,
     "bev": _bev,
@@ -236,7 +219,6 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "model": _model,
     "params": _params,
     "train": _train,
-    "learn": _learn,
 }
 
 
