@@ -1,0 +1,77 @@
+"""How fast the world model learns to predict the reward on the empty road (WM updates only).
+
+    python results/measure_reward_learning.py UPDATES [--set KEY=VALUE ...]
+
+Collects random-policy transitions on an empty straight road whose agents join standing
+still (1,500 env steps to train on, 400 on another seed to test on), trains a fresh world
+model on them for UPDATES world-model-only updates (batch 4 x 16), and prints the
+correlation and the mean squared error of the predicted reward against the true reward of
+the test transitions after 50, 100, 200, 400, 800 and 1,200 updates. A model that has
+learned what the reward depends on reaches a correlation near 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+
+from callwm.config import load_config
+from callwm.dreamer.replay import Replay
+from callwm.marl.runtime import build_runtime, make_trainer
+
+EMPTY_ROAD_FROM_STANDSTILL = [
+    "setting=local",
+    "sim.vehicles=0",
+    "sim.agent_speed=0",
+    "sim.lane_changes=0",
+    "model.wm_lr=3e-4",
+    "model.threads=1",
+    "bev.size=32",
+    "bev.meters=16",
+    "bev.ego_offset=6",
+]
+CHECKPOINTS = (50, 100, 200, 400, 800, 1200)
+
+
+def collect(cfg, seed: int, steps: int) -> Replay:
+    rt = build_runtime(cfg, seed=seed)
+    replay = Replay(cfg.sim.agents, 100_000, rt.rollout.obs.shape[1:])
+    rt.rollout.replay = replay
+    try:
+        for _ in range(steps):
+            rt.rollout.step(explore=True, random=True)
+    finally:
+        rt.close()
+    return replay
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("updates", type=int)
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    args = parser.parse_args()
+    cfg = load_config("smoke", overrides=[*EMPTY_ROAD_FROM_STANDSTILL, *args.overrides])
+    train, test = collect(cfg, 0, 1500), collect(cfg, 1, 400)
+    trainer = make_trainer(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    held_out = trainer.to_tensors(test.sample(16, 16, np.random.default_rng(5)))
+    rows = []
+    for update in range(1, args.updates + 1):
+        trainer.update(train.sample(4, 16, rng), behavior=False)
+        if update in CHECKPOINTS:
+            with torch.no_grad():
+                _, post, _ = trainer.wm.loss(held_out, trainer.generator)
+                pred = trainer.wm.twohot.mean(trainer.wm.reward(post.feat())).flatten()
+            true = held_out["reward"].float().flatten()
+            corr = float(np.corrcoef(pred.numpy(), true.numpy())[0, 1])
+            mse = float(((pred - true) ** 2).mean())
+            rows.append({"updates": update, "reward_corr": corr, "reward_mse": mse})
+            print(json.dumps(rows[-1]), flush=True)
+    print(json.dumps({"overrides": args.overrides, "reward_var": float(true.var()), "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
