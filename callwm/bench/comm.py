@@ -27,8 +27,7 @@ from callwm.comm.auth import SUITES, Keyring, Scheme
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
-from callwm.comm.keyframes import roll
-from callwm.comm.latent_view import VEHICLE_CHANNELS, layer_decoder
+from callwm.comm.latent_view import VEHICLE_CHANNELS, layer_decoder, roll
 from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Messages
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.sharing import Sharing, within_reach

@@ -27,36 +27,18 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-import torch
-from torch.nn import functional as F
 
 from callwm.comm.message import Messages
 from callwm.comm.table import KeyTable
-from callwm.dreamer.rssm import State
-from callwm.dreamer.world_model import WorldModel
 
 # h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
+# (the shared RSSM's recurrent step: ``callwm.comm.latent_view.roll``)
 Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 def link_keys(receivers: np.ndarray, senders: np.ndarray) -> np.ndarray:
     """(P,) int64 keys of (receiver, sender) pairs: receiver << 32 | sender."""
     return np.asarray(receivers, np.int64) << 32 | np.asarray(senders, np.int64)
-
-
-def roll(model: WorldModel) -> Roll:
-    """The shared RSSM's recurrent step, as a receiver runs it on a tracked state."""
-    rssm = model.rssm
-    param = next(model.parameters())
-
-    @torch.no_grad()
-    def step(h: np.ndarray, z: np.ndarray, action: np.ndarray) -> np.ndarray:
-        ht = torch.as_tensor(h, device=param.device, dtype=torch.float32)
-        zt = F.one_hot(torch.as_tensor(z, device=param.device), rssm.classes).float()
-        at = rssm.one_hot(torch.as_tensor(action, device=param.device))
-        return rssm.recurrent(State(ht, zt), at).float().cpu().numpy()
-
-    return step
 
 
 class KeyframeSchedule:

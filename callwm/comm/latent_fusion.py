@@ -21,8 +21,7 @@ from callwm.bev.frame import BevFrame
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
-from callwm.comm.keyframes import roll
-from callwm.comm.latent_view import layer_decoder
+from callwm.comm.latent_view import layer_decoder, roll
 from callwm.comm.message import LatentFormat
 from callwm.comm.ranges import make_range_policy, policy_class
 from callwm.comm.senders import SenderStates

@@ -7,7 +7,9 @@ import torch
 from torch.nn import functional as F
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
+from callwm.comm.keyframes import Roll
 from callwm.comm.sharing import LayerDecoder
+from callwm.dreamer.rssm import State
 from callwm.dreamer.world_model import WorldModel
 
 # A sender's own box and the vehicles it sees; its "shared" channel is not relayed, so a
@@ -44,3 +46,18 @@ def layer_decoder(model: WorldModel, frame: BevFrame, batch: int = 256) -> Layer
         return np.concatenate(out) if out else np.zeros((0, frame.size, frame.size), np.uint8)
 
     return decode
+
+
+def roll(model: WorldModel) -> Roll:
+    """The shared RSSM's recurrent step, as a receiver runs it on a tracked state."""
+    rssm = model.rssm
+    param = next(model.parameters())
+
+    @torch.no_grad()
+    def step(h: np.ndarray, z: np.ndarray, action: np.ndarray) -> np.ndarray:
+        ht = torch.as_tensor(h, device=param.device, dtype=torch.float32)
+        zt = F.one_hot(torch.as_tensor(z, device=param.device), rssm.classes).float()
+        at = rssm.one_hot(torch.as_tensor(action, device=param.device))
+        return rssm.recurrent(State(ht, zt), at).float().cpu().numpy()
+
+    return step

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from callwm.bev.frame import CHANNELS, BevFrame
-from callwm.comm.keyframes import KeyframeSchedule, roll
+from callwm.comm.keyframes import KeyframeSchedule
+from callwm.comm.latent_view import roll
 from callwm.comm.message import LatentFormat
 from callwm.comm.senders import SenderStates
 from callwm.comm.sharing import Sharing

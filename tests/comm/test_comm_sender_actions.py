@@ -11,7 +11,7 @@ def test_a_background_vehicle_that_brakes_hard_is_encoded_with_a_braking_action(
     state_factory, road, world_model
 ):
     cfg = load_config("smoke", overrides=["setting=lsi"])
-    fusion = LatentFusion(cfg, world_model, np.random.default_rng(0), secret=b"run")
+    fusion = LatentFusion(cfg, world_model, np.random.default_rng(0))
     before = dataclasses.replace(state_factory([[50, 0], [60, 0], [70, 0]]), road=road)
     rasters = np.zeros((1, 7, cfg.bev.size, cfg.bev.size), np.uint8)
     fusion(before, before.agent_rows, rasters)
