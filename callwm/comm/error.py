@@ -26,11 +26,12 @@ from __future__ import annotations
 import numpy as np
 
 # c values ``callwm sweep --param comm.c`` takes without --values, per measure: from 0
-# (every window exceeds it: always widen) through the measured window means of an
-# untrained and a trained ``quick`` model (results/2026-12-15-range-error.json) to
-# above any of them (never widen)
+# (every window exceeds it: always widen) through the measured window means of a
+# ``quick`` model over training (results/2026-12-15-range-error.json,
+# results/2026-12-15-quick-lsi-ranges.json: the KL rises from about 1 to 11 nats as the
+# model learns) to above any of them (never widen)
 C_SWEEP: dict[str, tuple[float, ...]] = {
-    "kl": (0.0, 1.0, 1.5, 2.0, 3.0, 4.0, 50.0),
+    "kl": (0.0, 2.0, 4.0, 6.0, 8.0, 12.0, 50.0),
     "latent": (0.0, 2.0, 3.0, 4.0, 5.0, 9.0),
     "bev": (0.0, 5.0, 10.0, 20.0, 40.0, 256.0),
 }
