@@ -4,7 +4,7 @@
 
 Collects random-policy transitions on an empty straight road whose agents join standing
 still (1,500 env steps to train on, 400 on another seed to test on), trains a fresh world
-model on them for UPDATES world-model-only updates (batch 4 x 16), and prints the
+model on them for UPDATES world-model-only updates (batch 4 x 16 unless told), and prints the
 correlation and the mean squared error of the predicted reward against the true reward of
 the test transitions after 50, 100, 200, 400, 800 and 1,200 updates. A model that has
 learned what the reward depends on reaches a correlation near 1.
@@ -51,6 +51,8 @@ def collect(cfg, seed: int, steps: int) -> Replay:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("updates", type=int)
+    parser.add_argument("--batch", type=int, default=4, help="sequences per update")
+    parser.add_argument("--length", type=int, default=16, help="steps per sequence")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args()
     cfg = load_config("smoke", overrides=[*EMPTY_ROAD_FROM_STANDSTILL, *args.overrides])
@@ -60,7 +62,7 @@ def main() -> None:
     held_out = trainer.to_tensors(test.sample(16, 16, np.random.default_rng(5)))
     rows = []
     for update in range(1, args.updates + 1):
-        trainer.update(train.sample(4, 16, rng), behavior=False)
+        trainer.update(train.sample(args.batch, args.length, rng), behavior=False)
         if update in CHECKPOINTS:
             with torch.no_grad():
                 _, post, _ = trainer.wm.loss(held_out, trainer.generator)
