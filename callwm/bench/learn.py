@@ -2,11 +2,12 @@
 
 The run trains as ``callwm train`` would (its directory holds the config, curves and
 model) and stops at ``train.steps`` or after ``--minutes`` of training, whichever comes
-first. After the first env step (no update yet), every ``--eval-every`` env steps and at the end, the current policy
-is evaluated as ``callwm evaluate`` does (its mode, on the held-out traffic seed): success
-rate, collision rate, return, TTC and, unless ``--no-prediction``, prediction IoU. The
-clock counts training only, not the evaluations. Every agent keeping its lane and speed
-(the idle action) on the same seed gives the reference level a policy has to beat.
+first. After the first env step (no update yet), every ``--eval-every`` env steps and at
+the end, the current policy is evaluated as ``callwm evaluate`` does (its mode, on the
+held-out traffic seed, listening at the ranges training has reached): success rate,
+collision rate, return, TTC and, unless ``--no-prediction``, prediction IoU. The clock
+counts training only, not the evaluations. Every agent keeping its lane and speed (the
+idle action) on the same seed gives the reference level a policy has to beat.
 
 ``learn.json`` (the printed JSON) and ``learn.png`` (the curves against training minutes)
 are written into the run directory.
