@@ -92,7 +92,7 @@ class CommConfig:
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
-    c: float = 2.0  # prediction-error threshold, in the unit of `error` (docs/communication.md)
+    c: float = 4.0  # prediction-error threshold, in the unit of `error` (docs/communication.md)
     # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| or BEV pixel MAE
     error: Literal["kl", "latent", "bev"] = "kl"
     eval_every: int = 20  # training steps between range decisions (the mean error of those)

@@ -30,7 +30,7 @@ train:
   log_every: 50
   checkpoint_every: 1000
 comm:
-  c: 2.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
+  c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
   steps: 400
