@@ -150,6 +150,8 @@ class TrainConfig:
     batch: int = 16
     length: int = 64
     prefill: int = 1000  # environment steps before the first update
+    prefill_hold: int = 1  # steps each random prefill action is held (1: a new one every
+    # step, whose accelerations average out: a car that joins at rest stays near rest)
     pretrain: int = 0  # world-model-only updates on the prefill data before the first
     # actor-critic update: the actor then starts from a model that already sees the road
     replay_capacity: int = 500_000  # transitions kept across all agent streams
@@ -247,6 +249,7 @@ RANGES: dict[str, str] = {
     "train.length": "[1, 4096]",
     "train.prefill": "[0, 1000000000]",
     "train.pretrain": "[0, 1000000]",
+    "train.prefill_hold": "[1, 100000]",
     "train.replay_capacity": "[1, 1000000000]",
     "train.log_every": "[1, 1000000000]",
     "train.checkpoint_every": "[1, 1000000000]",

@@ -110,6 +110,8 @@ class Rollout:
         self.ep_reached = np.zeros(self.n, np.int64)
         self.ep_planned = np.zeros(self.n, np.int64)
         self.ep_due = np.zeros(self.n, np.int64)
+        self.held = np.zeros(self.n, np.int64)  # the random prefill action of each slot
+        self.hold_left = np.zeros(self.n, np.int64)  # steps it is still held
         self.state = None  # recurrent model state of every slot
         self.ranges = make_range_policy(cfg.comm, self.n)  # each slot's range, kept over lives
         self.episode_seed = int(self.rng.integers(2**31 - 1))
@@ -139,6 +141,7 @@ class Rollout:
         self.ep_reached[slots] = 0
         self.ep_planned[slots] = 0
         self.ep_due[slots] = 0
+        self.hold_left[slots] = 0
         k = len(slots)
         no_action, first = np.zeros(k, np.int64), np.ones(k, bool)
         if self.replay is not None:
@@ -155,7 +158,11 @@ class Rollout:
         errors = np.full(self.n, np.nan)  # (A,) NaN: no prediction for that slot
         if random:  # the prefill: no world-model step, no errors
             self.ranges.observe(errors)
-            return self.rng.integers(self.actions, size=self.n)
+            renew = self.hold_left <= 0  # each slot's random action, held train.prefill_hold
+            self.held[renew] = self.rng.integers(self.actions, size=int(renew.sum()))
+            self.hold_left[renew] = self.cfg.train.prefill_hold
+            self.hold_left -= 1
+            return self.held.copy()
         action, self.state = self.trainer.policy_step(
             self.obs, self.state, self.prev_action, self.is_first, sample=explore
         )

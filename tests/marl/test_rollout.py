@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,21 @@ def test_rollout_streams_respect_agent_lives(smoke_cfg):
     # lives started = lives ended (incl. the time-limit truncation) + lives still running
     assert sum(taps) == ended + int(rt.rollout.live.sum())
     assert ended >= cfg.sim.agents  # at least the truncation at the time limit
+
+
+def test_prefill_holds_each_random_action_for_prefill_hold_steps(smoke_cfg):
+    cfg = dataclasses.replace(
+        smoke_cfg,
+        sim=dataclasses.replace(smoke_cfg.sim, vehicles=0, agent_speed=0.0, lane_changes=0),
+        train=dataclasses.replace(smoke_cfg.train, prefill_hold=5),
+    )
+    rt = build_runtime(cfg, seed=3)
+    chosen = []
+    try:
+        for _ in range(20):
+            chosen.append(rt.rollout.choose(explore=True, random=True))
+    finally:
+        rt.close()
+    chosen = np.array(chosen)  # (20, A): the agents never step, so no slot is renewed
+    assert (chosen.reshape(4, 5, -1) == chosen[::5][:, None]).all()  # held 5 steps
+    assert len({tuple(row) for row in chosen[::5]}) > 1  # then drawn anew
