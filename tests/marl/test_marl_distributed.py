@@ -102,7 +102,7 @@ def test_broadcast_weights_reach_the_workers(two_workers):
 
 @pytest.mark.slow
 def test_killed_worker_is_restarted_and_replay_keeps_its_experience(ray, smoke_cfg, tmp_path):
-    cfg = with_overrides(smoke_cfg, ["train.workers=2", "train.steps=80", *SMALL])
+    cfg = with_overrides(smoke_cfg, ["train.workers=2", "train.steps=120", *SMALL])
     kept = {}
 
     def kill_once(learner, pool):
@@ -115,8 +115,8 @@ def test_killed_worker_is_restarted_and_replay_keeps_its_experience(ray, smoke_c
 
     run_dir = train_on_ray(cfg, out=tmp_path / "run", on_chunk=kill_once)
     summary = json.loads((run_dir / "train_summary.json").read_text())
-    assert kept["step"] < 80
-    assert summary["steps"] == 80 and summary["restarts"] == 1
+    assert kept["step"] < 120
+    assert summary["steps"] == 120 and summary["restarts"] == 1
     curves = [json.loads(line) for line in (run_dir / "curves.jsonl").read_text().splitlines()]
     assert curves[-1]["dist/restarts"] == 1
     replay = _final_replay(run_dir)
