@@ -21,8 +21,8 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate a trained run: success, TTC, collisions, bandwidth, prediction IoU",
     "compare": "train and evaluate every information setting; write the report",
     "sweep": "sweep one config value (e.g. comm.c) and plot return and bandwidth",
-    "render": "render agents' BEVs and a top-down overview to a GIF or MP4",
-    "bench": "throughput benchmarks, printed as JSON",
+    "render": "render agents' BEVs and a top-down overview to a GIF, an MP4 or a PNG",
+    "bench": "benchmarks (throughput, a learning curve), printed as JSON",
     "maps": "list, import and show road networks",
     "doctor": "check the installation (torch, libsumo, netconvert, run directory)",
 }

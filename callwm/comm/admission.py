@@ -19,7 +19,7 @@ from collections import Counter
 import numpy as np
 
 from callwm.comm.message import Messages
-from callwm.comm.table import KeyTable
+from callwm.comm.table import KeyTable, link_keys
 
 POSE_TOLERANCE_M = 0.5  # float32 pose rounding and clock jitter
 _GROUP = np.int64(1) << 33  # > any uint32 sequence number: separates groups in one array
@@ -90,7 +90,7 @@ class Admission:
         )
         ok = mask & ~stale[None, :] & ~far
         a, m = np.nonzero(ok)  # (P,) pairs, receiver by receiver
-        key = receivers[a].astype(np.int64) << 32 | msgs.sender[m].astype(np.int64)
+        key = link_keys(receivers[a], msgs.sender[m])
         self._forget(now_ms)
         fresh = self._fresh(key, msgs.seq[m].astype(np.int64), msgs.time_ms[m])
         ok[a[~fresh], m[~fresh]] = False

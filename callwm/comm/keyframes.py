@@ -29,16 +29,11 @@ from collections.abc import Callable
 import numpy as np
 
 from callwm.comm.message import Messages
-from callwm.comm.table import KeyTable
+from callwm.comm.table import KeyTable, link_keys
 
 # h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
 # (the shared RSSM's recurrent step: ``callwm.comm.latent_view.roll``)
 Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-def link_keys(receivers: np.ndarray, senders: np.ndarray) -> np.ndarray:
-    """(P,) int64 keys of (receiver, sender) pairs: receiver << 32 | sender."""
-    return np.asarray(receivers, np.int64) << 32 | np.asarray(senders, np.int64)
 
 
 class KeyframeSchedule:

@@ -26,3 +26,8 @@ class KeyTable:
         vals = np.concatenate([np.asarray(values, np.int64), self.values])
         self.keys, first = np.unique(both, return_index=True)  # a new value comes first
         self.values = vals[first]
+
+
+def link_keys(receivers: np.ndarray, senders: np.ndarray) -> np.ndarray:
+    """(P,) int64 keys of (receiver, sender) pairs: receiver << 32 | sender."""
+    return np.asarray(receivers, np.int64) << 32 | np.asarray(senders, np.int64)

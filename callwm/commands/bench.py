@@ -1,4 +1,4 @@
-"""callwm bench TARGET: throughput benchmarks.
+"""callwm bench TARGET: throughput benchmarks and a learning curve (learn).
 
 Each target is a module ``callwm/bench/<target>.py`` with ``add_arguments(parser)`` and
 ``run(args) -> dict``; the dict is printed as one JSON object (``--json``) or a table.

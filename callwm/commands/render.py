@@ -1,4 +1,4 @@
-"""callwm render: agents' BEVs side by side over a top-down overview, as a GIF or MP4.
+"""callwm render: agents' BEVs side by side over a top-down overview, as a GIF, an MP4 or a PNG.
 
 Agents take the idle action (keep speed and heading) until a trained policy drives them.
 """
