@@ -2,7 +2,10 @@
 
 Which vehicles go into which channel is decided by the caller (the observers) as
 (A, N) masks; this module only draws. Vehicles are filled rotated boxes, waypoints are
-polylines from the vehicle's centre through its valid planned waypoints.
+polylines from the vehicle's centre through its valid planned waypoints. The
+``ego_speed`` channel holds a bar ahead of the ego's box whose length grows with its
+speed: one frame shows how fast the ego goes (the motion cue of ChauffeurNet's rendered
+past poses), which the reward's progress term depends on and a bare road does not show.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from callwm.bev.road import DRIVABLE_BIT, MARKING_BIT, SHIFT, RoadCanvas, line_p
 from callwm.sim.world_state import WorldState
 
 PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
+# The speed cue: as long as the road the ego covers in this time, and this wide
+SPEED_CUE_S, SPEED_CUE_WIDTH = 1.0, 1.0
 
 
 @dataclass(frozen=True)
@@ -118,6 +123,20 @@ class Rasteriser:
                 out[a[start]], lines[start:end], False, 255, self.path_px, cv2.LINE_8, SHIFT
             )
 
+    def draw_speed_cues(self, state: WorldState, rows: np.ndarray, out: np.ndarray) -> None:
+        """Fill each agent's speed cue into its layer out (A, S, S), covering the pixels
+        whose centres lie inside it (half a pixel less on each side, as the boxes)."""
+        half_px = 0.5 / self.frame.ppm
+        front = state.size[rows, 0] / 2 + half_px  # (A,) m ahead of the centre
+        length = state.speed[rows] * SPEED_CUE_S - 2 * half_px
+        w = SPEED_CUE_WIDTH / 2 - half_px
+        for i in np.flatnonzero(length > 0).tolist():
+            x0, x1 = front[i], front[i] + length[i]
+            bar = np.array([[x0, w], [x1, w], [x1, -w], [x0, -w]])  # ego frame, metres
+            cv2.fillConvexPoly(
+                out[i], to_fixed(self.frame.ego_to_pixel(bar)), 255, cv2.LINE_8, SHIFT
+            )
+
     def render(
         self,
         state: WorldState,
@@ -145,6 +164,7 @@ class Rasteriser:
         masks = [ego, seen & ~ego, shared & ~ego & ~seen]
         layers = [out[:, CHANNEL_INDEX[name]] for name in ("ego", "seen", "shared")]
         self.draw_boxes(state, rows, proj, masks, layers)
+        self.draw_speed_cues(state, rows, out[:, CHANNEL_INDEX["ego_speed"]])
         self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
         self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out

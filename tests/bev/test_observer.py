@@ -70,7 +70,7 @@ def test_fused_channels_come_from_outside():
     state = _hidden_car_scene()
 
     def fusion(st, rows, rasters):
-        assert rows.tolist() == [0] and rasters.shape == (1, 7, 128, 128)
+        assert rows.tolist() == [0] and rasters.shape == (1, 8, 128, 128)
         rasters[:, SHARED, :, :] = 255  # a decoder that says "vehicles everywhere"
         rasters[:, INTENT, 10:12, :] = 255
 
@@ -91,7 +91,7 @@ def test_observer_from_config_fits_its_space():
     out = obs.observe(state)
     assert sorted(out) == [100, 102]
     assert all(obs.observation_space().contains(o) for o in out.values())
-    assert out[100].shape == (7, 64, 64)
+    assert out[100].shape == (8, 64, 64)
     assert set(np.unique(out[100]).tolist()) == {0, 255}
     assert obs.batch(state).seen[0, 1]  # 360 degrees: the car behind is seen
 

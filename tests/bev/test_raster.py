@@ -8,7 +8,7 @@ from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.bev.observer import BevObserver
 from callwm.bev.road import RoadCanvas
 from callwm.errors import UserError
-from callwm.sim.world_state import RoadGeometry
+from callwm.sim.world_state import RoadGeometry, WorldState
 
 SEEN, EGO = CHANNEL_INDEX["seen"], CHANNEL_INDEX["ego"]
 
@@ -174,3 +174,16 @@ def test_no_agents_no_observations():
     state = world([[50.0, 0.0], [60.0, 0.0]], agents=())
     for setting in ("local", "oracle", "full"):
         assert BevObserver(BevFrame(), setting).observe(state) == {}
+
+
+@pytest.mark.parametrize("speed,rows", [(0.0, 0), (2.0, 8), (5.0, 20)])
+def test_speed_cue_ahead_of_the_ego_grows_with_its_speed(speed, rows):
+    state = world([[50.0, 0.0]])
+    state = WorldState(**{**state.__dict__, "speed": np.array([speed])})
+    r = _full(state)[0]  # 4 px/m
+    box = np.flatnonzero(r[EGO].any(axis=1))
+    cue = r[CHANNEL_INDEX["ego_speed"]] > 0
+    # speed x 1 s x 4 px/m, right ahead of the box, 1 m wide
+    assert np.flatnonzero(cue.any(axis=1)).tolist() == list(range(box.min() - rows, box.min()))
+    assert set(np.flatnonzero(cue.any(axis=0)).tolist()) <= {62, 63, 64, 65}
+    assert not (cue & (r[EGO] > 0)).any()

@@ -7,26 +7,28 @@ from callwm.bev.rgb import PALETTE, to_rgb
 
 
 def test_each_channel_gets_its_paper_colour():
-    r = np.zeros((len(CHANNELS), 8, 8), np.uint8)
+    n = len(CHANNELS) + 1  # one row per channel and one for the unobserved vehicles
+    r = np.zeros((len(CHANNELS), n, n), np.uint8)
     for i, name in enumerate(CHANNELS):
         r[CHANNEL_INDEX[name], i, :] = 255  # one row per channel
     r[CHANNEL_INDEX["drivable"], :, :] = 255  # road under everything
-    unobserved = np.zeros((8, 8), np.uint8)
-    unobserved[7, :] = 255
+    unobserved = np.zeros((n, n), np.uint8)
+    unobserved[n - 1, :] = 255
     rgb = to_rgb(r, unobserved)
-    assert rgb.shape == (8, 8, 3) and rgb.dtype == np.uint8
+    assert rgb.shape == (n, n, 3) and rgb.dtype == np.uint8
     expect = {
         "ego": (255, 0, 0),  # red
         "seen": (0, 220, 0),  # green
         "shared": (255, 255, 0),  # yellow
         "intentions": (255, 255, 0),  # yellow
         "ego_route": (0, 90, 255),  # blue
+        "ego_speed": (255, 150, 150),  # pale red
         "markings": PALETTE["markings"],
         "drivable": PALETTE["drivable"],
     }
     for name, colour in expect.items():
         assert tuple(rgb[CHANNEL_INDEX[name], 0]) == colour, name
-    assert tuple(rgb[7, 0]) == (128, 128, 128)  # unobserved: gray
+    assert tuple(rgb[n - 1, 0]) == (128, 128, 128)  # unobserved: gray
     assert tuple(to_rgb(np.zeros_like(r))[0, 0]) == (0, 0, 0)
 
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from callwm.bev.frame import CHANNELS
 from callwm.dreamer.sizes import get_size
 from callwm.dreamer.world_model import WorldModel
 from callwm.sim.world_state import RoadGeometry, WorldState
@@ -54,7 +55,7 @@ def road():
 @pytest.fixture(scope="module")
 def world_model():
     torch.manual_seed(0)
-    return WorldModel(get_size("XS"), 7, 32, 15).eval()
+    return WorldModel(get_size("XS"), len(CHANNELS), 32, 15).eval()
 
 
 @pytest.fixture

@@ -142,7 +142,7 @@ def test_keyframe_wire_needs_the_rssm():
 @torch.no_grad()
 def test_roll_is_the_senders_recurrent_step(world_model):
     g = torch.Generator().manual_seed(0)
-    obs = (torch.rand(3, 7, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
+    obs = (torch.rand(3, 8, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
     a = torch.tensor([1, 4, 9])
     first = world_model.step(obs, world_model.initial(3), a, torch.ones(3, dtype=torch.bool), False)
     second = world_model.step(obs, first, a, torch.zeros(3, dtype=torch.bool), False)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from callwm.bev.frame import CHANNEL_INDEX
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.senders import SenderStates
@@ -50,7 +50,7 @@ def test_observer_with_latent_fusion_shares_within_range(state_factory, road, wo
 
 def test_sender_states_carry_h_across_steps(state_factory, world_model):
     senders = SenderStates(world_model)
-    bev = np.zeros((2, 7, 64, 64), np.uint8)
+    bev = np.zeros((2, len(CHANNELS), 64, 64), np.uint8)
     bev[:, 4, 20:30, 30:34] = 255
     _, h1 = senders.step(np.array([3, 4]), bev)
     _, h2 = senders.step(np.array([4, 9]), bev)  # 4 continues, 9 is new
@@ -89,7 +89,7 @@ def test_latent_fusion_refuses_other_settings(world_model):
 
 
 def test_sender_states_use_the_previous_action(world_model):
-    bev = np.zeros((2, 7, 64, 64), np.uint8)
+    bev = np.zeros((2, len(CHANNELS), 64, 64), np.uint8)
     ids = np.array([1, 2])
     runs = []
     for second in ([7, 7], [0, 7]):

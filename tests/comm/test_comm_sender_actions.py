@@ -2,6 +2,7 @@ import dataclasses
 
 import numpy as np
 
+from callwm.bev.frame import CHANNELS
 from callwm.comm.latent_fusion import IDLE_ACTION, LatentFusion
 from callwm.config import load_config
 from callwm.sim.dynamics import ACTIONS, Bicycle, steering_of, step
@@ -13,7 +14,7 @@ def test_a_background_vehicle_that_brakes_hard_is_encoded_with_a_braking_action(
     cfg = load_config("smoke", overrides=["setting=lsi"])
     fusion = LatentFusion(cfg, world_model, np.random.default_rng(0))
     before = dataclasses.replace(state_factory([[50, 0], [60, 0], [70, 0]]), road=road)
-    rasters = np.zeros((1, 7, cfg.bev.size, cfg.bev.size), np.uint8)
+    rasters = np.zeros((1, len(CHANNELS), cfg.bev.size, cfg.bev.size), np.uint8)
     fusion(before, before.agent_rows, rasters)
     rows = np.array([1, 2])
     assert fusion.measured_actions(before, rows).tolist() == [IDLE_ACTION] * 2  # not seen before

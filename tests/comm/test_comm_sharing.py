@@ -24,7 +24,7 @@ def latents(wm, n, seed):
     if (id(wm), n, seed) in _LATENTS:
         return _LATENTS[id(wm), n, seed]
     g = torch.Generator().manual_seed(seed)
-    obs = (torch.rand(n, 7, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
+    obs = (torch.rand(n, 8, 32, 32, generator=g) > 0.9).to(torch.uint8) * 255
     s = wm.step(
         obs, wm.initial(n), torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.bool)
     )
