@@ -123,7 +123,13 @@ class Fleet:
         self.idx = best
         route_distance = np.sqrt(d2[rows, k])
         heading_error = dynamics.wrap(self.yaw - self.path_heading[rows, best])
-        s_now = best * self.step_len
+        # metres along the route; past its end, how far beyond the end point the agent is
+        # (so that an agent that drove past its destination beside it misses the last
+        # waypoint and arrives, instead of driving on until the time limit)
+        end = best == self.path_len - 1
+        beyond = -(dx[rows, k] * np.cos(self.path_heading[rows, best]))
+        beyond -= dy[rows, k] * np.sin(self.path_heading[rows, best])
+        s_now = best * self.step_len + np.where(end, np.maximum(beyond, 0.0), 0.0)
         reached = np.zeros(a, np.int64)
         missed = np.zeros(a, np.int64)
         last = self.wps.shape[1] - 1

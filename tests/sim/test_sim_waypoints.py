@@ -68,3 +68,12 @@ def test_due_waypoints_follow_the_pace_or_what_was_decided():
     assert fast.reached[0] == 5 and fast.due_waypoints(pace)[0] == 5
     drive(idle, 1000)
     assert idle.due_waypoints(pace)[0] == idle.n_wp[0] == 20  # never more than the route
+
+
+def test_driving_past_the_end_beside_the_route_misses_the_last_waypoint_and_arrives():
+    f = fleet_with(straight_route(30.0), lateral=1.5)
+    events = drive(f, 70)  # 35 m at 5 m/s: 5 m past the route's end, 1.5 m beside it
+    assert f.reached[0] == 0 and f.missed[0] == f.n_wp[0] == 10
+    arrived = np.flatnonzero([e.arrived[0] for e in events])
+    # the end waypoint (30 m) is missed once the agent is past it by the 1 m radius
+    assert arrived.size and np.isclose((arrived[0] + 1) * 0.5, 31.5)
