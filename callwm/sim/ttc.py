@@ -13,8 +13,10 @@ j is in i's path corridor when ahead_ij > 0 and |lateral_ij| < (w_i + w_j) / 2. 
     TTC_i = min over j in the corridor with closing_ij > 0 of  max(gap_ij, 0) / closing_ij
 
 capped at ``ttc_max`` (also the value when no vehicle closes in). A vehicle already
-overlapping the corridor ahead with gap <= 0 gives TTC 0. The corridor's leader (smallest
-gap) also feeds the velocity reward.
+overlapping the corridor ahead with gap <= 0 gives TTC 0. Agent i is *closing* in on
+some vehicle when the minimum runs over at least one j (closing_ij > 0 or gap_ij <= 0):
+its TTC is then defined, however far above the cap. The corridor's leader (smallest gap)
+also feeds the velocity reward.
 """
 
 from __future__ import annotations
@@ -28,9 +30,10 @@ def time_to_collision(
     pos_a: np.ndarray, yaw_a: np.ndarray, speed_a: np.ndarray, size_a: np.ndarray,
     pos: np.ndarray, yaw: np.ndarray, speed: np.ndarray, size: np.ndarray,
     self_index: np.ndarray, ttc_max: float,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Agents (A,) against all vehicles (N,); ``self_index`` (A,) is each agent's own row in
-    the N vehicles (excluded). Returns (TTC (A,), leader gap (A,), inf without a leader)."""
+    the N vehicles (excluded). Returns (TTC (A,), closing (A,) bool, leader gap (A,), inf
+    without a leader)."""
     view = agent_view(pos_a, yaw_a, pos)
     return ttc_in_view(view, yaw_a, speed_a, size_a, yaw, speed, size, self_index, ttc_max)
 
@@ -39,7 +42,7 @@ def ttc_in_view(
     view: AgentView, yaw_a: np.ndarray, speed_a: np.ndarray, size_a: np.ndarray,
     yaw: np.ndarray, speed: np.ndarray, size: np.ndarray, self_index: np.ndarray,
     ttc_max: float,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """``time_to_collision`` from the agents' ``view`` of the vehicles: the corridor test
     runs on every pair, the rest only on the pairs in a corridor."""
     a = len(self_index)
@@ -55,4 +58,6 @@ def ttc_in_view(
     ttc, leader_gap = np.full(a, np.inf), np.full(a, np.inf)
     np.minimum.at(ttc, i, t)
     np.minimum.at(leader_gap, i, gap)
-    return np.minimum(ttc, ttc_max), leader_gap
+    closes = np.zeros(a, bool)
+    closes[i[(closing > 0) | (gap <= 0)]] = True
+    return np.minimum(ttc, ttc_max), closes, leader_gap

@@ -184,7 +184,7 @@ class World:
         self.steps += 1
         bg = self.bg = self.traffic.read()
         ev = f.track()
-        collided, ttc, leader_gap, near = self._contacts(bg)
+        collided, ttc, closing, leader_gap, near = self._contacts(bg)
         self.bg_intentions = self.traffic.intentions(np.flatnonzero(near))
         offroad = ~self.drivable.contains(f.pos)
         terms = reward_terms(
@@ -202,7 +202,7 @@ class World:
         ]
         self.collisions += int(collided.sum())
         due = f.due_waypoints(cfg.dt * cfg.reward.target_speed)
-        info = _infos(f, terms, ttc, collided, offroad, ev, due, ends)
+        info = _infos(f, terms, ttc, closing, collided, offroad, ev, due, ends)
         result = StepResult(f.ids.copy(), reward, done, ends, info)
         gone = None
         if done.any():
@@ -215,9 +215,9 @@ class World:
         return result
 
     def _contacts(self, bg: Background) -> tuple[np.ndarray, ...]:
-        """From one view of every vehicle from every agent: (A,) collided, (A,) TTC and
-        leader gap, and (N,) bool: the background vehicles within ``sim.intention_range``
-        of an agent."""
+        """From one view of every vehicle from every agent: (A,) collided, (A,) TTC, closing
+        and leader gap, and (N,) bool: the background vehicles within
+        ``sim.intention_range`` of an agent."""
         f, n = self.fleet, len(self.fleet)
         pos_a, yaw_a = f.pos, f.yaw
         yaw = np.concatenate([yaw_a, bg.yaw])  # (A + N,)
@@ -225,14 +225,14 @@ class World:
         own = np.arange(n)
         view = agent_view(pos_a, yaw_a, np.concatenate([pos_a, bg.pos]))
         collided = agents_hit(view, size[:n], yaw, size, own)
-        ttc, leader_gap = ttc_in_view(
+        ttc, closing, leader_gap = ttc_in_view(
             view, yaw_a, f.v, size[:n], yaw, np.concatenate([f.v, bg.speed]), size, own,
             self.cfg.reward.ttc_max,
         )  # fmt: skip
         near = np.zeros(len(bg.ids), bool)
         if n:
             near = view.dist2[:, n:].min(axis=0) <= self.cfg.intention_range**2
-        return collided, ttc, leader_gap, near
+        return collided, ttc, closing, leader_gap, near
 
     # ------------------------------------------------------------ agents in and out
 
@@ -338,14 +338,18 @@ def _sizes(n: int) -> np.ndarray:
     return out
 
 
-def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, due, ends) -> list:
-    """Per agent: its id, weighted reward terms, TTC, speed, flags and waypoint counts."""
+def _infos(
+    f: Fleet, terms: dict[str, np.ndarray], ttc, closing, collided, offroad, ev, due, ends
+) -> list:
+    """Per agent: its id, weighted reward terms, TTC (and whether some vehicle closes in),
+    speed, flags and waypoint counts."""
     names = tuple(terms)
     return [
         {
             "vehicle_id": vid,
             "reward_terms": dict(zip(names, row, strict=True)),
             "ttc": t,
+            "closing": cl,
             "speed": v,
             "collision": c,
             "offroad": o,
@@ -356,10 +360,11 @@ def _infos(f: Fleet, terms: dict[str, np.ndarray], ttc, collided, offroad, ev, d
             "success_rate": rate,
             "end": end,
         }
-        for vid, row, t, v, c, o, r, m, total, d, rate, end in zip(
+        for vid, row, t, cl, v, c, o, r, m, total, d, rate, end in zip(
             f.ids.tolist(),
             zip(*(x.tolist() for x in terms.values()), strict=True),
             ttc.tolist(),
+            closing.tolist(),
             f.v.tolist(),
             collided.tolist(),
             offroad.tolist(),

@@ -47,7 +47,8 @@ def _dense_ttc(pos_a, yaw_a, speed_a, size_a, pos, yaw, speed, size, own, ttc_ma
         t = np.where(corridor & (closing > 0), np.maximum(gap, 0.0) / closing, np.inf)
     t = np.where(corridor & (gap <= 0), 0.0, t)
     ttc = np.minimum(t.min(axis=1, initial=np.inf), ttc_max)
-    return ttc, np.where(corridor, gap, np.inf).min(axis=1, initial=np.inf)
+    closes = (corridor & ((closing > 0) | (gap <= 0))).any(axis=1)
+    return ttc, closes, np.where(corridor, gap, np.inf).min(axis=1, initial=np.inf)
 
 
 @settings(max_examples=300, deadline=None)
@@ -57,6 +58,7 @@ def test_corridor_pairs_give_the_all_pairs_ttc_and_leader_gap(v, a, ttc_max):
     pos, yaw, size, sp = _split(v)
     own = np.arange(a)
     args = (pos[:a], yaw[:a], sp[:a], size[:a], pos, yaw, sp, size, own, ttc_max)
-    ttc, gap = time_to_collision(*args)
-    ref_ttc, ref_gap = _dense_ttc(*args)
+    ttc, closes, gap = time_to_collision(*args)
+    ref_ttc, ref_closes, ref_gap = _dense_ttc(*args)
     assert np.array_equal(ttc, ref_ttc) and np.array_equal(gap, ref_gap)
+    assert np.array_equal(closes, ref_closes)

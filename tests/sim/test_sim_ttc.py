@@ -17,31 +17,34 @@ def ttc_of(agent, others, ttc_max=10.0):
 
 def test_leader_closing_in():
     # 20 m centre to centre = 15 m gap, closing at 10 - 4 = 6 m/s
-    ttc, gap = ttc_of((0, 0, 0, 10), [(20, 0, 0, 4)])
-    assert np.isclose(ttc[0], 15 / 6) and np.isclose(gap[0], 15)
+    ttc, closing, gap = ttc_of((0, 0, 0, 10), [(20, 0, 0, 4)])
+    assert np.isclose(ttc[0], 15 / 6) and np.isclose(gap[0], 15) and closing[0]
 
 
 def test_faster_leader_behind_and_beside_are_safe():
-    ttc, _ = ttc_of((0, 0, 0, 10), [(20, 0, 0, 12), (-20, 0, 0, 30), (10, 3.5, 0, 0)])
-    assert ttc[0] == 10.0
+    ttc, closing, _ = ttc_of((0, 0, 0, 10), [(20, 0, 0, 12), (-20, 0, 0, 30), (10, 3.5, 0, 0)])
+    assert ttc[0] == 10.0 and not closing[0]
+    ttc, closing, _ = ttc_of((0, 0, 0, 10), [(20, 0, 0, 10)])  # same speed: no closing in
+    assert ttc[0] == 10.0 and not closing[0]
 
 
 def test_nearest_threat_wins_and_oncoming_adds_speed():
     # oncoming car 40 m ahead at 5 m/s: gap 35 m, closing 15 m/s
-    ttc, _ = ttc_of((0, 0, 0, 10), [(40, 0.5, np.pi, 5), (60, 0, 0, 0)])
+    ttc, _, _ = ttc_of((0, 0, 0, 10), [(40, 0.5, np.pi, 5), (60, 0, 0, 0)])
     assert np.isclose(ttc[0], 35 / 15)
 
 
 def test_heading_matters_and_cap_applies():
     # agent faces north; a stopped car 30 m east is not in its corridor
-    ttc, gap = ttc_of((0, 0, np.pi / 2, 10), [(30, 0, 0, 0)])
-    assert ttc[0] == 10.0 and np.isinf(gap[0])
-    ttc, _ = ttc_of((0, 0, np.pi / 2, 10), [(0, 30, 0, 0)])
+    ttc, closing, gap = ttc_of((0, 0, np.pi / 2, 10), [(30, 0, 0, 0)])
+    assert ttc[0] == 10.0 and np.isinf(gap[0]) and not closing[0]
+    ttc, _, _ = ttc_of((0, 0, np.pi / 2, 10), [(0, 30, 0, 0)])
     assert np.isclose(ttc[0], 2.5)
-    ttc, _ = ttc_of((0, 0, 0, 1), [(200, 0, 0, 0)], ttc_max=5.0)
-    assert ttc[0] == 5.0
+    # closing in, 195 s away: capped, but still a step in which a vehicle closes in
+    ttc, closing, _ = ttc_of((0, 0, 0, 1), [(200, 0, 0, 0)], ttc_max=5.0)
+    assert ttc[0] == 5.0 and closing[0]
 
 
 def test_overlap_is_zero():
-    ttc, _ = ttc_of((0, 0, 0, 0), [(3, 0, 0, 0)])
-    assert ttc[0] == 0.0
+    ttc, closing, _ = ttc_of((0, 0, 0, 0), [(3, 0, 0, 0)])
+    assert ttc[0] == 0.0 and closing[0]
