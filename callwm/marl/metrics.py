@@ -12,6 +12,8 @@ of evaluation steps (agents that join and leave contribute the steps they were p
 - collision rate: agent-steps that ended in a collision / agent-steps (%).
 - average TTC: mean time-to-collision over agent-steps (s; the simulator caps TTC, so
   steps with nothing ahead count at the cap).
+- average TTC while closing: the same mean over only the agent-steps in which some
+  vehicle in the agent's path closes in on it (``closing``); undefined (None) when none did.
 - average return: mean undiscounted return per agent episode.
 
 Agent episodes still running when the evaluation ends count too, with the return and
@@ -31,6 +33,7 @@ class TestingMetrics:
     success_rate: float
     collision_rate: float
     avg_ttc: float
+    avg_ttc_closing: float | None
     avg_return: float
     bandwidth_mb: float
     agent_steps: int
@@ -45,14 +48,18 @@ class MetricsRecorder:
     """Collects agent-step and agent-episode records during an evaluation."""
 
     ttc: list[np.ndarray] = field(default_factory=list)  # per step: (A,) seconds
+    closing: list[np.ndarray] = field(default_factory=list)  # per step: (A,) bool
     collided: list[np.ndarray] = field(default_factory=list)  # per step: (A,) bool
     step_bytes: list[float] = field(default_factory=list)  # per step: scene bytes sent
     returns: list[float] = field(default_factory=list)  # per finished agent episode
     reached: list[int] = field(default_factory=list)  # waypoints reached, per episode
     planned: list[int] = field(default_factory=list)  # waypoints planned, per episode
 
-    def add_step(self, ttc: np.ndarray, collided: np.ndarray, sent_bytes: float) -> None:
+    def add_step(
+        self, ttc: np.ndarray, closing: np.ndarray, collided: np.ndarray, sent_bytes: float
+    ) -> None:
         self.ttc.append(np.asarray(ttc, dtype=np.float64).reshape(-1))
+        self.closing.append(np.asarray(closing, dtype=bool).reshape(-1))
         self.collided.append(np.asarray(collided, dtype=bool).reshape(-1))
         self.step_bytes.append(float(sent_bytes))
 
@@ -65,12 +72,14 @@ class MetricsRecorder:
 
     def summary(self) -> TestingMetrics:
         ttc = np.concatenate(self.ttc) if self.ttc else np.zeros(0)
+        closing = np.concatenate(self.closing) if self.closing else np.zeros(0, bool)
         hit = np.concatenate(self.collided) if self.collided else np.zeros(0, bool)
         steps = int(hit.size)
         return TestingMetrics(
             success_rate=100.0 * sum(self.reached) / sum(self.planned) if self.planned else 0.0,
             collision_rate=100.0 * float(hit.mean()) if steps else 0.0,
             avg_ttc=float(ttc.mean()) if ttc.size else 0.0,
+            avg_ttc_closing=closing_ttc(ttc, closing),
             avg_return=float(np.mean(self.returns)) if self.returns else 0.0,
             bandwidth_mb=float(np.mean(self.step_bytes)) / 1e6 if self.step_bytes else 0.0,
             agent_steps=steps,
@@ -110,3 +119,62 @@ def pixel_error(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     """
     diff = np.abs(np.asarray(pred, dtype=np.float64) - np.asarray(true, dtype=np.float64))
     return diff.mean(axis=(-3, -2, -1))
+
+
+def closing_ttc(ttc: np.ndarray, closing: np.ndarray) -> float | None:
+    """Mean TTC over the agent-steps in which some vehicle closes in (``closing``).
+
+    ttc, closing: (N,) per agent-step. Steps with nobody closing in, which the simulator
+    counts at the TTC cap, are left out; a closing vehicle further away than the cap
+    still counts at the cap. None when no vehicle closed in at all.
+    """
+    ttc, closing = np.asarray(ttc, np.float64), np.asarray(closing, bool)
+    return float(ttc[closing].mean()) if closing.any() else None
+
+
+def latent_accuracy(predicted: np.ndarray, posterior: np.ndarray) -> np.ndarray:
+    """Percentage of latents whose predicted class equals the posterior's.
+
+    predicted, posterior: (..., S) class indices of the S categorical latents (the
+    open-loop prior's mode and the mode of the posterior filtered on the real frames).
+    Returns (...,) percentages.
+    """
+    return 100.0 * (np.asarray(predicted) == np.asarray(posterior)).mean(axis=-1)
+
+
+AP_BINS = 1000  # probability bins of the occupancy score counts (width 0.001)
+
+
+def score_counts(prob: np.ndarray, true: np.ndarray, bins: int = AP_BINS) -> np.ndarray:
+    """Pixels by predicted probability bin, vacant and occupied, per horizon.
+
+    prob, true: (B, K, H, W) in [0, 1], the truth binarised at 0.5. Returns (K, 2, bins)
+    counts: ``[:, 0]`` the vacant pixels, ``[:, 1]`` the occupied ones, bin ``i`` holding
+    the probabilities in [i / bins, (i + 1) / bins). Counts add over batches, so the
+    average precision of all predictions needs no pixel kept.
+    """
+    prob = np.asarray(prob, np.float64)
+    k = prob.shape[1]
+    score = np.clip((prob * bins).astype(np.int64), 0, bins - 1)
+    occupied = (np.asarray(true) >= 0.5).astype(np.int64)
+    horizon = np.arange(k).reshape(1, k, 1, 1)
+    index = ((horizon * 2 + occupied) * bins + score).reshape(-1)
+    return np.bincount(index, minlength=k * 2 * bins).reshape(k, 2, bins)
+
+
+def average_precision(counts: np.ndarray) -> np.ndarray:
+    """Average precision of scores from their counts (``score_counts``), per horizon.
+
+    Thresholds run down the bins; AP = sum over thresholds of precision times the gain in
+    recall, i.e. the area under the precision-recall curve without interpolation. Pixels
+    in one bin are tied. A constant score gives the base rate (the share of occupied
+    pixels), a score that ranks every occupied pixel above every vacant one gives 1.
+    counts (..., 2, bins) -> (...,); NaN where nothing is occupied.
+    """
+    counts = np.asarray(counts, np.float64)
+    neg, pos = counts[..., 0, ::-1], counts[..., 1, ::-1]  # highest scores first
+    tp, fp = np.cumsum(pos, -1), np.cumsum(neg, -1)
+    precision = np.divide(tp, tp + fp, out=np.zeros_like(tp), where=tp + fp > 0)
+    total = pos.sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (pos * precision).sum(-1) / np.where(total > 0, total, np.nan)

@@ -207,20 +207,23 @@ class Rollout:
             self.obs[slots] = imgs
             self.prev_action[slots] = act
             self.ep_return[slots] += rew
-            ttc, hit = [], []
+            ttc, closing, hit = [], [], []
             for n, s in zip(acted, slots, strict=True):
                 info = infos[n]
                 self.ep_reached[s] += info["waypoints_reached"]
                 self.ep_planned[s] = info["waypoints_total"]
                 self.ep_due[s] = info["waypoints_due"]
                 ttc.append(info["ttc"])
+                closing.append(info["closing"])
                 hit.append(info["collision"])
                 for k, v in info["reward_terms"].items():
                     log.reward_terms.setdefault(k, []).append(v)
             log.rewards = rew.tolist()
             log.collisions = int(np.sum(hit))
             if self.recorder is not None:
-                self.recorder.add_step(np.array(ttc), np.array(hit), log.sent_bytes)
+                self.recorder.add_step(
+                    np.array(ttc), np.array(closing), np.array(hit), log.sent_bytes
+                )
 
         # agents whose episode ended leave their slot
         for n in acted:
