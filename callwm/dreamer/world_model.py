@@ -149,6 +149,28 @@ class WorldModel(nn.Module):
             "context_h": context.h,
         }
 
+    @torch.no_grad()
+    def filter_frames(
+        self, obs: torch.Tensor, prev_action: torch.Tensor, is_first: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """Filter real frames with the posterior's mode (no sampling), as ``open_loop``
+        filters its context.
+
+        obs (B, T, C, H, W) uint8, prev_action (B, T) int, is_first (B, T) bool. Returns
+        ``z`` (B, T, S) the posterior mode's indices after each frame, and ``one_step``
+        (B, T, C, H, W) the mask probabilities of each frame predicted one step ahead
+        from the frames before it (the prior's mode; on an ``is_first`` frame, from the
+        initial state).
+        """
+        post, _, prior_logp = self.rssm.observe(
+            self.embed(obs), self.rssm.one_hot(prev_action), is_first.bool(), None, False
+        )
+        prior_z = prior_logp.argmax(-1)
+        return {
+            "z": post.z_indices,
+            "one_step": torch.sigmoid(self.decode(prior_z, post.h).float()),
+        }
+
     # ------------------------------------------------------------------ training
 
     def loss(

@@ -85,6 +85,22 @@ def test_step_decode_and_open_loop_shapes(wm):
     assert out["context_z"].shape == (b, 32) and out["context_h"].shape == (b, XS.deter)
 
 
+def test_filtering_the_real_frames_shares_the_open_loop_path_up_to_its_first_step(wm):
+    b, tc, k = 3, 4, 5
+    obs = masks(b, tc + k, C, 32, 32, seed=1)
+    act = torch.randint(0, A, (b, tc + k), generator=torch.Generator().manual_seed(2))
+    first = torch.zeros(b, tc + k, dtype=torch.bool)
+    first[:, 0] = True
+    out = wm.open_loop(obs[:, :tc], act[:, :tc], first[:, :tc], act[:, tc:])
+    real = wm.filter_frames(obs, act, first)
+    assert real["z"].shape == (b, tc + k, 32) and real["one_step"].shape == (b, tc + k, C, 32, 32)
+    assert torch.equal(real["z"][:, tc - 1], out["context_z"])  # the same context filtered
+    # one step ahead of the context, the two predict the same frame the same way
+    torch.testing.assert_close(real["one_step"][:, tc], out["image"][:, 0])
+    # later, one-step predictions see the real frames the open loop does not
+    assert not torch.allclose(real["one_step"][:, -1], out["image"][:, -1])
+
+
 def test_is_first_resets_to_the_learned_initial_state(wm):
     state = wm.initial(2)
     other = type(state)(torch.randn(2, XS.deter), state.z.roll(1, -1))
