@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
-    from callwm.marl.evaluate import idle_metrics, measure
+    from callwm.marl.evaluate import PREDICTION_CURVES, idle_metrics, measure
     from callwm.marl.rollout import Rollout
     from callwm.marl.train import Learner, train
     from callwm.progress import progress_bar
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 reference.update(idle_metrics(cfg, learner.trainer, bar))
             ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
             metrics, _ = measure(cfg, learner.trainer, bar, prediction, ranges)
-        for key in ("pixel_error_curve", "setting", "map", "eval_seed", "steps"):
+        for key in (*PREDICTION_CURVES, "setting", "map", "eval_seed", "steps"):
             metrics.pop(key, None)
         points.append(
             {

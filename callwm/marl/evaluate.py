@@ -16,8 +16,13 @@ actions the agent actually took.
 The predicted vehicle occupancy (the ``seen`` and ``shared`` channels together) is
 compared with the true occupancy of the full-observation BEV at the same step: IoU at
 each horizon, pooled over all predictions (intersections summed over unions summed, so
-that frames with no vehicle do not count as perfect), and the paper's pixel error (0-255
-scale) at every step 1..K.
+that frames with no vehicle do not count as perfect), the average precision of the
+predicted probabilities, pooled the same way, and the paper's pixel error (0-255 scale)
+at every step 1..K. The latent accuracy at each horizon is the percentage of the 32
+latents whose open-loop prediction (the prior's mode) equals the mode of the posterior
+filtered over the real frames up to that step (``WorldModel.filter_frames``), which also
+gives the one-step-ahead predictions: the paper's single-step pixel error over the whole
+BEV, beside the accumulated (open-loop) one, both against the agent's own frames.
 """
 
 from __future__ import annotations
@@ -37,7 +42,15 @@ from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.marl.checkpoints import load_ranges
-from callwm.marl.metrics import MetricsRecorder, occupancy_overlap, pixel_error, pooled_iou
+from callwm.marl.metrics import (
+    MetricsRecorder,
+    average_precision,
+    latent_accuracy,
+    occupancy_overlap,
+    pixel_error,
+    pooled_iou,
+    score_counts,
+)
 from callwm.marl.rollout import model_view
 from callwm.marl.runtime import OCCUPANCY_CHANNELS, build_runtime, make_trainer
 from callwm.progress import progress_bar
@@ -46,6 +59,9 @@ from callwm.sim.env import IDLE, vehicle_id
 
 PREDICTION_STRIDE = 5  # steps between open-loop prediction starts
 EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
+# the pixel-error curves (0-255, at every step 1..K) of metrics.json: vehicle occupancy
+# against the full observation's, and the whole BEV open-loop and one step ahead
+PREDICTION_CURVES = ("pixel_error_curve", "pixel_error_accumulated", "pixel_error_single_step")
 
 
 @dataclasses.dataclass
@@ -65,7 +81,7 @@ def load_trainer(run_dir: Path, cfg: Config) -> Trainer:
 
 
 def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
-    """Open-loop predictions from every start of every sequence long enough."""
+    """Open-loop and one-step predictions from every start of every sequence long enough."""
     starts = [
         (s, t)
         for s, seq in enumerate(seqs)
@@ -73,35 +89,51 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
     ]
     if not starts:
         return {}
-    inter, union, errors, example = 0, 0, [], None
-    device = trainer.device
+    inter, union, counts, example = 0, 0, 0, None
+    errors: dict[str, list[np.ndarray]] = {key: [] for key in PREDICTION_CURVES}
+    accuracy = []
+
+    def tensor(x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, device=trainer.device)
+
     for chunk in range(0, len(starts), 8):
         part = starts[chunk : chunk + 8]
-        obs = np.stack(
-            [np.stack(seqs[s].images[t - context + 1 : t + 1]) for s, t in part]
-        )  # (B, Tc, C, H, W)
-        prev = np.array([seqs[s].actions[t - context + 1 : t + 1] for s, t in part])
+        frames = np.stack(
+            [np.stack(seqs[s].images[t - context + 1 : t + 1 + k]) for s, t in part]
+        )  # (B, Tc + K, C, H, W): the context, then the real frames predicted
+        prev = np.array([seqs[s].actions[t - context + 1 : t + 1 + k] for s, t in part])
         first = np.zeros(prev.shape, bool)
         first[:, 0] = True
-        future = np.array([seqs[s].actions[t + 1 : t + 1 + k] for s, t in part])  # (B, K)
         truth = np.stack([np.stack(seqs[s].truth[t + 1 : t + 1 + k]) for s, t in part])
+        occupied = truth / 255.0  # (B, K, H, W) the full observation's vehicles
         with torch.inference_mode():
             out = trainer.wm.open_loop(
-                torch.as_tensor(obs, device=device),
-                torch.as_tensor(prev, device=device),
-                torch.as_tensor(first, device=device),
-                torch.as_tensor(future, device=device),
+                tensor(frames[:, :context]),
+                tensor(prev[:, :context]),
+                tensor(first[:, :context]),
+                tensor(prev[:, context:]),  # the actions into the predicted frames
             )
+            real = trainer.wm.filter_frames(tensor(frames), tensor(prev), tensor(first))
         image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
         occ = image[:, :, list(OCCUPANCY_CHANNELS)].max(axis=2)  # (B, K, H, W)
-        i, u = occupancy_overlap(occ, truth / 255.0)  # (K,) pixel counts
+        i, u = occupancy_overlap(occ, occupied)  # (K,) pixel counts
         inter, union = inter + i, union + u
-        errors.append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))  # (B, K)
+        counts = counts + score_counts(occ, occupied)
+        # (B, K) each; the whole BEV is scored against the agent's own frames
+        errors["pixel_error_curve"].append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))
+        future = frames[:, context:]
+        errors["pixel_error_accumulated"].append(pixel_error(image * 255.0, future))
+        one_step = real["one_step"][:, context:].float().cpu().numpy()
+        errors["pixel_error_single_step"].append(pixel_error(one_step * 255.0, future))
+        posterior = real["z"][:, context:].cpu().numpy()
+        accuracy.append(latent_accuracy(out["z"].cpu().numpy(), posterior))  # (B, K)
         if example is None:
-            example = {"context": obs[0], "predicted": image[0], "truth": truth[0]}
+            example = {"context": frames[0, :context], "predicted": image[0], "truth": truth[0]}
     return {
         "iou": pooled_iou(inter, union),  # (K,)
-        "pixel_error": np.concatenate(errors),
+        "occupancy_ap": average_precision(counts),  # (K,)
+        "latent_accuracy": np.concatenate(accuracy),  # (N, K) percent
+        **{key: np.concatenate(e) for key, e in errors.items()},  # (N, K) each
         "example": example,
         "starts": len(starts),
     }
@@ -202,10 +234,22 @@ def measure(
         metrics["prediction_drive"] = ecfg.prediction_drive
         metrics["prediction_starts"] = pred.get("starts", 0)
         if pred:
-            for h in ecfg.horizons:
-                metrics[f"iou@{h}"] = float(pred["iou"][h - 1])
-            metrics["pixel_error_curve"] = pred["pixel_error"].mean(axis=0).tolist()
+            metrics.update(_prediction_metrics(pred, ecfg.horizons))
     return metrics, pred
+
+
+def _prediction_metrics(pred: dict[str, Any], horizons) -> dict[str, Any]:
+    """The metrics.json entries of a prediction record: at each horizon, and curves."""
+    out: dict[str, Any] = {}
+    accuracy = pred["latent_accuracy"].mean(axis=0)  # (K,) percent over all windows
+    for h in horizons:
+        out[f"iou@{h}"] = float(pred["iou"][h - 1])
+        out[f"latent_accuracy@{h}"] = float(accuracy[h - 1])
+        if np.isfinite(pred["occupancy_ap"][h - 1]):  # undefined with no vehicle pixel
+            out[f"occupancy_ap@{h}"] = float(pred["occupancy_ap"][h - 1])
+    for key in PREDICTION_CURVES:
+        out[key] = pred[key].mean(axis=0).tolist()
+    return out
 
 
 def idle_metrics(cfg: Config, trainer: Trainer, bar) -> dict[str, float]:
@@ -241,19 +285,27 @@ def _npz(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+def _or_dash(value: float | None) -> float | str:
+    return "-" if value is None else value
+
+
 def metrics_markdown(m: dict[str, Any], horizons) -> str:
     rows = [
         ["success rate (% waypoints reached)", m["success_rate"]],
         ["collision rate (% agent-steps)", m["collision_rate"]],
-        ["average TTC (s)", m["avg_ttc"]],
+        ["average TTC (s), every agent-step, capped", m["avg_ttc"]],
+        ["average TTC (s), agent-steps with a vehicle closing in", _or_dash(m["avg_ttc_closing"])],
         ["average return", m["avg_return"]],
         ["bandwidth (MB per 0.1 s)", m["bandwidth_mb"]],
         ["agent-steps", m["agent_steps"]],
         ["agent episodes", m["episodes"]],
     ]
-    for h in horizons:
-        if f"iou@{h}" in m:
-            rows.append([f"prediction IoU at {h} steps", m[f"iou@{h}"]])
+    for name, key in (
+        ("latent accuracy (% of the 32 latents)", "latent_accuracy"),
+        ("vehicle-occupancy IoU", "iou"),
+        ("vehicle-occupancy average precision", "occupancy_ap"),
+    ):
+        rows += [[f"{name} at {h} steps", m[f"{key}@{h}"]] for h in horizons if f"{key}@{h}" in m]
     drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}[m["prediction_drive"]]
     rows.append([f"prediction windows (on the {drive})", m["prediction_starts"]])
     head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "

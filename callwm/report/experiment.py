@@ -84,6 +84,58 @@ def _prediction_strip(example: dict[str, np.ndarray], path: Path, title: str) ->
     return save_figure(fig, path)
 
 
+TTC_NOTE = (
+    "Avg TTC, every step: the mean over all agent-steps, a step with nobody closing in"
+    " counting at the TTC cap (`sim.reward.ttc_max`). Avg TTC, closing in: the mean over"
+    " the agent-steps in which some vehicle in the agent's path closes in on it."
+)
+ACCURACY_NOTE = (
+    "Latent accuracy @k: the percentage of the 32 latents whose k-step open-loop"
+    " prediction (the prior's mode) equals the posterior's mode filtered over the real"
+    " frames up to that step."
+)
+OCCUPANCY_NOTE = (
+    "Predicted vehicle occupancy against the full observation's: IoU binarised at 0.5,"
+    " AP (average precision) over the predicted probabilities, both pooled over every"
+    " prediction window."
+)
+BEV_ERROR_NOTE = (
+    "Mean absolute pixel error (0-255) over every channel of the agent's own BEV:"
+    " single-step predicts each frame from the real frames before it, accumulated from"
+    " the context alone (open loop)."
+)
+
+
+def _values(ms: list[dict[str, Any]], key: str) -> list[float]:
+    """The runs' values of ``key``, where a run has one (None: undefined there)."""
+    return [m[key] for m in ms if m.get(key) is not None]
+
+
+def _horizon_curves(
+    metrics: dict[str, list[dict[str, Any]]], panels: dict[str, str], path: Path, title: str = ""
+) -> Path:
+    """One panel per metrics.json curve in ``panels`` (key: panel title): per setting, the
+    mean over seeds against the prediction step, +-1 std shaded."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 3.6), squeeze=False)
+    for ax, (key, panel) in zip(axes[0], panels.items(), strict=True):
+        for s, ms in metrics.items():
+            curves = [m[key] for m in ms if key in m]
+            if curves:
+                c = np.asarray(curves)
+                x = np.arange(1, c.shape[1] + 1)
+                ax.plot(x, c.mean(axis=0), label=LABELS.get(s, s))
+                if len(c) > 1:
+                    ax.fill_between(x, c.mean(0) - c.std(0), c.mean(0) + c.std(0), alpha=0.2)
+        ax.set_xlabel("prediction step")
+        ax.set_ylabel("pixel error (0-255)")
+        ax.set_title(panel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return save_figure(fig, path)
+
+
 def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any]) -> Path:
     """Write ``report.md`` and its figures into ``out_dir``; returns the report's path."""
     fig_dir = out_dir / "figures"
@@ -129,38 +181,58 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
             )
             lines += [f"## {title}", "", f"![{title}](figures/{name})", ""]
 
-    header = ["setting", "success rate (%)", "avg TTC (s)", "collision rate (%)", "avg return"]
-    rows = [
-        [LABELS.get(s, s)]
-        + [_mean_std([m[k] for m in ms]) for k in ("success_rate", "avg_ttc", "collision_rate")]
-        + [_mean_std([m["avg_return"] for m in ms])]
-        for s, ms in metrics.items()
+    header = [
+        "setting",
+        "success rate (%)",
+        "avg TTC, every step (s)",
+        "avg TTC, closing in (s)",
+        "collision rate (%)",
+        "avg return",
     ]
-    lines += ["## Testing results", "", markdown_table(header, rows)]
-    header = ["setting", "bandwidth (MB / 0.1 s)"] + [f"IoU @{h}" for h in horizons]
+    keys = ("success_rate", "avg_ttc", "avg_ttc_closing", "collision_rate", "avg_return")
     rows = [
-        [LABELS.get(s, s), _mean_std([m["bandwidth_mb"] for m in ms])]
-        + [_mean_std([m[f"iou@{h}"] for m in ms if f"iou@{h}" in m]) for h in horizons]
+        [LABELS.get(s, s)] + [_mean_std(_values(ms, k)) for k in keys] for s, ms in metrics.items()
+    ]
+    lines += ["## Testing results", "", markdown_table(header, rows), TTC_NOTE, ""]
+    header = ["setting", "bandwidth (MB / 0.1 s)"]
+    header += [f"latent accuracy @{h} (%)" for h in horizons]
+    rows = [
+        [LABELS.get(s, s), _mean_std(_values(ms, "bandwidth_mb"))]
+        + [_mean_std(_values(ms, f"latent_accuracy@{h}")) for h in horizons]
         for s, ms in metrics.items()
     ]
     lines += ["## Bandwidth and prediction accuracy", "", markdown_table(header, rows)]
+    lines += [ACCURACY_NOTE, ""]
+    header = ["setting"] + [f"IoU @{h}" for h in horizons] + [f"AP @{h}" for h in horizons]
+    rows = [
+        [LABELS.get(s, s)]
+        + [
+            _mean_std(_values(ms, f"{key}@{h}"))
+            for key in ("iou", "occupancy_ap")
+            for h in horizons
+        ]
+        for s, ms in metrics.items()
+    ]
+    lines += ["## Vehicle-occupancy prediction", "", markdown_table(header, rows)]
+    lines += [OCCUPANCY_NOTE, ""]
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    for s, ms in metrics.items():
-        curves = [m["pixel_error_curve"] for m in ms if "pixel_error_curve" in m]
-        if curves:
-            c = np.asarray(curves)
-            x = np.arange(1, c.shape[1] + 1)
-            ax.plot(x, c.mean(axis=0), label=LABELS.get(s, s))
-            if len(c) > 1:
-                ax.fill_between(x, c.mean(0) - c.std(0), c.mean(0) + c.std(0), alpha=0.2)
-    ax.set_xlabel("prediction step")
-    ax.set_ylabel("pixel error (0-255)")
-    ax.set_title("Prediction error against horizon")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    save_figure(fig, fig_dir / "prediction_error.png")
+    _horizon_curves(
+        metrics,
+        {"pixel_error_curve": "Vehicle-occupancy pixel error against horizon"},
+        fig_dir / "prediction_error.png",
+    )
     lines += ["## Prediction error against horizon", "", "![](figures/prediction_error.png)", ""]
+    _horizon_curves(
+        metrics,
+        {
+            "pixel_error_single_step": "single-step",
+            "pixel_error_accumulated": "accumulated (open loop)",
+        },
+        fig_dir / "bev_pixel_error.png",
+        "Pixel error of the whole BEV",
+    )
+    lines += ["## Pixel error of the whole BEV", "", "![](figures/bev_pixel_error.png)", ""]
+    lines += [BEV_ERROR_NOTE, ""]
 
     for s in ("local", "lsi"):
         for d in runs.get(s, [])[:1]:

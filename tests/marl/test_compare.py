@@ -17,18 +17,35 @@ from callwm.marl.evaluate import evaluate
 def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     out = compare(smoke_cfg, tmp_path / "cmp", settings=("local", "lsi"), jobs=2)
     report = (out / "report.md").read_text()
-    for heading in ("## Testing results", "## Bandwidth and prediction accuracy", "## Finding"):
+    for heading in (
+        "## Testing results",
+        "## Bandwidth and prediction accuracy",
+        "## Vehicle-occupancy prediction",
+        "## Pixel error of the whole BEV",
+        "## Finding",
+    ):
         assert heading in report
+    for column in ("avg TTC, every step (s)", "avg TTC, closing in (s)", "latent accuracy @5 (%)"):
+        assert column in report
     assert "| Local obs. |" in report and "| LSI (CALL) |" in report
     assert any(f"LSI {v}" in report for v in ("better", "not better", "level with local"))
-    for fig in ("learning_curves.png", "prediction_error.png", "prediction_strip_lsi.png"):
+    figures = ("learning_curves.png", "prediction_error.png", "bev_pixel_error.png")
+    for fig in (*figures, "prediction_strip_lsi.png"):
         assert (out / "figures" / fig).read_bytes()[:4] == b"\x89PNG"
     for setting in ("local", "lsi"):
         run = out / "runs" / f"{setting}-seed0"
         m = json.loads((run / "metrics.json").read_text())
         assert m["setting"] == setting
-        assert 0.0 <= m["iou@5"] <= 1.0
-        assert len(m["pixel_error_curve"]) == max(smoke_cfg.eval.horizons)
+        for h in smoke_cfg.eval.horizons:
+            assert 0.0 <= m[f"iou@{h}"] <= 1.0 and 0.0 <= m[f"occupancy_ap@{h}"] <= 1.0
+            assert 0.0 <= m[f"latent_accuracy@{h}"] <= 100.0
+        k = max(smoke_cfg.eval.horizons)
+        for curve in ("pixel_error_curve", "pixel_error_accumulated", "pixel_error_single_step"):
+            assert len(m[curve]) == k and all(0.0 <= e <= 255.0 for e in m[curve])
+        # one step ahead of the context, both whole-BEV curves score the same prediction
+        assert m["pixel_error_single_step"][0] == pytest.approx(m["pixel_error_accumulated"][0])
+        closing = m["avg_ttc_closing"]
+        assert closing is None or 0.0 <= closing <= smoke_cfg.sim.reward.ttc_max
         assert (run / "config.yaml").is_file() and (run / "versions.json").is_file()
         assert any((run / "tb").iterdir())  # TensorBoard events
     lsi = json.loads((out / "runs" / "lsi-seed0" / "curves.jsonl").read_text().splitlines()[-1])
