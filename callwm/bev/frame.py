@@ -19,7 +19,7 @@ CHANNELS: tuple[str, ...] = (
     "markings",  # lane markings
     "ego_route",  # the ego's planned waypoints
     "ego",  # the ego vehicle
-    "ego_speed",  # the ego's speed cue: a bar ahead of its box, the road it covers in 1 s
+    "ego_speed",  # a gauge of the ego's speed: the filled share of the channel is v / v_max
     "seen",  # vehicles the ego sees directly
     "shared",  # vehicles known only through sharing
     "intentions",  # other vehicles' planned waypoints

@@ -3,9 +3,10 @@
 Which vehicles go into which channel is decided by the caller (the observers) as
 (A, N) masks; this module only draws. Vehicles are filled rotated boxes, waypoints are
 polylines from the vehicle's centre through its valid planned waypoints. The
-``ego_speed`` channel holds a bar ahead of the ego's box whose length grows with its
-speed: one frame shows how fast the ego goes (the motion cue of ChauffeurNet's rendered
-past poses), which the reward's progress term depends on and a bare road does not show.
+``ego_speed`` channel is a gauge, not a place: the share of its pixels that is filled
+(row by row from the bottom) is the ego's speed over the car's top speed, so one frame
+shows how fast the ego goes - which the reward's progress term depends on and a bare road
+does not show - finely enough that one step of acceleration changes many pixels.
 """
 
 from __future__ import annotations
@@ -18,11 +19,11 @@ import numpy as np
 from callwm.bev.boxes import box_corners
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
 from callwm.bev.road import DRIVABLE_BIT, MARKING_BIT, SHIFT, RoadCanvas, line_px, to_fixed
+from callwm.sim.dynamics import Bicycle
 from callwm.sim.world_state import WorldState
 
 PATH_WIDTH = 0.5  # m: stroke of a waypoint polyline
-# The speed cue: as long as the road the ego covers in this time, and this wide
-SPEED_CUE_S, SPEED_CUE_WIDTH = 1.0, 1.0
+SPEED_GAUGE_FULL = Bicycle.max_speed  # m/s at which the ego_speed gauge is full
 
 
 @dataclass(frozen=True)
@@ -123,19 +124,15 @@ class Rasteriser:
                 out[a[start]], lines[start:end], False, 255, self.path_px, cv2.LINE_8, SHIFT
             )
 
-    def draw_speed_cues(self, state: WorldState, rows: np.ndarray, out: np.ndarray) -> None:
-        """Fill each agent's speed cue into its layer out (A, S, S), covering the pixels
-        whose centres lie inside it (half a pixel less on each side, as the boxes)."""
-        half_px = 0.5 / self.frame.ppm
-        front = state.size[rows, 0] / 2 + half_px  # (A,) m ahead of the centre
-        length = state.speed[rows] * SPEED_CUE_S - 2 * half_px
-        w = SPEED_CUE_WIDTH / 2 - half_px
-        for i in np.flatnonzero(length > 0).tolist():
-            x0, x1 = front[i], front[i] + length[i]
-            bar = np.array([[x0, w], [x1, w], [x1, -w], [x0, -w]])  # ego frame, metres
-            cv2.fillConvexPoly(
-                out[i], to_fixed(self.frame.ego_to_pixel(bar)), 255, cv2.LINE_8, SHIFT
-            )
+    def draw_speed_gauges(self, state: WorldState, rows: np.ndarray, out: np.ndarray) -> None:
+        """Fill each agent's speed gauge out (A, S, S): its last round(S * S * v / full)
+        pixels in row-major order, i.e. whole rows from the bottom and the rest of the
+        next row from its right."""
+        a, s = out.shape[0], out.shape[-1]
+        share = np.minimum(np.maximum(state.speed[rows] / SPEED_GAUGE_FULL, 0.0), 1.0)
+        filled = np.round(share * s * s).astype(np.int64)  # (A,)
+        flat = out.reshape(a, s * s)
+        flat[np.arange(s * s)[None, :] >= s * s - filled[:, None]] = 255
 
     def render(
         self,
@@ -164,7 +161,7 @@ class Rasteriser:
         masks = [ego, seen & ~ego, shared & ~ego & ~seen]
         layers = [out[:, CHANNEL_INDEX[name]] for name in ("ego", "seen", "shared")]
         self.draw_boxes(state, rows, proj, masks, layers)
-        self.draw_speed_cues(state, rows, out[:, CHANNEL_INDEX["ego_speed"]])
+        self.draw_speed_gauges(state, rows, out[:, CHANNEL_INDEX["ego_speed"]])
         self.draw_paths(state, rows, proj, ego, out[:, CHANNEL_INDEX["ego_route"]])
         self.draw_paths(state, rows, proj, intentions & ~ego, out[:, CHANNEL_INDEX["intentions"]])
         return out

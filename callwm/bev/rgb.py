@@ -1,4 +1,5 @@
-"""RGB images of BEV rasters for people, in the paper's palette."""
+"""RGB images of BEV rasters for people, in the paper's palette (the ``ego_speed`` gauge is a
+number, not a place: it is not painted)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ PALETTE: dict[str, tuple[int, int, int]] = {
     "markings": (200, 200, 200),
     "intentions": (255, 255, 0),  # others' waypoints: yellow
     "ego_route": (0, 90, 255),  # ego waypoints: blue
-    "ego_speed": (255, 150, 150),  # the ego's speed cue: pale red
     "unobserved": (128, 128, 128),  # debug view only: vehicles the agent does not know
     "shared": (255, 255, 0),  # known via sharing: yellow
     "seen": (0, 220, 0),  # directly observed: green

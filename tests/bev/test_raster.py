@@ -6,6 +6,7 @@ from scenes import CAR, straight_road, world
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.bev.observer import BevObserver
+from callwm.bev.raster import SPEED_GAUGE_FULL
 from callwm.bev.road import RoadCanvas
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry, WorldState
@@ -176,14 +177,13 @@ def test_no_agents_no_observations():
         assert BevObserver(BevFrame(), setting).observe(state) == {}
 
 
-@pytest.mark.parametrize("speed,rows", [(0.0, 0), (2.0, 8), (5.0, 20)])
-def test_speed_cue_ahead_of_the_ego_grows_with_its_speed(speed, rows):
+@pytest.mark.parametrize("speed", [0.0, 0.2, 2.0, 7.5, 15.0, 20.0])
+def test_speed_gauge_fills_the_share_of_its_channel_that_the_speed_is_of_the_top_speed(speed):
     state = world([[50.0, 0.0]])
     state = WorldState(**{**state.__dict__, "speed": np.array([speed])})
-    r = _full(state)[0]  # 4 px/m
-    box = np.flatnonzero(r[EGO].any(axis=1))
-    cue = r[CHANNEL_INDEX["ego_speed"]] > 0
-    # speed x 1 s x 4 px/m, right ahead of the box, 1 m wide
-    assert np.flatnonzero(cue.any(axis=1)).tolist() == list(range(box.min() - rows, box.min()))
-    assert set(np.flatnonzero(cue.any(axis=0)).tolist()) <= {62, 63, 64, 65}
-    assert not (cue & (r[EGO] > 0)).any()
+    gauge = _full(state)[0][CHANNEL_INDEX["ego_speed"]] > 0  # 128 x 128
+    share = min(speed / SPEED_GAUGE_FULL, 1.0)
+    assert gauge.sum() == round(share * gauge.size)
+    assert gauge.reshape(-1)[gauge.size - gauge.sum() :].all()  # from the bottom row up
+    if speed == 0.2:  # one step of full acceleration from rest: dozens of pixels
+        assert gauge.sum() > 200

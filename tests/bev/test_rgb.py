@@ -11,6 +11,7 @@ def test_each_channel_gets_its_paper_colour():
     r = np.zeros((len(CHANNELS), n, n), np.uint8)
     for i, name in enumerate(CHANNELS):
         r[CHANNEL_INDEX[name], i, :] = 255  # one row per channel
+    speed_row = CHANNEL_INDEX["ego_speed"]  # a gauge: not painted, the road shows
     r[CHANNEL_INDEX["drivable"], :, :] = 255  # road under everything
     unobserved = np.zeros((n, n), np.uint8)
     unobserved[n - 1, :] = 255
@@ -22,12 +23,12 @@ def test_each_channel_gets_its_paper_colour():
         "shared": (255, 255, 0),  # yellow
         "intentions": (255, 255, 0),  # yellow
         "ego_route": (0, 90, 255),  # blue
-        "ego_speed": (255, 150, 150),  # pale red
         "markings": PALETTE["markings"],
         "drivable": PALETTE["drivable"],
     }
     for name, colour in expect.items():
         assert tuple(rgb[CHANNEL_INDEX[name], 0]) == colour, name
+    assert tuple(rgb[speed_row, 0]) == PALETTE["drivable"]
     assert tuple(rgb[n - 1, 0]) == (128, 128, 128)  # unobserved: gray
     assert tuple(to_rgb(np.zeros_like(r))[0, 0]) == (0, 0, 0)
 
