@@ -63,6 +63,9 @@ class SimConfig:
     waypoint_radius: float = 2.0  # m: an agent within this of a waypoint has reached it
     lane_changes: int = 2  # at most this many random lane changes on an agent's route
     lane_change_length: float = 25.0  # m over which a planned lane change blends
+    # random: up to lane_changes random lane changes on each agent's route; fixed: none,
+    # every agent keeps its start lane to the section end (the paper's warm start)
+    ego_path: Literal["random", "fixed"] = "random"
     agent_speed: float = 5.0  # m/s when an agent joins
     agent_max_speed: float = 15.0  # m/s, the bicycle model's speed cap
     warmup_steps: int = 50  # SUMO steps of background traffic before agents join
@@ -83,6 +86,7 @@ class BevConfig:
     fov_deg: float = 150.0  # sensor field of view
     occlusion: bool = True
     oracle_hops: int = 1  # relays the oracle setting follows; 1: neighbours' own views
+    waypoints: bool = True  # false: the ego_route and intentions channels stay empty
 
 
 @dataclass
@@ -144,6 +148,17 @@ class ModelConfig:
 
 
 @dataclass
+class CurriculumStage:
+    """One stage of ``train.curriculum``: the world from training step ``step`` on. A key
+    left out (null) keeps the previous stage's value; the first stage's, the config's own."""
+
+    step: int = 0  # environment steps (as train.steps counts them) before the stage begins
+    vehicles: int | None = None  # sim.vehicles
+    ego_path: Literal["random", "fixed"] | None = None  # sim.ego_path
+    waypoints: bool | None = None  # bev.waypoints
+
+
+@dataclass
 class TrainConfig:
     steps: int = 20000  # environment steps per agent
     train_ratio: float = 32.0  # replayed transitions per environment transition
@@ -160,6 +175,8 @@ class TrainConfig:
     workers: int = 0  # 0: in-process rollouts; N>0: N Ray rollout workers
     broadcast_every: int = 10  # learner updates between weight broadcasts to the Ray workers
     chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
+    # stages by training step (vehicles, ego path, waypoints; docs/training.md, "Curriculum")
+    curriculum: tuple[CurriculumStage, ...] = ()
 
 
 @dataclass
@@ -256,6 +273,8 @@ RANGES: dict[str, str] = {
     "train.workers": "[0, 1024]",
     "train.broadcast_every": "[1, 1000000]",
     "train.chunk": "[1, 1000000]",
+    "train.curriculum.step": "[0, 1000000000]",
+    "train.curriculum.vehicles": "[0, 2000]",  # as sim.vehicles
     "eval.steps": "[1, 1000000000]",
     "eval.horizons": "[1, 10000]",
     "eval.context": "[1, 10000]",
@@ -271,12 +290,16 @@ def _in_range(value: float, allowed: str) -> bool:
 
 def _check_ranges(cfg: Config) -> None:
     for key, allowed in RANGES.items():
-        value: Any = cfg
-        for part in key.split("."):
-            value = getattr(value, part)
-        for v in value if isinstance(value, tuple) else (value,):
+        values: list[Any] = [cfg]
+        for part in key.split("."):  # a list of sections (train.curriculum) fans out
+            values = [x for v in values for x in _items(getattr(v, part))]
+        for v in values:
             if v is not None and not _in_range(v, allowed):
                 raise ConfigError(f"config key '{key}' must be in {allowed}, got {v!r}")
+
+
+def _items(value: Any) -> tuple[Any, ...]:
+    return value if isinstance(value, tuple) else (value,)
 
 
 def _type_name(tp: Any) -> str:
@@ -286,7 +309,12 @@ def _type_name(tp: Any) -> str:
     if origin in (typing.Union, types.UnionType):
         return " or ".join(_type_name(a) for a in typing.get_args(tp))
     if origin is tuple:
-        return f"a list of {_type_name(typing.get_args(tp)[0])}"
+        inner = typing.get_args(tp)[0]
+        if dataclasses.is_dataclass(inner):
+            return f"a list of mappings with keys {', '.join(_field_types(inner))}"
+        return f"a list of {_type_name(inner)}"
+    if dataclasses.is_dataclass(tp):
+        return f"a mapping with keys {', '.join(_field_types(tp))}"
     if tp is type(None):
         return "null"
     return getattr(tp, "__name__", str(tp))
@@ -307,7 +335,14 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     elif origin is tuple:
         if isinstance(value, list | tuple):
             inner = typing.get_args(tp)[0]
+            if dataclasses.is_dataclass(inner):  # items named by position: key[0], key[1]
+                return tuple(_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value))
             return tuple(_coerce(v, inner, key) for v in value)
+    elif dataclasses.is_dataclass(tp):
+        if isinstance(value, dict):
+            item = tp()
+            _merge(item, value, prefix=f"{key}.")
+            return item
     elif tp is type(None):
         if value is None:
             return None
@@ -468,6 +503,22 @@ def validate(cfg: Config) -> None:
             f"({t.replay_capacity}) / (sim.agents x train.workers, {streams}); "
             f"raise train.replay_capacity or lower train.length"
         )
+    _check_curriculum(t.curriculum)
+
+
+def _check_curriculum(stages: tuple[CurriculumStage, ...]) -> None:
+    """Stages in order of their steps, each changing something."""
+    steps = [s.step for s in stages]
+    if any(b <= a for a, b in zip(steps, steps[1:], strict=False)):
+        raise ConfigError(
+            f"train.curriculum: the stages' steps must increase, got {', '.join(map(str, steps))}"
+        )
+    for i, s in enumerate(stages):
+        if s.vehicles is None and s.ego_path is None and s.waypoints is None:
+            raise ConfigError(
+                f"train.curriculum[{i}] (step {s.step}) sets nothing; give it vehicles, "
+                "ego_path or waypoints"
+            )
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

@@ -13,10 +13,25 @@ def _leaves(cls, prefix=""):
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
+        item = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else None
         if dataclasses.is_dataclass(tp):
             yield from _leaves(tp, f"{prefix}{f.name}.")
+        elif dataclasses.is_dataclass(item):  # a list of sections: train.curriculum
+            yield from _leaves(item, f"{prefix}{f.name}.")
         else:
             yield f"{prefix}{f.name}", tp
+
+
+STAGE = "train.curriculum."  # a stage's keys are set through the list
+
+
+def _override(key, text):
+    """``--set`` text giving ``key`` the value ``text`` (one stage for a stage's key)."""
+    if key.startswith(STAGE):
+        return f"train.curriculum=[{{vehicles: 1, {key[len(STAGE) :]}: {text}}}]"
+    if key in ("seeds", "eval.horizons"):
+        text = f"[{text}]"
+    return f"{key}={text}"
 
 
 def _number_kind(tp):
@@ -50,11 +65,9 @@ CASES = [(key, v) for key in sorted(NUMERIC) for v in _bad_values(key)]
 
 @pytest.mark.parametrize("key, value", CASES, ids=[f"{k}={v}" for k, v in CASES])
 def test_each_value_outside_its_range_is_one_line_naming_key_and_range(key, value):
-    text = f"[{value}]" if key in ("seeds", "eval.horizons") else repr(value)
-    if text == "nan":
-        text = ".nan"  # YAML's NaN
+    text = ".nan" if value != value else repr(value)  # YAML's NaN
     with pytest.raises(ConfigError) as info:
-        load_config("smoke", overrides=[f"{key}={text}"])
+        load_config("smoke", overrides=[_override(key, text)])
     message = str(info.value)
     assert "\n" not in message
     assert f"'{key}'" in message and RANGES[key] in message
@@ -70,7 +83,7 @@ def test_the_closed_lower_edge_of_each_range_is_accepted():
         lo = float(allowed[1:-1].split(",")[0])
         if allowed[0] == "[" and key not in CROSS:
             value = int(lo) if NUMERIC[key] is int else lo
-            cfg = load_config("smoke", overrides=[f"{key}={value}"])
+            cfg = load_config("smoke", overrides=[_override(key, value)])
             assert cfg is not None
 
 

@@ -14,7 +14,8 @@ Each step the observer decides, per agent, which vehicles go into the ``seen``,
   writes the ``shared`` and ``intentions`` channels from decoded latents.
 
 In every setting ``shared`` holds only what is not seen directly: pixels already in
-``seen`` are cleared from it after any fusion.
+``seen`` are cleared from it after any fusion. Without ``waypoints`` (``bev.waypoints``
+false) the ``ego_route`` and ``intentions`` channels stay empty.
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ from callwm.bev.visibility import DEFAULT_SENSOR, Sensor, relayed, visible
 from callwm.config import SETTINGS, Config
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry, WorldState
+
+
+WAYPOINT_CHANNELS = [CHANNEL_INDEX["ego_route"], CHANNEL_INDEX["intentions"]]
 
 
 class Fusion(Protocol):
@@ -65,6 +69,7 @@ class BevObserver:
         comm_range: float = 30.0,
         fusion: Fusion | None = None,
         hops: int = 1,
+        waypoints: bool = True,
     ):
         if setting not in SETTINGS:
             raise UserError(f"unknown setting '{setting}'; choose one of: {', '.join(SETTINGS)}")
@@ -78,6 +83,7 @@ class BevObserver:
         self.frame = frame
         self.setting = setting
         self.hops = hops
+        self.waypoints = waypoints  # a curriculum stage may change it between episodes
         self.sensor = sensor
         self.comm_range = comm_range  # m, for agents without their own range
         self.fusion = fusion
@@ -149,6 +155,8 @@ class BevObserver:
         if self.setting in ("oracle", "lss", "lsi"):  # the others share nothing
             shared_px = rasters[:, CHANNEL_INDEX["shared"]]
             shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
+        if not self.waypoints:
+            rasters[:, WAYPOINT_CHANNELS] = 0
         return BevBatch(rows, rasters, seen, shared, intentions)
 
     def observe(self, state: WorldState) -> dict[int, np.ndarray]:
@@ -175,4 +183,5 @@ def make_observer(cfg: Config, fusion: Fusion | None = None) -> BevObserver:
         comm_range=cfg.comm.fixed_range,
         fusion=fusion,
         hops=b.oracle_hops,
+        waypoints=b.waypoints,
     )

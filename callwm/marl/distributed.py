@@ -40,6 +40,7 @@ from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.log import get_logger
 from callwm.marl.checkpoints import load_progress, save_ranges
+from callwm.marl.curriculum import Curriculum
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime, make_trainer
 from callwm.marl.train import Learner, open_run
@@ -119,6 +120,7 @@ class RolloutWorker:
             self.rt.rollout.ranges.load_state_dict(ranges)
         self.buffer = _Buffer()
         self.rt.rollout.replay = self.buffer
+        self.curriculum = Curriculum(cfg)
         self.version = -1
 
     def pid(self) -> int:
@@ -131,12 +133,14 @@ class RolloutWorker:
     def weights(self) -> dict[str, dict[str, Any]]:
         return policy_weights(self.rt.trainer)
 
-    def collect(self, k: int, random_steps: int) -> Chunk:
-        """k env steps, the first ``random_steps`` of them with random actions (prefill)."""
+    def collect(self, k: int, random_steps: int, start: int) -> Chunk:
+        """k env steps, the first ``random_steps`` of them with random actions (prefill);
+        ``start``: the run's step count at the first (the curriculum stage follows it)."""
         t0 = time.perf_counter()
         logs = []
         for i in range(k):
             self.buffer.step = i
+            self.curriculum.apply(start + i, self.rt.rollout)
             logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
         calls, self.buffer.calls = self.buffer.calls, []
         ranges = self.rt.rollout.ranges.state_dict()
@@ -203,8 +207,8 @@ class WorkerPool:
         for actor in self.actors:
             actor.set_weights.remote(*self.weights)
 
-    def submit(self, w: int, k: int, random_steps: int) -> None:
-        self.pending[w] = (self.actors[w].collect.remote(k, max(random_steps, 0)), k)
+    def submit(self, w: int, k: int, random_steps: int, start: int) -> None:
+        self.pending[w] = (self.actors[w].collect.remote(k, max(random_steps, 0), start), k)
 
     def next(self) -> tuple[int, Chunk | None, int]:
         """The next chunk to arrive as (worker, chunk, k); chunk is None when its worker
@@ -255,11 +259,13 @@ def _drive(
         nonlocal issued
         k = min(tcfg.chunk, tcfg.steps - issued)
         if k > 0:
-            pool.submit(w, k, random_steps=tcfg.prefill - issued)
+            pool.submit(w, k, random_steps=tcfg.prefill - issued, start=issued)
             issued += k
 
     def progress() -> dict[str, Any]:
         return {"workers": pool.n, "restarts": pool.restarts, "worker_ranges": pool.ranges}
+
+    curriculum = Curriculum(learner.cfg)  # followed by the learner's step, for the curves
 
     t0 = time.perf_counter()
     for w in range(pool.n):
@@ -279,10 +285,12 @@ def _drive(
             for *fields, slots in adds:
                 learner.replay.add(*fields, streams=w * agents + slots)
             t = time.perf_counter()
+            curriculum.apply(learner.step)
             learner.add_step(out_log)
             learning += time.perf_counter() - t
             agent_steps += out_log.agents
-            learner.end_step(bar, task, progress, {"dist/restarts": pool.restarts})
+            record = {"dist/restarts": pool.restarts, **curriculum.note(learner.run_dir)}
+            learner.end_step(bar, task, progress, record)
             if trainer.updates - sent_at >= tcfg.broadcast_every:
                 pool.broadcast(trainer)
                 sent_at = trainer.updates

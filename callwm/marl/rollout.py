@@ -128,6 +128,11 @@ class Rollout:
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self._join(obs, list(obs))
 
+    def restart(self) -> None:
+        """End the open episodes here (cut, like a time limit: nothing terminal enters the
+        replay); the next step starts a new episode, whose first steps are ``is_first``."""
+        self.live[:] = False
+
     def _join(self, obs: dict[str, np.ndarray], names: list[str]) -> None:
         if not names:
             return

@@ -37,6 +37,7 @@ from callwm.marl.checkpoints import (
     save_checkpoint,
     save_ranges,
 )
+from callwm.marl.curriculum import Curriculum
 from callwm.marl.rollout import Rollout, StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.progress import progress_bar
@@ -255,9 +256,11 @@ def train(
                     "ranges": rollout.ranges.state_dict(),
                 }
 
+            curriculum = Curriculum(cfg)
             while learner.step < total:
+                curriculum.apply(learner.step, rollout)
                 learner.add_step(rollout.step(explore=True, random=learner.prefill))
-                learner.end_step(bar, task, progress)
+                learner.end_step(bar, task, progress, curriculum.note(run_dir))
                 if on_step is not None and on_step(learner, rollout):
                     break
             save_ranges(run_dir, rollout.ranges.state_dict())

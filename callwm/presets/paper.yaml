@@ -1,8 +1,8 @@
 # paper: the sizes of the paper's experiments, for a GPU (appendix "Experiments Details").
 seeds: [0, 1, 2]
 sim:
-  map: four_lane
-  vehicles: 150
+  map: town04  # the 150 m section of Town04's four-lane highway, traffic over the whole town
+  vehicles: 250  # the world of the curriculum's last stage, which evaluation runs in
   agents: 10
   max_steps: 1000
 bev:
@@ -19,6 +19,10 @@ train:
   replay_capacity: 70000  # 7 x 128 x 128 uint8 frames: ~7.5 GiB, under the 8 GiB replay bound
   log_every: 1000
   checkpoint_every: 10000
+  curriculum:  # the paper's warm start (appendix "Pre-training")
+    - {step: 0, vehicles: 50, ego_path: fixed, waypoints: false}
+    - {step: 80000, vehicles: 150, waypoints: true}
+    - {step: 170000, vehicles: 250, ego_path: random}
 comm:
   eval_every: 2000  # the paper evaluates the range every 2k steps: of training, so 150
   # decisions in 300k steps whatever the episode length (sim.max_steps)

@@ -35,6 +35,7 @@ vector-env libraries do) draws its own episodes.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import numbers
 
@@ -184,6 +185,14 @@ class TrafficEnv(ParallelEnv):
         return np.ascontiguousarray(frame[..., ::-1])
 
     # ------------------------------------------------------------ episodes
+
+    def set_task(self, vehicles: int, ego_path: str) -> None:
+        """From the next ``reset`` on, ``vehicles`` background vehicles (``sim.vehicles``)
+        and agents' routes of kind ``ego_path`` (``sim.ego_path``): what a curriculum
+        stage changes."""
+        self.cfg = dataclasses.replace(self.cfg, vehicles=vehicles, ego_path=ego_path)
+        self.world.cfg = self.cfg
+        self.state_space = self._state_space()
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:

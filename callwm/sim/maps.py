@@ -2,7 +2,9 @@
 
 CARLA's Town01, Town03 and Town04 ship with the package as gzip-compressed OpenDRIVE files
 (``callwm/sim/data/maps``, MIT, licence text beside them) and resolve by name like the
-generated roads. The cache lives in ``$CALLWM_CACHE/maps`` (default ``~/.cache/callwm/maps``):
+generated roads. A town on its own has no task section (agents walk random lanes anywhere
+in it); a built-in task (``CARLA_TASKS``: ``town04``) is a town with the section found on
+its highway (``callwm.sim.highway``), the background traffic still over the whole town. The cache lives in ``$CALLWM_CACHE/maps`` (default ``~/.cache/callwm/maps``):
 ``builtin/NAME-HASH.net.xml`` for generated roads and CARLA's towns, and
 ``imported/NAME.net.xml`` (with ``NAME.json``: source file and hash) for imports. The hash
 covers the input (plain XML or xodr bytes), the netconvert options and SUMO's version, so a
@@ -35,6 +37,9 @@ _PLAIN_OPTIONS = ["--no-turnarounds", "true", "--offset.disable-normalization", 
 _XODR_OPTIONS = ["--no-turnarounds", "true", "--opendrive.internal-shapes", "true"]
 _CARLA = resources.files("callwm.sim") / "data" / "maps"
 CARLA_TOWNS = ("Town01", "Town03", "Town04")
+# built-in tasks on CARLA's towns: name -> (town, car lanes of the highway the agents drive)
+CARLA_TASKS: dict[str, tuple[str, int]] = {"town04": ("Town04", 4)}
+TASK_SECTION = 150.0  # m: a task's section is centred on its edge for this length (the paper's)
 
 
 @dataclass(frozen=True)
@@ -148,6 +153,17 @@ def carla_town(name: str) -> MapInfo:
     return MapInfo(name=name, net_path=out, section=None, source="carla")
 
 
+def carla_task(name: str) -> MapInfo:
+    """A built-in task: a CARLA town with its agents' section on the town's highway."""
+    from callwm.sim.highway import straight_section
+    from callwm.sim.network import read_network
+
+    town, lanes = CARLA_TASKS[name]
+    info = carla_town(town)
+    section = straight_section(read_network(info.net_path, name), lanes, TASK_SECTION)
+    return MapInfo(name=name, net_path=info.net_path, section=section, source="carla")
+
+
 def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
     """Convert an OpenDRIVE map with netconvert and store it under ``name`` (default: stem)."""
     path = Path(file)
@@ -157,7 +173,7 @@ def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
         raise UserError(
             f"map name '{name}' may use only letters, digits, '_', '.' and '-'; pass --name"
         )
-    if name in GENERATORS or name in CARLA_TOWNS:
+    if name in GENERATORS or name in CARLA_TOWNS or name in CARLA_TASKS:
         raise UserError(
             f"'{name}' is a built-in map name; pass --name to store the import under another"
         )
@@ -186,6 +202,7 @@ def list_maps() -> list[tuple[str, str]]:
     """(name, source) of every map ``resolve`` accepts by name."""
     rows = [(n, "builtin") for n in GENERATORS]
     rows += [(n, "carla") for n in CARLA_TOWNS]
+    rows += [(n, f"carla: {town}'s {lanes}-lane highway") for n, (town, lanes) in CARLA_TASKS.items()]
     for n in imported_names():
         meta = json.loads((cache_root() / "imported" / f"{n}.json").read_text())
         rows.append((n, meta.get("source", "?")))
@@ -198,6 +215,8 @@ def resolve(spec: str) -> MapInfo:
         return builtin(spec)
     if spec in CARLA_TOWNS:
         return carla_town(spec)
+    if spec in CARLA_TASKS:
+        return carla_task(spec)
     if spec.endswith(".xodr"):
         if not Path(spec).is_file():
             raise UserError(f"OpenDRIVE file '{spec}' not found")

@@ -254,7 +254,9 @@ class World:
                 length = cfg.section_length
                 if self.map.section is not None:
                     length = self.map.section.start + cfg.section_length - s
-                changes = int(self.rng.integers(cfg.lane_changes + 1))
+                changes = 0  # a fixed path keeps its start lane
+                if cfg.ego_path == "random":
+                    changes = int(self.rng.integers(cfg.lane_changes + 1))
                 lane = self._starts[c.lane[j]][0]
                 cand = plan_route(
                     self.net, self.rng, lane, s, length, changes, cfg.lane_change_length

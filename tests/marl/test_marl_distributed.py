@@ -172,8 +172,8 @@ def test_worker_chunk_replays_like_an_in_process_rollout(smoke_cfg):
         for _ in range(30):
             rt.rollout.step(random=True)
         chunked = Replay(cfg.sim.agents, 1000, rt.rollout.obs.shape[1:])
-        for _ in range(3):
-            for adds, _log in worker.collect(10, random_steps=10).steps():
+        for i in range(3):
+            for adds, _log in worker.collect(10, random_steps=10, start=10 * i).steps():
                 for *fields, slots in adds:
                     chunked.add(*fields, streams=slots)
     finally:
