@@ -35,7 +35,6 @@ from callwm.config import SETTINGS, Config
 from callwm.errors import UserError
 from callwm.sim.world_state import RoadGeometry, WorldState
 
-
 WAYPOINT_CHANNELS = [CHANNEL_INDEX["ego_route"], CHANNEL_INDEX["intentions"]]
 
 

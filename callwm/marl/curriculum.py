@@ -97,4 +97,7 @@ class Curriculum:
                 "on" if stage.waypoints else "off",
             )  # fmt: skip
             self._written = stage
-        return {"curriculum/stage": float(stage.index), "curriculum/vehicles": float(stage.vehicles)}
+        return {
+            "curriculum/stage": float(stage.index),
+            "curriculum/vehicles": float(stage.vehicles),
+        }

@@ -20,7 +20,7 @@ from callwm.sim.network import Network
 MAX_TURN = np.radians(5.0)  # the most an edge's lane may turn and still count as straight
 
 
-def _turn(shape: np.ndarray) -> float:
+def lane_turn(shape: np.ndarray) -> float:
     """How far a lane's direction ranges along its centre line, radians."""
     h = np.unwrap(polyline.headings(shape))
     return float(h.max() - h.min())
@@ -31,7 +31,7 @@ def straight_section(net: Network, lanes: int, length: float) -> Section:
     best: tuple[float, str] | None = None
     for edge in sorted(net.edges):
         ids = net.edges[edge]
-        if len(ids) != lanes or any(_turn(net.lanes[i].shape) > MAX_TURN for i in ids):
+        if len(ids) != lanes or any(lane_turn(net.lanes[i].shape) > MAX_TURN for i in ids):
             continue
         span = min(net.lanes[i].shape_length for i in ids)
         if best is None or span > best[0]:

@@ -202,7 +202,9 @@ def list_maps() -> list[tuple[str, str]]:
     """(name, source) of every map ``resolve`` accepts by name."""
     rows = [(n, "builtin") for n in GENERATORS]
     rows += [(n, "carla") for n in CARLA_TOWNS]
-    rows += [(n, f"carla: {town}'s {lanes}-lane highway") for n, (town, lanes) in CARLA_TASKS.items()]
+    rows += [
+        (n, f"carla: {town}'s {lanes}-lane highway") for n, (town, lanes) in CARLA_TASKS.items()
+    ]
     for n in imported_names():
         meta = json.loads((cache_root() / "imported" / f"{n}.json").read_text())
         rows.append((n, meta.get("source", "?")))

@@ -4,14 +4,13 @@ import pytest
 from callwm.config import SimConfig
 from callwm.errors import UserError
 from callwm.sim import maps, polyline
-from callwm.sim.highway import MAX_TURN, straight_section
+from callwm.sim.highway import MAX_TURN, lane_turn, straight_section
 from callwm.sim.network import read_network
 from callwm.sim.world import World
 
 
 def _turn(net, lane_id):
-    h = np.unwrap(polyline.headings(net.lanes[lane_id].shape))
-    return h.max() - h.min()
+    return lane_turn(net.lanes[lane_id].shape)
 
 
 def test_town04_is_town04_with_its_section_on_a_straight_four_lane_edge():
@@ -26,7 +25,7 @@ def test_town04_is_town04_with_its_section_on_a_straight_four_lane_edge():
     assert span >= 200.0  # the 150 m section and room around it
     assert np.isclose(info.section.start, (span - 150.0) / 2)
     # no straight four-lane edge is longer
-    for edge, ids in net.edges.items():
+    for ids in net.edges.values():
         if len(ids) == 4 and all(_turn(net, ln) <= MAX_TURN for ln in ids):
             assert min(net.lanes[ln].shape_length for ln in ids) <= span
     assert len(net.edges) > 50  # traffic has the whole town, not the one edge
