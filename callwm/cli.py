@@ -35,21 +35,6 @@ class _Parser(argparse.ArgumentParser):
         raise UserError(f"{message} (see {self.prog} --help)")
 
 
-def config_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options every config-driven command takes."""
-    group = parser.add_argument_group("configuration")
-    group.add_argument("--preset", default="quick", help="named preset (smoke, quick, paper)")
-    group.add_argument("--config", metavar="FILE", help="YAML file of config overrides")
-    group.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one config value, e.g. --set train.steps=1000 (repeatable)",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="callwm",

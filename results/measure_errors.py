@@ -18,8 +18,8 @@ import torch
 
 from callwm.comm.error import kl_error, latent_error
 from callwm.config import load_config, load_run_config
+from callwm.marl.metering import prediction_errors
 from callwm.marl.runtime import build_runtime
-from callwm.marl.sharing import prediction_errors
 
 STEPS = 300
 
@@ -42,7 +42,7 @@ def main() -> None:
             with torch.inference_mode():
                 obs = torch.as_tensor(rollout.obs[live])
                 post = wm.posterior_logp(obs, st.h).float().numpy()
-                prior = wm.rssm.prior_logp(st.h).float().numpy()
+                prior = wm.prior_logp(st.h).float().numpy()
             none = np.zeros((len(live), 1, 2))
             off = np.zeros((len(live), 1), bool)
             sampled = st.z.float().argmax(-1).numpy()

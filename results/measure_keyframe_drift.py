@@ -23,7 +23,7 @@ import torch
 
 from callwm.bev.frame import CHANNEL_INDEX
 from callwm.bev.observer import make_observer
-from callwm.comm.keyframes import roll
+from callwm.comm.latent_view import roll
 from callwm.comm.senders import SenderStates
 from callwm.config import load_config
 from callwm.dreamer.sizes import get_size
@@ -54,7 +54,7 @@ def local_views(frames: int, agents: int) -> np.ndarray:
 def measure(model: WorldModel, views: np.ndarray, bf16: bool, steps: int) -> dict:
     rng = np.random.default_rng(0)
     ids = np.arange(SENDERS)
-    actions = rng.integers(0, model.rssm.actions, (steps + 1, SENDERS))
+    actions = rng.integers(0, model.actions, (steps + 1, SENDERS))
     senders, step = SenderStates(model), roll(model)
     context = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else torch.no_grad()
     hs, zs = [], []

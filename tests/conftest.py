@@ -71,3 +71,11 @@ def _map_cache(tmp_path_factory):
         os.environ.pop("CALLWM_CACHE", None)
     else:
         os.environ["CALLWM_CACHE"] = old
+
+
+@pytest.fixture
+def smoke_cfg(tmp_path):
+    """The smoke preset with the local setting, runs written under tmp_path."""
+    from callwm.config import load_config
+
+    return load_config("smoke", overrides=["setting=local", f"run_root={tmp_path / 'runs'}"])

@@ -16,9 +16,8 @@ import dataclasses
 import time
 
 from callwm.bev.observer import BevObserver, make_observer
-from callwm.cli import config_arguments
-from callwm.commands import config_from_args
 from callwm.errors import UserError
+from callwm.options import config_arguments, config_from_args
 from callwm.sim.env import make_env
 from callwm.sim.vector_observer import VectorObserver
 from callwm.sim.world_state import WorldState

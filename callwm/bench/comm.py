@@ -28,9 +28,9 @@ from callwm.comm.bev_message import BevCodec
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
 from callwm.comm.latent_view import VEHICLE_CHANNELS, layer_decoder, roll
+from callwm.comm.link import V2VLink, within_reach
 from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Messages
 from callwm.comm.meter import BandwidthMeter
-from callwm.comm.sharing import Sharing, within_reach
 from callwm.config import CommConfig, load_config
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.world_model import WorldModel
@@ -181,7 +181,7 @@ class SenderLatents:
     def __call__(self, states: list[WorldState], radius: float) -> list[tuple]:
         """Per state: (rows, z, h, actions) of the vehicles within ``radius`` of an agent."""
         fmt, rng = self.fmt, np.random.default_rng(self.seed)
-        h0 = torch.tanh(self.model.rssm.h0).detach().float().numpy()
+        h0 = self.model.initial(1).h[0].detach().float().numpy()
         prev: dict[int, tuple] = {}
         out = []
         for s in states:
@@ -207,7 +207,7 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
         drop_prob=args.drop, auth=args.auth, h_wire=wire, keyframe_every=args.keyframe_every
     )
     frame = BevFrame(size=args.bev_size)
-    share = Sharing(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
+    link = V2VLink(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
     most = max(s.n for s in states)
     pool = (rng.random((most, frame.size, frame.size)) > 0.9).astype(np.uint8) * 255
     decoded = []  # per step: (sender rows mod 1024, z, h) decoded
@@ -221,30 +221,30 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
         n_agents = len(s.agent_rows)
         ranges = np.full(n_agents, args.range)
         t0 = time.perf_counter()
-        share.send(s, rows, z, h, ranges, actions=act)
+        link.send(s, rows, z, h, ranges, actions=act)
         t1 = time.perf_counter()
         bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
         decoded.append((np.zeros(0, np.int64), z[:0], h[:0]))
-        share.fuse(s, bev, layers)
+        link.deliver(s, bev, layers)
         fuse_s += time.perf_counter() - t1
         send_s += t1 - t0
-    out = _summary(share.meter)
-    out["links_accepted_per_step"] = share.accepted / args.steps
-    out["links_fused_per_step"] = share.fused / args.steps  # within window reach
-    out["dropped"] = dict(share.rejected)
-    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps, share, decoded
+    out = _summary(link.meter)
+    out["links_accepted_per_step"] = link.accepted / args.steps
+    out["links_fused_per_step"] = link.fused / args.steps  # within window reach
+    out["dropped"] = dict(link.rejected)
+    return out, 1000 * send_s / args.steps, 1000 * fuse_s / args.steps, link, decoded
 
 
 def _keyframe_costs(args, latents, runs, model, agents: float) -> dict:
     """What the keyframe wire costs and buys beside today's format, on the same latents.
 
-    ``runs``: (share, decoded) of the keyframe run and today's; ``decoded`` per step
+    ``runs``: (link, decoded) of the keyframe run and today's; ``decoded`` per step
     (sender rows mod 1024, z, h) as the receivers decoded them.
     """
-    (share, decoded), (_, full_decoded) = runs
-    m = share.meter.summary()
+    (link, decoded), (_, full_decoded) = runs
+    m = link.meter.summary()
     kinds, count = m["mb_per_step_by_kind"], m["messages_per_step_by_kind"]
-    refused = share.rejected.get("chain", 0)
+    refused = link.rejected.get("chain", 0)
     out = {
         "keyframe_every": args.keyframe_every,
         "keyframes_per_step": count.get("keyframe", 0.0),
@@ -252,10 +252,10 @@ def _keyframe_costs(args, latents, runs, model, agents: float) -> dict:
         "keyframe_mb_per_step": kinds.get("keyframe", 0.0),
         "delta_mb_per_step": kinds.get("delta", 0.0),
         # of the links that passed every check, the share whose sender's h was known
-        "decodable_share": share.accepted / max(share.accepted + refused, 1),
+        "decodable_share": link.accepted / max(link.accepted + refused, 1),
         # each receiver rolls every sender it follows: one RSSM step per decoded delta link
-        "rssm_steps_per_agent_step": share.chains.rolled_links / args.steps / agents,
-        "rssm_steps_shared_per_step": share.chains.rolled / args.steps,  # once per sender
+        "rssm_steps_per_agent_step": link.chains.rolled_links / args.steps / agents,
+        "rssm_steps_shared_per_step": link.chains.rolled / args.steps,  # once per sender
     }
     err_tx = err_full = 0.0
     sample = []  # (z, h decoded from keyframes, h today's format decodes)
@@ -330,7 +330,7 @@ def _quality(args, states: list[WorldState]) -> dict:
     local.reset(states[0])
     fmt = LatentFormat(deter=1, max_waypoints=args.waypoints)
     frame = local.frame
-    share = Sharing(
+    link = V2VLink(
         CommConfig(drop_prob=args.drop, auth=args.auth, h_wire="full"),  # z names the sender
         frame,
         fmt,
@@ -347,10 +347,10 @@ def _quality(args, states: list[WorldState]) -> dict:
         layers[rows] = np.maximum(views[:, CHANNEL_INDEX["ego"]], views[:, CHANNEL_INDEX["seen"]])
         z = np.zeros((len(rows), fmt.groups), np.int64)
         z[:, 0], z[:, 1] = np.divmod(rows, fmt.classes)
-        share.send(
+        link.send(
             s, rows, z, np.zeros((len(rows), 1), np.float32), np.full(len(s.agent_rows), args.range)
         )
-        fused = share.fuse(
+        fused = link.deliver(
             s, local.batch(s).rasters, lambda z, h, v=layers: v[z[:, 0] * 32 + z[:, 1]]
         )
         want, got = oracle.batch(s).rasters[:, shared] > 0, fused[:, shared] > 0
@@ -441,7 +441,7 @@ def run(args: argparse.Namespace) -> dict:
         return _latent_run(args, states, latents, fmt, rng, intentions, wire, keyed)
 
     lss = latent_run(False)[0]
-    lsi, send_ms, fuse_ms, share, decoded = latent_run(True)
+    lsi, send_ms, fuse_ms, link, decoded = latent_run(True)
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
     agents = float(np.mean([len(s.agent_rows) for s in states]))  # SUMO lets agents join
@@ -475,10 +475,10 @@ def run(args: argparse.Namespace) -> dict:
     }
     if args.h_wire == "keyframe":
         today = latent_run(True, "full")
-        runs = (share, decoded), (today[3], today[4])
+        runs = (link, decoded), (today[3], today[4])
         out["keyframes"] = _keyframe_costs(args, latents, runs, model, agents)
         out["keyframes"]["full_mb_per_step"] = today[0]["mb_per_step"]
-        out["keyframes"]["roll_ms_per_step"] = 1000 * share.chains.roll_s / args.steps
+        out["keyframes"]["roll_ms_per_step"] = 1000 * link.chains.roll_s / args.steps
     senders = max(1, round(lsi["messages_per_step"]))
     out["auth"] = args.auth
     out["auth_costs"] = _auth_costs(args, fmt, senders, lsi["links_accepted_per_step"] / agents)

@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from callwm.cli import config_arguments
 from callwm.errors import UserError
 from callwm.io import atomic_write_json
+from callwm.options import config_arguments
 
 CURVE_KEYS = ("success_rate", "collision_rate", "avg_return")
 
@@ -47,8 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
     from callwm.marl.evaluate import PREDICTION_CURVES, idle_metrics, measure
+    from callwm.marl.learner import Learner
     from callwm.marl.rollout import Rollout
-    from callwm.marl.train import Learner, train
+    from callwm.marl.train import train
     from callwm.progress import progress_bar
 
     if args.minutes <= 0:

@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> dict:
     cfg = ModelConfig(
         size=args.size, image=args.image, threads=args.threads, precision=args.precision
     )
-    trainer = Trainer(cfg, CHANNELS, ACTIONS)
+    trainer = Trainer(cfg, channels=CHANNELS, actions=ACTIONS)
     wm, beh = trainer.wm, trainer.behavior
     out = {
         "size": args.size,

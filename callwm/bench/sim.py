@@ -29,7 +29,8 @@ from callwm.config import SimConfig
 from callwm.errors import UserError
 from callwm.progress import track
 from callwm.sim import maps
-from callwm.sim.env import IDLE, make_env
+from callwm.sim.dynamics import IDLE
+from callwm.sim.env import make_env
 from callwm.sim.network import read_network
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import Traffic

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from callwm.config import BevConfig
+
 # Mask channels of a BEV raster, in this order (uint8, 0 or 255).
 CHANNELS: tuple[str, ...] = (
     "drivable",  # drivable area
@@ -25,6 +27,9 @@ CHANNELS: tuple[str, ...] = (
     "intentions",  # other vehicles' planned waypoints
 )
 CHANNEL_INDEX: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
+# the vehicle channels: the occupancy that prediction accuracy scores and
+# model.vehicle_weight weights
+OCCUPANCY_CHANNELS: tuple[int, ...] = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
 
 
 @dataclass(frozen=True)
@@ -32,6 +37,11 @@ class BevFrame:
     size: int = 128  # pixels per side
     meters: float = 32.0  # metres across
     ego_offset: float = 12.0  # metres from the bottom edge to the ego
+
+    @classmethod
+    def from_config(cls, cfg: BevConfig) -> BevFrame:
+        """The frame of the ``bev`` section: every agent's and every sender's BEV."""
+        return cls(size=cfg.size, meters=cfg.meters, ego_offset=cfg.ego_offset)
 
     @property
     def ppm(self) -> float:

@@ -19,7 +19,6 @@ In every setting ``shared`` holds only what is not seen directly: pixels already
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -36,6 +35,9 @@ from callwm.sim.world_state import RoadGeometry, WorldState
 
 
 class Fusion(Protocol):
+    """What fills an agent's shared channels from received messages under ``lss`` and
+    ``lsi``: ``callwm.comm.latent_fusion.LatentFusion``."""
+
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill the ``shared`` and ``intentions`` channels of rasters (A, C, S, S) in place.
 
@@ -43,6 +45,30 @@ class Fusion(Protocol):
         agents' local views.
         """
         ...
+
+
+class ListeningRanges:
+    """The communication range (m) each agent listens at, by vehicle id; an agent not
+    listed (one joining this step) listens at ``default``. The rollout's range policy
+    sets them (``callwm.comm.ranges``); the ``oracle`` observer and latent fusion read them."""
+
+    def __init__(self, default: float) -> None:
+        self.set(np.zeros(0, np.int64), np.zeros(0), default)
+
+    def set(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
+        """The ranges (A,) of agents ``ids`` (A,); any other agent listens at ``default``."""
+        order = np.argsort(ids)
+        self.ids, self.ranges = np.asarray(ids, np.int64)[order], np.asarray(ranges)[order]
+        self.default = float(default)
+
+    def of(self, ids: np.ndarray) -> np.ndarray:
+        """(A,) the range each agent of ``ids`` listens at."""
+        out = np.full(len(ids), self.default, np.float64)
+        if len(self.ids):
+            at = np.minimum(np.searchsorted(self.ids, ids), len(self.ids) - 1)
+            found = self.ids[at] == ids
+            out[found] = self.ranges[at[found]]
+        return out
 
 
 @dataclass(frozen=True)
@@ -79,9 +105,8 @@ class BevObserver:
         self.setting = setting
         self.hops = hops
         self.sensor = sensor
-        self.comm_range = comm_range  # m, for agents without their own range
+        self.listening = ListeningRanges(comm_range)  # until a range policy sets them
         self.fusion = fusion
-        self._ranges: dict[int, float] = {}
         self._road: RoadGeometry | None = None
         self.rasteriser: Rasteriser | None = None
 
@@ -95,16 +120,9 @@ class BevObserver:
             self.rasteriser = Rasteriser(self.frame, RoadCanvas(state.road, self.frame.ppm))
             self._road = state.road
 
-    def set_ranges(self, ranges: Mapping[int, float], default: float | None = None) -> None:
-        """Communication ranges (m) by agent vehicle id; others listen at ``default``
-        (None: keep ``comm_range``)."""
-        self._ranges = {int(k): float(v) for k, v in ranges.items()}
-        if default is not None:
-            self.comm_range = float(default)
-
     def ranges(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
         """(A,) communication range of each agent at ``rows``."""
-        return np.array([self._ranges.get(int(i), self.comm_range) for i in state.ids[rows]])
+        return self.listening.of(state.ids[rows])
 
     def links(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
         """(A, N) bool: the connected vehicles each agent hears (within its range)."""
@@ -167,12 +185,11 @@ class BevObserver:
 
 def make_observer(cfg: Config, fusion: Fusion | None = None) -> BevObserver:
     """The BEV observer a config describes."""
-    b = cfg.bev
     return BevObserver(
-        BevFrame(size=b.size, meters=b.meters, ego_offset=b.ego_offset),
+        BevFrame.from_config(cfg.bev),
         cfg.setting,
-        Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion),
+        Sensor.from_config(cfg.bev),
         comm_range=cfg.comm.fixed_range,
         fusion=fusion,
-        hops=b.oracle_hops,
+        hops=cfg.bev.oracle_hops,
     )

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from callwm.bev.boxes import sight_points
+from callwm.config import BevConfig
 from callwm.sim.world_state import WorldState
 
 
@@ -24,6 +25,11 @@ class Sensor:
     range: float = 32.0  # m
     fov: float = np.deg2rad(150.0)  # rad, full opening angle centred on the heading
     occlusion: bool = True
+
+    @classmethod
+    def from_config(cls, cfg: BevConfig) -> Sensor:
+        """The sensor of the ``bev`` section: every agent's and every sender's."""
+        return cls(range=cfg.sensor_range, fov=np.deg2rad(cfg.fov_deg), occlusion=cfg.occlusion)
 
 
 DEFAULT_SENSOR = Sensor()

@@ -32,7 +32,7 @@ from callwm.comm.message import Messages
 from callwm.comm.table import KeyTable, link_keys
 
 # h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
-# (the shared RSSM's recurrent step: ``callwm.comm.latent_view.roll``)
+# (the shared world model's recurrent step: ``callwm.comm.latent_view.roll``)
 Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 

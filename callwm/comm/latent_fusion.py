@@ -1,11 +1,12 @@
-"""The ``lss`` / ``lsi`` settings as the BEV observer's ``Fusion``.
+"""Latent fusion: the ``lss`` / ``lsi`` settings as the BEV observer's ``Fusion``.
 
 Each step: the vehicles within reach of an agent (the farthest its range policy can
 ever listen: ``comm.range_max`` for ``call``) render their local BEVs (agents' are
 the observer's local rasters), step their world-model state on them in one batch, and
 send (z, h) (h in keyframes only under ``comm.h_wire: keyframe``) and, under ``lsi``,
-their waypoints; the agents receive, check, decode and fuse. The agents' ranges are set from outside (``set_ranges``): the rollout's range
-policy (``callwm.comm.ranges``) decides them.
+their waypoints over the ``V2VLink``; the agents receive, check, decode and fuse. The
+agents' ranges are set from outside (``listening``): the rollout's range policy
+(``callwm.comm.ranges``) decides them.
 
 A sender's previous action conditions the h it sends: an agent's is the action it took
 (``set_actions``); a background vehicle SUMO drives is given the table action nearest to
@@ -18,43 +19,37 @@ from __future__ import annotations
 import numpy as np
 
 from callwm.bev.frame import BevFrame
+from callwm.bev.observer import Fusion, ListeningRanges
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
 from callwm.comm.latent_view import layer_decoder, roll
+from callwm.comm.link import V2VLink, within_reach
 from callwm.comm.message import LatentFormat
 from callwm.comm.ranges import make_range_policy, policy_class
 from callwm.comm.senders import SenderStates
-from callwm.comm.sharing import Sharing, within_reach
 from callwm.comm.table import KeyTable
 from callwm.config import Config
-from callwm.dreamer.world_model import WorldModel
+from callwm.dreamer.protocol import WorldModelProtocol
 from callwm.errors import UserError
-from callwm.sim.dynamics import Bicycle, nearest_action, steering_of, wrap
+from callwm.sim.dynamics import IDLE, Bicycle, nearest_action, steering_of, wrap
 from callwm.sim.world_state import RoadGeometry, WorldState
 
-# (acceleration 0, steering 0) in the paper's 3 x 5 action table (DESIGN.md): the previous
-# action of a background vehicle not seen the step before
-IDLE_ACTION = 7
 
-
-class LatentFusion:
+class LatentFusion(Fusion):
     def __init__(
         self,
         cfg: Config,
-        model: WorldModel,
+        model: WorldModelProtocol,
         rng: np.random.Generator,
     ) -> None:
         if cfg.setting not in ("lss", "lsi"):
             raise UserError(f"latent fusion serves settings lss and lsi, not '{cfg.setting}'")
-        b, rssm = cfg.bev, model.rssm
-        self.frame = BevFrame(size=b.size, meters=b.meters, ego_offset=b.ego_offset)
-        self.sensor = Sensor(range=b.sensor_range, fov=np.deg2rad(b.fov_deg), occlusion=b.occlusion)
-        fmt = LatentFormat(
-            rssm.stoch, rssm.classes, rssm.deter, cfg.comm.h_dtype, cfg.sim.waypoints, rssm.actions
-        )
+        self.frame = BevFrame.from_config(cfg.bev)
+        self.sensor = Sensor.from_config(cfg.bev)
+        fmt = LatentFormat.of(model, cfg.comm.h_dtype, cfg.sim.waypoints)
         lsi = cfg.setting == "lsi"
-        self.sharing = Sharing(cfg.comm, self.frame, fmt, rng, lsi, cfg.sim.dt, roll(model))
+        self.link = V2VLink(cfg.comm, self.frame, fmt, rng, lsi, cfg.sim.dt, roll(model))
         self.reach = policy_class(cfg.comm).reach(cfg.comm)
         self.dt, self.car = cfg.sim.dt, Bicycle(max_speed=cfg.sim.agent_max_speed)
         self.senders = SenderStates(model)
@@ -62,8 +57,8 @@ class LatentFusion:
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
         self._actions = KeyTable()  # vehicle id -> the action it took last step
-        start = float(make_range_policy(cfg.comm, 1).ranges()[0])  # until set_ranges
-        self._ranges = (np.zeros(0, np.int64), np.zeros(0), start)
+        start = float(make_range_policy(cfg.comm, 1).ranges()[0])  # until a policy sets them
+        self.listening = ListeningRanges(start)
         self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))  # ids, speed, yaw
 
     def set_actions(self, actions: dict[int, int]) -> None:
@@ -71,32 +66,17 @@ class LatentFusion:
         self._actions = KeyTable()
         self._actions.set(np.array(list(actions), np.int64), np.array(list(actions.values())))
 
-    def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        """The ranges (A,) of agents ``ids`` (A,); any other agent listens at ``default``."""
-        order = np.argsort(ids)
-        self._ranges = (np.asarray(ids, np.int64)[order], np.asarray(ranges)[order], default)
-
-    def ranges(self, ids: np.ndarray) -> np.ndarray:
-        """(A,) the range each agent of ``ids`` listens at."""
-        keys, values, default = self._ranges
-        out = np.full(len(ids), default, np.float64)
-        if len(keys):
-            at = np.minimum(np.searchsorted(keys, ids), len(keys) - 1)
-            found = keys[at] == ids
-            out[found] = values[at[found]]
-        return out
-
     def reset(self) -> None:
         self._actions = KeyTable()
         self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-        self.sharing.reset()
+        self.link.reset()
         self.senders.reset()
 
     def measured_actions(self, state: WorldState, rows: np.ndarray) -> np.ndarray:
         """(S,) the table action nearest to what the vehicles at ``rows`` did since the
-        last step (``IDLE_ACTION`` for one not present then)."""
+        last step (``IDLE`` for one not present then)."""
         ids, speed, yaw = self._last
-        out = np.full(len(rows), IDLE_ACTION, np.int64)
+        out = np.full(len(rows), IDLE, np.int64)
         if len(ids):
             at = np.minimum(np.searchsorted(ids, state.ids[rows]), len(ids) - 1)
             known = ids[at] == state.ids[rows]
@@ -127,7 +107,7 @@ class LatentFusion:
 
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
-        ranges = self.ranges(state.ids[rows])  # (A,)
+        ranges = self.listening.of(state.ids[rows])  # (A,)
         send = np.flatnonzero(within_reach(state, self.reach))
         ids = state.ids[send]
         acts = self._actions.get(ids, -1)
@@ -136,8 +116,8 @@ class LatentFusion:
         if len(send):
             z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
-            z, h = np.zeros((0, self.sharing.fmt.groups)), np.zeros((0, self.sharing.fmt.deter))
-        self.sharing.send(state, send, z, h, ranges, actions=acts)
-        rasters[:] = self.sharing.fuse(state, rasters, self.decode)
+            z, h = np.zeros((0, self.link.fmt.groups)), np.zeros((0, self.link.fmt.deter))
+        self.link.send(state, send, z, h, ranges, actions=acts)
+        rasters[:] = self.link.deliver(state, rasters, self.decode)
         order = np.argsort(state.ids)
         self._last = (state.ids[order], state.speed[order], state.yaw[order])

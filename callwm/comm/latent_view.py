@@ -8,9 +8,8 @@ from torch.nn import functional as F
 
 from callwm.bev.frame import CHANNEL_INDEX, BevFrame
 from callwm.comm.keyframes import Roll
-from callwm.comm.sharing import LayerDecoder
-from callwm.dreamer.rssm import State
-from callwm.dreamer.world_model import WorldModel
+from callwm.comm.link import LayerDecoder
+from callwm.dreamer.protocol import WorldModelProtocol
 
 # A sender's own box and the vehicles it sees; its "shared" channel is not relayed, so a
 # vehicle never comes back to the receiver it came from through another sender.
@@ -26,17 +25,17 @@ def model_input(bev: np.ndarray, image: int) -> torch.Tensor:
     return ((small >= 127.5) * 255).to(torch.uint8)
 
 
-def layer_decoder(model: WorldModel, frame: BevFrame, batch: int = 256) -> LayerDecoder:
+def layer_decoder(model: WorldModelProtocol, frame: BevFrame, batch: int = 256) -> LayerDecoder:
     """A ``LayerDecoder`` that runs ``model.decode`` batched and resizes to ``frame``."""
     channels = [CHANNEL_INDEX[c] for c in VEHICLE_CHANNELS]
-    param = next(model.parameters())
+    device = model.device
 
     @torch.no_grad()
     def decode(z: np.ndarray, h: np.ndarray) -> np.ndarray:
         out = []
         for start in range(0, len(z), batch):
-            zt = torch.as_tensor(z[start : start + batch], device=param.device)
-            ht = torch.as_tensor(h[start : start + batch], device=param.device, dtype=param.dtype)
+            zt = torch.as_tensor(z[start : start + batch], device=device)
+            ht = torch.as_tensor(h[start : start + batch], device=device, dtype=torch.float32)
             probs = torch.sigmoid(model.decode(zt, ht).float())[:, channels].amax(1)  # (M, s, s)
             if probs.shape[-1] != frame.size:
                 probs = F.interpolate(
@@ -48,16 +47,15 @@ def layer_decoder(model: WorldModel, frame: BevFrame, batch: int = 256) -> Layer
     return decode
 
 
-def roll(model: WorldModel) -> Roll:
-    """The shared RSSM's recurrent step, as a receiver runs it on a tracked state."""
-    rssm = model.rssm
-    param = next(model.parameters())
+def roll(model: WorldModelProtocol) -> Roll:
+    """The shared world model's recurrent step, as a receiver runs it on a tracked state."""
+    device = model.device
 
     @torch.no_grad()
     def step(h: np.ndarray, z: np.ndarray, action: np.ndarray) -> np.ndarray:
-        ht = torch.as_tensor(h, device=param.device, dtype=torch.float32)
-        zt = F.one_hot(torch.as_tensor(z, device=param.device), rssm.classes).float()
-        at = rssm.one_hot(torch.as_tensor(action, device=param.device))
-        return rssm.recurrent(State(ht, zt), at).float().cpu().numpy()
+        ht = torch.as_tensor(h, device=device, dtype=torch.float32)
+        zt = torch.as_tensor(z, device=device)
+        at = torch.as_tensor(action, device=device)
+        return model.recurrent(ht, zt, at).cpu().numpy()
 
     return step

@@ -2,7 +2,7 @@
 
 A message is a keyframe, which carries h, or a delta, which carries instead the action
 that led from the sender's previous state to this one: a receiver that holds the previous
-state rolls h forward itself with the shared RSSM (``callwm.comm.keyframes``).
+state rolls h forward itself with the shared world model (``callwm.comm.keyframes``).
 
 ``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
 of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
@@ -13,11 +13,14 @@ raster size of the BEV itself.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from callwm.bev.frame import BevFrame
+
+if TYPE_CHECKING:  # messages need no torch
+    from callwm.dreamer.protocol import WorldModelProtocol
 
 HDtype = Literal["float16", "float32", "int8"]
 WAYPOINT_GRID = 128  # cells per side of the waypoint grid (7 bits per axis)
@@ -33,6 +36,14 @@ class LatentFormat:
     h_dtype: HDtype = "float16"  # precision h travels in
     max_waypoints: int = 10  # W: waypoints per message at most
     actions: int = 15  # size of the action table a delta's action indexes
+
+    @classmethod
+    def of(cls, model: WorldModelProtocol, h_dtype: HDtype, max_waypoints: int) -> LatentFormat:
+        """The format of ``model``'s latents (``model.latent``) and action table."""
+        latent = model.latent
+        return cls(
+            latent.stoch, latent.classes, latent.deter, h_dtype, max_waypoints, model.actions
+        )
 
     @property
     def z_bits(self) -> int:

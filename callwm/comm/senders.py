@@ -1,7 +1,7 @@
-"""The sending side's world-model state: every vehicle that may send runs the shared RSSM.
+"""The sending side's world-model state: every vehicle that may send runs the shared world model.
 
 A vehicle's h is recurrent, so it must be filtered every step to be worth sending. Each
-step the vehicles within reach of an agent (``sharing.within_reach``) are stepped
+step the vehicles within reach of an agent (``link.within_reach``) are stepped
 together in one batch on their own local BEVs; a vehicle that was not stepped the step
 before starts from the initial state (``is_first``). Agents have a sender state too,
 fed with their local (not fused) BEV: what a vehicle shares is what it saw itself.
@@ -13,12 +13,11 @@ import numpy as np
 import torch
 
 from callwm.comm.latent_view import model_input
-from callwm.dreamer.rssm import State
-from callwm.dreamer.world_model import WorldModel
+from callwm.dreamer.protocol import State, WorldModelProtocol
 
 
 class SenderStates:
-    def __init__(self, model: WorldModel) -> None:
+    def __init__(self, model: WorldModelProtocol) -> None:
         self.model = model
         self.reset()
 
@@ -36,7 +35,7 @@ class SenderStates:
         Returns z (S, G) int64 indices and h (S, D) float32, the posterior modes.
         """
         model = self.model
-        device = next(model.parameters()).device
+        device = model.device
         s = len(ids)
         prev = model.initial(s)
         known = np.zeros(s, bool)

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.cli import config_arguments
-from callwm.commands import config_from_args
 from callwm.config import SETTINGS
+from callwm.options import config_arguments, config_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +41,7 @@ def jobs_argument(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from callwm.errors import UserError
-    from callwm.marl.compare import compare
+    from callwm.experiments.compare import compare
 
     settings = [s.strip() for s in args.settings.split(",") if s.strip()]
     bad = [s for s in settings if s not in SETTINGS]

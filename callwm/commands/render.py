@@ -9,10 +9,10 @@ import argparse
 
 from callwm.bev.animation import check_suffix, film, write_animation
 from callwm.bev.observer import make_observer
-from callwm.cli import config_arguments
 from callwm.config import load_config
 from callwm.errors import UserError
 from callwm.log import get_logger
+from callwm.options import config_arguments
 from callwm.progress import track
 from callwm.sim.env import make_env
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.cli import config_arguments
-from callwm.commands import config_from_args
 from callwm.commands.compare import jobs_argument
+from callwm.options import config_arguments, config_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from callwm.marl.compare import parse_values, sweep
+    from callwm.experiments.sweep import parse_values, sweep
 
     cfg = config_from_args(args)
     values = parse_values(args.values) if args.values is not None else None

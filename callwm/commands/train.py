@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.cli import config_arguments
-from callwm.commands import config_from_args
+from callwm.options import config_arguments, config_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

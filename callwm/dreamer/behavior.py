@@ -14,9 +14,10 @@ import copy
 import torch
 from torch import nn
 
+from callwm.config import ModelConfig
 from callwm.dreamer.dists import TwoHot, sample_onehot, unimix_logits
 from callwm.dreamer.nets import MLP
-from callwm.dreamer.rssm import State
+from callwm.dreamer.protocol import State
 from callwm.dreamer.world_model import WorldModel
 
 
@@ -38,7 +39,7 @@ def lambda_return(
 class ReturnNorm(nn.Module):
     """EMA of the 5th and 95th return percentiles; the scale is floored at ``limit``."""
 
-    def __init__(self, decay: float = 0.99, limit: float = 1.0, lo: float = 0.05, hi: float = 0.95):
+    def __init__(self, decay: float, limit: float, lo: float = 0.05, hi: float = 0.95):
         super().__init__()
         self.decay, self.limit, self.lo, self.hi = decay, limit, lo, hi
         self.register_buffer("low", torch.zeros(()))
@@ -58,7 +59,7 @@ class ReturnNorm(nn.Module):
 class Actor(nn.Module):
     """Discrete policy: features (N, F) -> (N, A) unimix log-probabilities."""
 
-    def __init__(self, feat: int, actions: int, units: int, layers: int, unimix: float = 0.01):
+    def __init__(self, feat: int, actions: int, units: int, layers: int, unimix: float):
         super().__init__()
         self.net = MLP(feat, actions, units, layers)
         self.unimix = unimix
@@ -68,29 +69,20 @@ class Actor(nn.Module):
 
 
 class Behavior(nn.Module):
-    def __init__(
-        self,
-        wm: WorldModel,
-        units: int,
-        layers: int,
-        horizon: int = 15,
-        discount_horizon: float = 333.0,
-        lam: float = 0.95,
-        entropy: float = 3e-4,
-        critic_ema: float = 0.98,
-        critic_reg: float = 1.0,
-        retnorm_decay: float = 0.99,
-        retnorm_limit: float = 1.0,
-        unimix: float = 0.01,
-    ):
+    """The actor and critic on the features of ``wm``: MLPs of ``units`` x ``layers``; the
+    imagination and return settings come from ``cfg`` (default: ``ModelConfig()``)."""
+
+    def __init__(self, wm: WorldModel, *, units: int, layers: int, cfg: ModelConfig | None = None):
         super().__init__()
+        cfg = cfg if cfg is not None else ModelConfig()
         feat = wm.rssm.feat_dim
-        self.actor = Actor(feat, wm.actions, units, layers, unimix)
+        self.actor = Actor(feat, wm.actions, units, layers, cfg.unimix)
         self.critic = MLP(feat, 255, units, layers, zero_out=True)
         self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.retnorm = ReturnNorm(retnorm_decay, retnorm_limit)
-        self.horizon, self.gamma, self.lam = horizon, 1.0 - 1.0 / discount_horizon, lam
-        self.entropy, self.critic_ema, self.critic_reg = entropy, critic_ema, critic_reg
+        self.retnorm = ReturnNorm(cfg.retnorm_decay, cfg.retnorm_limit)
+        self.horizon, self.lam = cfg.horizon, cfg.return_lambda
+        self.gamma = 1.0 - 1.0 / cfg.discount_horizon
+        self.entropy, self.critic_ema, self.critic_reg = cfg.entropy, cfg.critic_ema, cfg.critic_reg
         self.twohot = TwoHot(255)
 
     def imagine(

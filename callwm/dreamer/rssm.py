@@ -1,14 +1,12 @@
 """Recurrent state-space model: LayerNorm GRU + 32x32 categorical latents.
 
-A state is ``h`` (deterministic GRU state, (B, D)) and ``z`` (stochastic one-hot latents,
-(B, S, K)); its feature vector is ``concat(h, flatten(z))``. Every frame comes with the
+A state (``callwm.dreamer.protocol.State``) is ``h`` (deterministic GRU state, (B, D)) and
+``z`` (stochastic one-hot latents, (B, S, K)); its feature vector is ``concat(h, flatten(z))``. Every frame comes with the
 action that led to it (``prev_action``), and ``is_first`` frames restart from the
 learned initial state with a zero action.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -16,33 +14,12 @@ from torch.nn import functional as F
 
 from callwm.dreamer.dists import mode_onehot, sample_onehot, unimix_logits
 from callwm.dreamer.nets import dense, init_weights
+from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import Size
 
 
-@dataclass
-class State:
-    """A batch of RSSM states."""
-
-    h: torch.Tensor  # (B, D) float
-    z: torch.Tensor  # (B, S, K) one-hot (straight-through in training)
-
-    @property
-    def z_indices(self) -> torch.Tensor:
-        """(B, S) int64 class index of each latent: what a vehicle sends."""
-        return self.z.argmax(-1)
-
-    def feat(self) -> torch.Tensor:
-        return torch.cat([self.h, self.z.flatten(-2)], -1)  # (B, D + S*K)
-
-    def detach(self) -> State:
-        return State(self.h.detach(), self.z.detach())
-
-    def index(self, idx) -> State:
-        return State(self.h[idx], self.z[idx])
-
-
 class RSSM(nn.Module):
-    def __init__(self, size: Size, embed: int, actions: int, unimix: float = 0.01):
+    def __init__(self, size: Size, embed: int, actions: int, unimix: float):
         super().__init__()
         d, u, s, k = size.deter, size.units, size.stoch, size.classes
         self.deter, self.stoch, self.classes, self.actions = d, s, k, actions

@@ -7,7 +7,7 @@ policy run batched over every agent at once.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ import torch
 from callwm.config import ModelConfig
 from callwm.dreamer import checkpoint
 from callwm.dreamer.behavior import Behavior
-from callwm.dreamer.rssm import State
+from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import get_size
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
@@ -54,13 +54,22 @@ def _adam(params, lr: float, eps: float, device: torch.device) -> torch.optim.Ad
 
 
 class Trainer:
+    """The DreamerV3 agent; satisfies ``callwm.dreamer.protocol.AgentProtocol``.
+
+    ``channels`` and ``actions`` are the observation's C and the action table's size;
+    everything else comes from ``cfg``. ``world_model`` builds the world model (a
+    ``WorldModel`` subclass, say) from the same keywords as ``WorldModel``.
+    """
+
     def __init__(
         self,
         cfg: ModelConfig,
+        *,
         channels: int,
         actions: int,
         seed: int = 0,
         pos_weight: Sequence[float] | None = None,  # (C,) see WorldModel
+        world_model: Callable[..., WorldModel] = WorldModel,
     ):
         self.cfg = cfg
         self.device = resolve_device(cfg.device)
@@ -74,15 +83,17 @@ class Trainer:
             "actions": actions,
         }
         torch.manual_seed(seed)
-        self.wm = WorldModel(
-            size, channels, cfg.image, actions, cfg.unimix, cfg.free_nats, cfg.dyn_scale,
-            cfg.rep_scale, pos_weight,
-        ).to(self.device, memory_format=torch.channels_last)  # fmt: skip
-        self.behavior = Behavior(
-            self.wm, size.units, size.layers, cfg.horizon, cfg.discount_horizon,
-            cfg.return_lambda, cfg.entropy, cfg.critic_ema, cfg.critic_reg,
-            cfg.retnorm_decay, cfg.retnorm_limit, cfg.unimix,
-        ).to(self.device)  # fmt: skip
+        self.wm = world_model(
+            size=size,
+            channels=channels,
+            image=cfg.image,
+            actions=actions,
+            cfg=cfg,
+            pos_weight=pos_weight,
+        ).to(self.device, memory_format=torch.channels_last)
+        self.behavior = Behavior(self.wm, units=size.units, layers=size.layers, cfg=cfg).to(
+            self.device
+        )
         self.wm_opt = _adam(self.wm.parameters(), cfg.wm_lr, cfg.wm_eps, self.device)
         self.actor_opt = _adam(
             self.behavior.actor.parameters(), cfg.actor_lr, cfg.ac_eps, self.device
@@ -167,6 +178,20 @@ class Trainer:
             state = self.wm.step(obs, state, prev_action, is_first, sample, self.generator)
             action = self.behavior.act(state, sample, self.generator)
         return action, State(state.h.float(), state.z.float())
+
+    # ------------------------------------------------------------------ workers
+
+    def weights(self) -> dict[str, dict[str, torch.Tensor]]:
+        """What acting needs: the world model and the actor, on the CPU (for a CPU learner
+        these are its live tensors: serialise them, as ``ray.put`` does, before it updates)."""
+        nets = {"wm": self.wm, "actor": self.behavior.actor}
+        return {
+            k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()
+        }
+
+    def load_weights(self, weights: dict[str, dict[str, torch.Tensor]]) -> None:
+        self.wm.load_state_dict(weights["wm"])
+        self.behavior.actor.load_state_dict(weights["actor"])
 
     # ------------------------------------------------------------------ checkpoints
 

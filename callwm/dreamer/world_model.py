@@ -20,30 +20,39 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from callwm.config import ModelConfig
 from callwm.dreamer.dists import TwoHot, categorical_kl, free_bits
 from callwm.dreamer.nets import MLP, Decoder, Encoder, bce_sum
-from callwm.dreamer.rssm import RSSM, State
+from callwm.dreamer.protocol import Latent, State
+from callwm.dreamer.rssm import RSSM
 from callwm.dreamer.sizes import Size
 
 
 class WorldModel(nn.Module):
+    """DreamerV3's world model; satisfies ``callwm.dreamer.protocol.WorldModelProtocol``.
+
+    ``size``, ``channels``, ``image`` and ``actions`` fix the architecture; the loss
+    settings (``unimix``, ``free_nats``, ``dyn_scale``, ``rep_scale``) come from ``cfg``
+    (default: ``ModelConfig()``).
+    """
+
     def __init__(
         self,
         size: Size,
         channels: int,
         image: int,
         actions: int,
-        unimix: float = 0.01,
-        free_nats: float = 1.0,
-        dyn_scale: float = 0.5,
-        rep_scale: float = 0.1,
+        *,
+        cfg: ModelConfig | None = None,
         pos_weight: Sequence[float] | None = None,  # (C,) weight of occupied pixels
     ):
         super().__init__()
+        cfg = cfg if cfg is not None else ModelConfig()
         self.channels, self.image, self.actions = channels, image, actions
-        self.free_nats, self.dyn_scale, self.rep_scale = free_nats, dyn_scale, rep_scale
+        self.latent = Latent(stoch=size.stoch, classes=size.classes, deter=size.deter)
+        self.free_nats, self.dyn_scale, self.rep_scale = cfg.free_nats, cfg.dyn_scale, cfg.rep_scale
         self.encoder = Encoder(channels, image, size.depth)
-        self.rssm = RSSM(size, self.encoder.out_dim, actions, unimix)
+        self.rssm = RSSM(size, self.encoder.out_dim, actions, cfg.unimix)
         feat = self.rssm.feat_dim
         self.decoder = Decoder(feat, channels, image, size.depth)
         self.reward = MLP(feat, 255, size.units, size.layers, zero_out=True)
@@ -56,6 +65,10 @@ class WorldModel(nn.Module):
         self.register_buffer("pos_weight", weight.float().view(channels, 1, 1), persistent=False)
 
     # ------------------------------------------------------------------ inference API
+
+    @property
+    def device(self) -> torch.device:
+        return self.pos_weight.device
 
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., C, H, W) uint8 -> (..., E)."""
@@ -90,9 +103,18 @@ class WorldModel(nn.Module):
         )
         return state
 
+    def prior_logp(self, h: torch.Tensor) -> torch.Tensor:
+        """h (B, D) -> (B, S, K) prior log-probs."""
+        return self.rssm.prior_logp(h)
+
     def posterior_logp(self, obs: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """obs (B, C, H, W) uint8 seen with h (B, D) -> (B, S, K) posterior log-probs."""
         return self.rssm.posterior_logp(h, self.embed(obs))
+
+    def recurrent(self, h: torch.Tensor, z: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """h (B, D), z (B, S) int indices, action (B,) int -> the next h (B, D), float32."""
+        z = F.one_hot(z.long(), self.rssm.classes).float()
+        return self.rssm.recurrent(State(h.float(), z), self.rssm.one_hot(action)).float()
 
     def decode(self, z: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """z (..., S) int indices or (..., S, K) one-hot, h (..., D) -> (..., C, H, W) logits.

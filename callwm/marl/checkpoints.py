@@ -17,8 +17,8 @@ from typing import Any
 
 from numpy.random import Generator
 
+from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
-from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
 
@@ -26,7 +26,7 @@ KEEP = 2  # complete checkpoints kept on disk
 
 
 def save_checkpoint(
-    run_dir: Path, step: int, trainer: Trainer, replay: Replay, progress: dict[str, Any]
+    run_dir: Path, step: int, trainer: AgentProtocol, replay: Replay, progress: dict[str, Any]
 ) -> Path:
     root = Path(run_dir) / "checkpoints"
     final = root / f"step-{step:09d}"
@@ -90,7 +90,7 @@ def restore_rng(rng: Generator, progress: dict[str, Any], key: str, path: Path) 
         ) from None
 
 
-def load_trainer(trainer: Trainer, path: Path) -> None:
+def load_trainer(trainer: AgentProtocol, path: Path) -> None:
     """The learner's weights and optimisers from ``path / trainer.pt``."""
     file = path / "trainer.pt"
     try:

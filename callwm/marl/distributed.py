@@ -1,5 +1,5 @@
 """Rollouts on Ray: N workers, each one SUMO world (libsumo is one simulation per process)
-and a copy of the policy; the learner (``callwm.marl.train.Learner``) runs in the driver.
+and a copy of the policy; the learner (``callwm.marl.learner.Learner``) runs in the driver.
 
 The driver keeps one ``collect`` call in flight per worker: the moment a worker's chunk of
 env steps arrives it is sent for the next one, and the driver learns from the arrived
@@ -35,14 +35,14 @@ import numpy as np
 
 from callwm.bev.frame import CHANNELS
 from callwm.config import Config, with_overrides
+from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
-from callwm.dreamer.trainer import Trainer
 from callwm.errors import UserError
 from callwm.log import get_logger
 from callwm.marl.checkpoints import load_progress, save_ranges
+from callwm.marl.learner import Learner, open_run
 from callwm.marl.rollout import StepLog
 from callwm.marl.runtime import build_runtime, make_trainer
-from callwm.marl.train import Learner, open_run
 from callwm.progress import progress_bar
 
 log = get_logger(__name__)
@@ -60,18 +60,6 @@ def import_ray():
             "pip install -e '.[ray]'"
         ) from None
     return ray
-
-
-def policy_weights(trainer: Trainer) -> dict[str, dict[str, Any]]:
-    """What acting needs: the world model and the actor, on the CPU (for a CPU learner
-    these are its live tensors: serialise them, as ``ray.put`` does, before it updates)."""
-    nets = {"wm": trainer.wm, "actor": trainer.behavior.actor}
-    return {k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()}
-
-
-def load_policy_weights(trainer: Trainer, weights: dict[str, dict[str, Any]]) -> None:
-    trainer.wm.load_state_dict(weights["wm"])
-    trainer.behavior.actor.load_state_dict(weights["actor"])
 
 
 class _Buffer:
@@ -125,11 +113,11 @@ class RolloutWorker:
         return os.getpid()
 
     def set_weights(self, version: int, weights: dict[str, dict[str, Any]]) -> None:
-        load_policy_weights(self.rt.trainer, weights)
+        self.rt.trainer.load_weights(weights)
         self.version = version
 
     def weights(self) -> dict[str, dict[str, Any]]:
-        return policy_weights(self.rt.trainer)
+        return self.rt.trainer.weights()
 
     def collect(self, k: int, random_steps: int) -> Chunk:
         """k env steps, the first ``random_steps`` of them with random actions (prefill)."""
@@ -197,9 +185,9 @@ class WorkerPool:
             actor.set_weights.remote(*self.weights)
         return actor
 
-    def broadcast(self, trainer: Trainer) -> None:
+    def broadcast(self, trainer: AgentProtocol) -> None:
         """Send the learner's weights to every worker (queued behind its current chunk)."""
-        self.weights = (trainer.updates, self.ray.put(policy_weights(trainer)))
+        self.weights = (trainer.updates, self.ray.put(trainer.weights()))
         for actor in self.actors:
             actor.set_weights.remote(*self.weights)
 

@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNEL_INDEX
+from callwm.bev.frame import CHANNEL_INDEX, OCCUPANCY_CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.config import Config, load_run_config
-from callwm.dreamer.trainer import Trainer
+from callwm.dreamer.protocol import AgentProtocol
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.marl.checkpoints import load_ranges
@@ -52,10 +52,11 @@ from callwm.marl.metrics import (
     score_counts,
 )
 from callwm.marl.rollout import model_view
-from callwm.marl.runtime import OCCUPANCY_CHANNELS, build_runtime, make_trainer
+from callwm.marl.runtime import build_runtime, make_trainer
 from callwm.progress import progress_bar
-from callwm.report.tables import markdown_table
-from callwm.sim.env import IDLE, vehicle_id
+from callwm.sim.dynamics import IDLE
+from callwm.sim.env import vehicle_id
+from callwm.tables import markdown_table
 
 PREDICTION_STRIDE = 5  # steps between open-loop prediction starts
 EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
@@ -71,7 +72,7 @@ class Sequence:
     truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
 
 
-def load_trainer(run_dir: Path, cfg: Config) -> Trainer:
+def load_trainer(run_dir: Path, cfg: Config) -> AgentProtocol:
     model = run_dir / "model.pt"
     if not model.is_file():
         raise UserError(f"'{run_dir}' has no model.pt; train it to the end (or resume) first")
@@ -80,7 +81,7 @@ def load_trainer(run_dir: Path, cfg: Config) -> Trainer:
     return trainer
 
 
-def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
+def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
     """Open-loop and one-step predictions from every start of every sequence long enough."""
     starts = [
         (s, t)
@@ -142,7 +143,7 @@ def _predict(trainer: Trainer, seqs: list[Sequence], context: int, k: int) -> di
 def _drive(
     cfg: Config,
     seed: int,
-    trainer: Trainer,
+    trainer: AgentProtocol,
     bar,
     what: str,
     on_policy: bool,
@@ -200,7 +201,7 @@ def _drive(
 
 def measure(
     cfg: Config,
-    trainer: Trainer,
+    trainer: AgentProtocol,
     bar,
     prediction: bool = True,
     ranges: dict[str, Any] | None = None,
@@ -252,7 +253,7 @@ def _prediction_metrics(pred: dict[str, Any], horizons) -> dict[str, Any]:
     return out
 
 
-def idle_metrics(cfg: Config, trainer: Trainer, bar) -> dict[str, float]:
+def idle_metrics(cfg: Config, trainer: AgentProtocol, bar) -> dict[str, float]:
     """The testing metrics of every agent keeping its lane and speed (the idle action) on
     the held-out traffic seed: the level a learned policy has to beat."""
     recorder = MetricsRecorder()

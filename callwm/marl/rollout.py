@@ -25,10 +25,10 @@ import numpy as np
 from callwm.comm.latent_view import model_input
 from callwm.comm.ranges import make_range_policy
 from callwm.config import Config
+from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
-from callwm.dreamer.trainer import Trainer
+from callwm.marl.metering import Metering, prediction_errors
 from callwm.marl.metrics import MetricsRecorder
-from callwm.marl.sharing import NoSharing, prediction_errors
 from callwm.sim.env import TrafficEnv, vehicle_id
 
 
@@ -86,15 +86,15 @@ class Rollout:
         self,
         cfg: Config,
         env: TrafficEnv,
-        trainer: Trainer,
+        trainer: AgentProtocol,
         replay: Replay | None,
         seed: int,
         recorder: MetricsRecorder | None = None,
-        sharing: NoSharing | None = None,
+        metering: Metering | None = None,
     ):
         self.cfg, self.env, self.trainer, self.replay = cfg, env, trainer, replay
         self.recorder = recorder
-        self.sharing = sharing if sharing is not None else NoSharing()
+        self.metering = metering if metering is not None else Metering()
         self.tap: Tap | None = None
         self.n = cfg.sim.agents
         self.image = cfg.model.image
@@ -120,7 +120,7 @@ class Rollout:
     # ------------------------------------------------------------------ episode plumbing
 
     def reset(self) -> None:
-        self.sharing.reset()
+        self.metering.reset()
         self.slots = AgentSlots(self.n)
         self.live[:] = False
         self._share_ranges()
@@ -185,11 +185,11 @@ class Rollout:
         self.is_first[:] = False
         names = list(self.slots.of)
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}
-        self.sharing.set_actions({vehicle_id(n): a for n, a in actions.items()})
+        self.metering.set_actions({vehicle_id(n): a for n, a in actions.items()})
         self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
-        log = StepLog(agents=len(names), sent_bytes=self.sharing.step_bytes(self.env.world_state))
-        log.comm = {**self.sharing.metrics(), **self._comm_metrics()}
+        log = StepLog(agents=len(names), sent_bytes=self.metering.step_bytes(self.env.world_state))
+        log.comm = {**self.metering.metrics(), **self._comm_metrics()}
 
         # transitions of the agents that acted
         acted = [n for n in names if n in rewards]
@@ -246,7 +246,7 @@ class Rollout:
         free = np.flatnonzero(~self.live)
         default = ranges[free[0]] if len(free) else ranges[0]
         ids = np.array([vehicle_id(n) for n in names], np.int64)
-        self.sharing.set_ranges(ids, ranges[slots], float(default))
+        self.metering.set_ranges(ids, ranges[slots], float(default))
 
     def _comm_metrics(self) -> dict[str, float]:
         """The mean prediction error of the live slots and, where ranges decide what an
@@ -255,7 +255,7 @@ class Rollout:
         if np.isfinite(self.errors).any():
             out["comm/pred_error"] = float(np.nanmean(self.errors))
         r = self.ranges.ranges()
-        if self.sharing.uses_ranges and np.isfinite(r).all():
+        if self.metering.uses_ranges and np.isfinite(r).all():
             out.update(
                 {"comm/range": r.mean(), "comm/range_min": r.min(), "comm/range_max": r.max()}
             )

@@ -2,22 +2,25 @@
 
 ``local``, ``full`` and ``oracle`` draw their BEVs from ground truth; ``lss`` and
 ``lsi`` (CALL) fill the shared channels from neighbours' decoded latents through
-``callwm.comm.LatentFusion``, whose world model is the learner's own.
+``callwm.comm.latent_fusion.LatentFusion``, whose world model is the learner's own.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
+from callwm.bev.frame import CHANNELS, OCCUPANCY_CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
+from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.trainer import Trainer
+from callwm.dreamer.world_model import WorldModel
+from callwm.marl.metering import LatentMetering, Metering, OracleMetering, RawBevMetering
 from callwm.marl.rollout import Rollout
-from callwm.marl.sharing import LatentSharing, NoSharing, OracleSharing, RawBevSharing
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
 
@@ -25,38 +28,46 @@ from callwm.sim.env import TrafficEnv, make_env
 @dataclass
 class Runtime:
     env: TrafficEnv
-    trainer: Trainer
+    trainer: AgentProtocol
     rollout: Rollout
 
     def close(self) -> None:
         self.env.close()
 
 
-# the vehicle channels: the occupancy that prediction accuracy scores and vehicle_weight weights
-OCCUPANCY_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
-
-
-def make_trainer(cfg: Config, seed: int) -> Trainer:
-    """The shared agent for BEV observations and the discrete action table."""
+def make_trainer(
+    cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel
+) -> AgentProtocol:
+    """The shared agent for BEV observations and the discrete action table: the one place
+    that builds the agent and its world model (``world_model``: see ``Trainer``)."""
     weight = np.ones(len(CHANNELS))
     weight[list(OCCUPANCY_CHANNELS)] = cfg.model.vehicle_weight
-    return Trainer(cfg.model, len(CHANNELS), len(ACTIONS), seed=seed, pos_weight=weight.tolist())
+    return Trainer(
+        cfg.model,
+        channels=len(CHANNELS),
+        actions=len(ACTIONS),
+        seed=seed,
+        pos_weight=weight.tolist(),
+        world_model=world_model,
+    )
 
 
-def build_runtime(cfg: Config, seed: int, trainer: Trainer | None = None) -> Runtime:
+def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) -> Runtime:
+    """The env, its observer and metering for ``cfg.setting``, and a rollout of
+    ``trainer`` (default: ``make_trainer``) in it."""
     if trainer is None:
         trainer = make_trainer(cfg, seed)
     fusion = None
     if cfg.setting in ("lss", "lsi"):
         fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7))
-        sharing: NoSharing = LatentSharing(fusion)
+        metering: Metering = LatentMetering(fusion)
     elif cfg.setting == "full":
-        sharing = RawBevSharing(cfg, len(CHANNELS))
+        metering = RawBevMetering(cfg, len(CHANNELS))
     else:
-        sharing = NoSharing()
+        metering = Metering()
     observer = make_observer(cfg, fusion=fusion)
     if cfg.setting == "oracle":
-        sharing = OracleSharing(cfg, len(CHANNELS), observer)
+        metering = OracleMetering(cfg, len(CHANNELS), observer)
     env = make_env(cfg, observer=observer, seed=seed)
-    rollout = Rollout(cfg, env, trainer, None, seed=seed, sharing=sharing)
+    rollout = Rollout(cfg, env, trainer, None, seed=seed, metering=metering)
     return Runtime(env, trainer, rollout)

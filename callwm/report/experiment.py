@@ -17,11 +17,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
-from callwm.marl.runtime import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.report.plots import curves_with_spread, save_figure  # noqa: E402
-from callwm.report.tables import markdown_table  # noqa: E402
+from callwm.tables import markdown_table  # noqa: E402
 
 LABELS = {
     "local": "Local obs.",

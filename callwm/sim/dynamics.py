@@ -17,6 +17,9 @@ ACCELERATIONS = (-2.0, 0.0, 2.0)  # m/s^2
 STEERINGS = (-0.6, -0.2, 0.0, 0.2, 0.6)  # rad, positive = left
 # (15, 2) rows (acceleration, steering); action i = ACCELERATIONS[i // 5], STEERINGS[i % 5]
 ACTIONS = np.array([(a, d) for a in ACCELERATIONS for d in STEERINGS], dtype=np.float64)
+# (acceleration 0, steering 0): keep lane and speed. An agent given no action takes it, and
+# a background vehicle not seen the step before is sent with it as its previous action.
+IDLE = 7
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ modes (``sim.respawn``):
 In both, at ``sim.max_steps`` every live agent is truncated and the episode ends.
 
 Actions: ``Discrete(15)`` over ``dynamics.ACTIONS``, a Python or numpy integer per live
-agent; a live agent given no action takes ``IDLE``. A value out of range, a float or a
+agent; a live agent given no action takes ``dynamics.IDLE``. A value out of range, a float or a
 string, or a name that is not live, raises ``gymnasium.error.InvalidAction`` naming the
 agent. ``step`` before ``reset`` raises ``gymnasium.error.ResetNeeded``, and so does
 ``step`` with actions once the episode has ended; ``step({})`` then returns five empty
@@ -46,13 +46,12 @@ from pettingzoo import ParallelEnv
 from callwm.config import Config, SimConfig
 from callwm.errors import UserError
 from callwm.sim.draw import MapView, draw_road, draw_window
-from callwm.sim.dynamics import ACTIONS
+from callwm.sim.dynamics import ACTIONS, IDLE
 from callwm.sim.observer import Observer
 from callwm.sim.vector_observer import VectorObserver
 from callwm.sim.world import World
 from callwm.sim.world_state import WorldState
 
-IDLE = 7  # action index of (acceleration 0, steering 0), for agents given no action
 RENDER_SIZE = (300, 600)  # px (height, width) of a rendered frame
 RENDER_PPM = 4.0  # px per metre: a frame shows 150 m x 75 m
 STATE_FEATURES = ("present", "x", "y", "cos_yaw", "sin_yaw", "speed")
@@ -130,9 +129,6 @@ class TrafficEnv(ParallelEnv):
 
     @property
     def world_state(self) -> WorldState:
-        return self.world.state
-
-    def state_snapshot(self) -> WorldState:
         return self.world.state
 
     def state(self) -> np.ndarray:

@@ -46,7 +46,9 @@ def test_oracle_shares_nothing_beyond_range_or_without_connection():
     )  # nobody else can send
     assert not cut.batch(cut_state).shared.any()
     per_agent = BevObserver(BevFrame(), "oracle", comm_range=5.0)
-    per_agent.set_ranges({100: 30.0})  # the ego's own range, from a range policy
+    per_agent.listening.set(
+        np.array([100]), np.array([30.0]), 5.0
+    )  # the ego's own range, from a range policy
     assert per_agent.batch(_hidden_car_scene()).shared[0, 2]
 
 

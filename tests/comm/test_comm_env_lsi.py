@@ -33,12 +33,12 @@ def test_env_runs_with_latent_sharing(world_model, setting):
             intentions += sum(int(o[CHANNEL_INDEX["intentions"]].any()) for o in obs.values())
     finally:
         env.close()
-    meter = fusion.sharing.meter
+    meter = fusion.link.meter
     assert meter.steps >= 8 and meter.messages > 0
-    assert fusion.sharing.accepted > 0 and not fusion.sharing.rejected
+    assert fusion.link.accepted > 0 and not fusion.link.rejected
     assert (intentions > 0) == (setting == "lsi")
     # comm.h_wire keyframe: h in keyframes, deltas in between
-    kinds, codec = meter.kind_messages, fusion.sharing.codec
+    kinds, codec = meter.kind_messages, fusion.link.codec
     assert kinds["keyframe"] > 0 and kinds["delta"] > 0
     fixed = kinds["keyframe"] * codec.length(0) + kinds["delta"] * codec.length(0, keyframe=False)
     assert meter.on_air == fixed if setting == "lss" else meter.on_air > fixed

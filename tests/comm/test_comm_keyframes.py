@@ -7,9 +7,9 @@ import torch
 from callwm.bev.frame import CHANNELS, BevFrame
 from callwm.comm.keyframes import KeyframeSchedule
 from callwm.comm.latent_view import roll
+from callwm.comm.link import V2VLink
 from callwm.comm.message import LatentFormat
 from callwm.comm.senders import SenderStates
-from callwm.comm.sharing import Sharing
 from callwm.config import CommConfig
 
 FRAME = BevFrame(size=64)
@@ -26,9 +26,7 @@ class Run:
 
     def __init__(self, world_model, state_factory, **cfg):
         cfg = dataclasses.replace(CommConfig(h_wire="keyframe"), **cfg)
-        self.share = Sharing(
-            cfg, FRAME, FMT, np.random.default_rng(0), True, roll=roll(world_model)
-        )
+        self.link = V2VLink(cfg, FRAME, FMT, np.random.default_rng(0), True, roll=roll(world_model))
         self.senders, self.state_factory = SenderStates(world_model), state_factory
         self.rng = np.random.default_rng(3)
         self.decoded: dict[int, np.ndarray] = {}  # sender seq -> the h its receiver decoded
@@ -40,7 +38,7 @@ class Run:
         action = self.rng.integers(0, 15, 1)
         z, h = self.senders.step(s.ids[[1]], bev, action)
         self.sent.append(h[0])
-        sent = self.share.send(s, np.array([1]), z, h, np.array([20.0]), extra, action)
+        sent = self.link.send(s, np.array([1]), z, h, np.array([20.0]), extra, action)
         return s, sent[:1]
 
     def fuse(self, s):
@@ -50,20 +48,20 @@ class Run:
             return np.zeros((len(z), FRAME.size, FRAME.size), np.uint8)
 
         bev = np.zeros((1, len(CHANNELS), FRAME.size, FRAME.size), np.uint8)
-        self.share.fuse(s, bev, decode)
+        self.link.deliver(s, bev, decode)
 
 
 def test_a_delta_chain_reproduces_the_senders_h(world_model, state_factory):
     run = Run(world_model, state_factory, keyframe_every=1000)
     for t in range(40):
         run.fuse(run.send(t)[0])
-    kinds = run.share.meter.kind_messages
+    kinds = run.link.meter.kind_messages
     assert kinds == {"keyframe": 1, "delta": 39}
     assert sorted(run.decoded) == list(range(40))
     err = np.abs(np.stack([run.decoded[i] - run.sent[i] for i in range(40)]))
     assert err.max() <= TOLERANCE
     assert np.abs(run.decoded[39] - run.decoded[0]).max() > 0.01  # h moved on
-    assert run.share.chains.rolled == 39
+    assert run.link.chains.rolled == 39
 
 
 def test_a_lost_delta_stops_decoding_until_the_next_keyframe(world_model, state_factory):
@@ -71,12 +69,12 @@ def test_a_lost_delta_stops_decoding_until_the_next_keyframe(world_model, state_
     for t in range(12):
         s, _ = run.send(t)
         if t == 2:
-            run.share.channel.receive(s.step)  # the radio loses this step's delta
+            run.link.channel.receive(s.step)  # the radio loses this step's delta
             continue
         run.fuse(s)
     # keyframes at 0, 5, 10; 3 and 4 follow a lost delta, so nothing decodes until 5
     assert sorted(run.decoded) == [0, 1, 5, 6, 7, 8, 9, 10, 11]
-    assert run.share.rejected == {"chain": 2}
+    assert run.link.rejected == {"chain": 2}
     for i in run.decoded:
         assert np.abs(run.decoded[i] - run.sent[i]).max() <= TOLERANCE
 
@@ -87,13 +85,13 @@ def test_forged_and_replayed_deltas_are_rejected(world_model, state_factory, aut
     s, _ = run.send(0)
     run.fuse(s)
     s, (delta,) = run.send(1)
-    assert run.share.codec.kind(delta) == "delta"
+    assert run.link.codec.kind(delta) == "delta"
     run.fuse(s)
     near = np.array([3.0, 0.0])
     forged = delta[:45] + bytes([(delta[45] + 1) % 15]) + delta[46:]  # another action
     s, _ = run.send(2, [(delta, near), (forged, near)])
     run.fuse(s)
-    assert run.share.rejected == {"replay": 1, "tag": 1}
+    assert run.link.rejected == {"replay": 1, "tag": 1}
     assert sorted(run.decoded) == [0, 1, 2]  # the honest chain goes on
 
 
@@ -104,8 +102,8 @@ def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag):
     wp = 7  # 4 waypoints of 14 bits
     head = 1 + 4 + 4 + 4 + 12 + 20  # header, sender, seq, timestamp, pose, z (32 x 5 bits)
     assert sizes == [head + 2 * 256 + 1 + wp + tag] + [head + 1 + 1 + wp + tag] * 2
-    assert run.share.codec.length(4, keyframe=False) == sizes[1]
-    fields = run.share.codec.split(run.send(3)[1][0])
+    assert run.link.codec.length(4, keyframe=False) == sizes[1]
+    fields = run.link.codec.split(run.send(3)[1][0])
     assert {k: len(v) for k, v in fields.items()} == {
         "header": 1,
         "sender": 4,
@@ -136,7 +134,7 @@ def test_keyframes_on_restart_join_and_period():
 
 def test_keyframe_wire_needs_the_rssm():
     with pytest.raises(ValueError, match="roll"):
-        Sharing(CommConfig(h_wire="keyframe"), FRAME, FMT, np.random.default_rng(0), True)
+        V2VLink(CommConfig(h_wire="keyframe"), FRAME, FMT, np.random.default_rng(0), True)
 
 
 @torch.no_grad()

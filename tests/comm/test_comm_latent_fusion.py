@@ -38,8 +38,8 @@ def test_observer_with_latent_fusion_shares_within_range(state_factory, road, wo
     s = scene(state_factory, road)
     fused, alone = observer.batch(s).rasters, local.batch(s).rasters
     # agent 0 hears vehicles 1, 2, 3 (8, 9, 8.6 m); agent 5 hears vehicle 6 (8 m) only
-    assert fusion.sharing.meter.messages == 4
-    assert fusion.sharing.accepted == 4
+    assert fusion.link.meter.messages == 4
+    assert fusion.link.accepted == 4
     # fusion only adds shared and intentions; the local channels are unchanged
     others = [c for c in range(fused.shape[1]) if c not in (SHARED, INTENT)]
     assert np.array_equal(fused[:, others], alone[:, others])
@@ -74,7 +74,7 @@ def test_thirty_percent_loss_through_the_observer(state_factory, road, world_mod
         observer = make_observer(cfg, fusion=fusion)
         for t in range(12):
             observer.batch(scene(state_factory, road, t))
-        return fusion.sharing
+        return fusion.link
 
     clean, lossy = run(0.0), run(0.3)
     assert clean.accepted == 12 * 4

@@ -8,8 +8,8 @@ from callwm.bev.observer import make_observer
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
+from callwm.comm.link import V2VLink
 from callwm.comm.message import LatentFormat
-from callwm.comm.sharing import Sharing
 from callwm.config import load_config
 
 SHARED, INTENT, EGO, SEEN = (CHANNEL_INDEX[c] for c in ("shared", "intentions", "ego", "seen"))
@@ -43,7 +43,7 @@ def run(state_factory, road, drop, steps=6, seed=0):
     local = make_observer(load_config("smoke", overrides=["setting=local"]))
     cfg.comm.drop_prob = drop
     cfg.comm.h_wire = "full"  # each message's latent names its sender: no h to roll
-    share = Sharing(cfg.comm, frame, FMT, np.random.default_rng(seed), True)
+    link = V2VLink(cfg.comm, frame, FMT, np.random.default_rng(seed), True)
     hits = truth = drawn = 0
     for t in range(steps):
         s = traffic(state_factory, road, seed, t)
@@ -51,8 +51,8 @@ def run(state_factory, road, drop, steps=6, seed=0):
         rows = np.flatnonzero(s.is_connected)
         z = np.zeros((len(rows), FMT.groups), np.int64)
         z[:, 0], z[:, 1] = np.divmod(rows, 32)  # the "latent" names the row: perfect decoding
-        share.send(s, rows, z, np.zeros((len(rows), FMT.deter), np.float32), np.full(4, 20.0))
-        fused = share.fuse(
+        link.send(s, rows, z, np.zeros((len(rows), FMT.deter), np.float32), np.full(4, 20.0))
+        fused = link.deliver(
             s, local.batch(s).rasters, lambda z, h, v=layers: v[z[:, 0] * 32 + z[:, 1]]
         )
         want = oracle.batch(s).rasters[:, SHARED] > 0

@@ -22,7 +22,7 @@ def batch(seed):
 
 
 def make():
-    return Trainer(ModelConfig(size="XS", image=16, horizon=4), C, A, seed=1)
+    return Trainer(ModelConfig(size="XS", image=16, horizon=4), channels=C, actions=A, seed=1)
 
 
 def flat(trainer):
@@ -36,7 +36,7 @@ def test_resume_is_bit_for_bit(tmp_path):
     for i in range(2):
         a.update(batch(i))
     path = a.save(tmp_path / "ckpt.pt")
-    b = Trainer(ModelConfig(size="XS", image=16, horizon=4), C, A, seed=99)
+    b = Trainer(ModelConfig(size="XS", image=16, horizon=4), channels=C, actions=A, seed=99)
     b.load(path)
     assert b.updates == 2
     for opt_a, opt_b in ((a.wm_opt, b.wm_opt), (a.actor_opt, b.actor_opt)):
@@ -59,7 +59,7 @@ def test_corrupt_and_mismatched_checkpoints_are_one_line_errors(tmp_path):
     with pytest.raises(UserError, match="corrupt") as err:
         t.load(bad)
     assert "\n" not in str(err.value)
-    other = Trainer(ModelConfig(size="XS", image=32), C, A)
+    other = Trainer(ModelConfig(size="XS", image=32), channels=C, actions=A)
     with pytest.raises(UserError, match="image: file 16 vs config 32"):
         other.load(path)
     checkpoint.save(tmp_path / "old.pt", {"arch": t.arch})

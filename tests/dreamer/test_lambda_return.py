@@ -30,6 +30,6 @@ def test_return_norm_tracks_percentiles_with_a_floor():
     scale = norm(ret)
     torch.testing.assert_close(scale, torch.tensor(90.0), rtol=1e-3, atol=1e-3)
     assert norm(torch.zeros(10, 3)) == 1.0  # a tiny spread is floored at the limit
-    slow = ReturnNorm(decay=0.99)
+    slow = ReturnNorm(decay=0.99, limit=1.0)
     slow(ret)
     torch.testing.assert_close(slow.high - slow.low, torch.tensor(0.9), rtol=1e-3, atol=1e-3)

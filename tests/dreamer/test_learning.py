@@ -33,7 +33,9 @@ def test_world_model_learns_moving_boxes_open_loop():
     for t in range(steps):
         first = np.full(streams, t == 0)
         replay.add(images[:, t], actions[:, t], np.zeros(streams), first, np.zeros(streams, bool))
-    trainer = Trainer(ModelConfig(size="XS", image=16, wm_lr=1e-3), 2, len(MOVES), seed=0)
+    trainer = Trainer(
+        ModelConfig(size="XS", image=16, wm_lr=1e-3), channels=2, actions=len(MOVES), seed=0
+    )
     test_images, test_actions = moving_boxes(np.random.default_rng(1), 32, 15)
     before = open_loop_error(trainer, test_images, test_actions)
     for _ in range(150):
@@ -60,7 +62,7 @@ def test_actor_critic_learns_to_act_for_reward():
         replay.add(lamp_frames(prev), prev, reward, first, np.zeros(streams, bool))
         prev = rng.integers(0, 3, streams)
     cfg = ModelConfig(size="XS", image=16, wm_lr=1e-3, actor_lr=1e-4, critic_lr=1e-4)
-    trainer = Trainer(cfg, 1, 3, seed=0)
+    trainer = Trainer(cfg, channels=1, actions=3, seed=0)
 
     def lamp_rate():
         n = 64

@@ -112,7 +112,7 @@ def test_is_first_resets_to_the_learned_initial_state(wm):
 
 
 def test_zero_initialised_reward_and_critic_outputs(wm):
-    beh = Behavior(wm, XS.units, XS.layers)
+    beh = Behavior(wm, units=XS.units, layers=XS.layers)
     for head in (wm.reward, beh.critic):
         assert head.out.weight.abs().sum() == 0 and head.out.bias.abs().sum() == 0
     feat = torch.randn(5, wm.rssm.feat_dim)
@@ -121,7 +121,9 @@ def test_zero_initialised_reward_and_critic_outputs(wm):
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_policy_step_and_trainer_update_shapes(precision):
-    tr = Trainer(ModelConfig(size="XS", image=16, horizon=3, precision=precision), C, A)
+    tr = Trainer(
+        ModelConfig(size="XS", image=16, horizon=3, precision=precision), channels=C, actions=A
+    )
     assert tr.precision == precision
     n = 10
     obs = masks(n, C, 16, 16)
@@ -148,7 +150,7 @@ def test_policy_step_and_trainer_update_shapes(precision):
 
 
 def test_actor_critic_loss_reaches_only_actor_and_critic(wm):
-    beh = Behavior(wm, XS.units, XS.layers, horizon=4)
+    beh = Behavior(wm, units=XS.units, layers=XS.layers, cfg=ModelConfig(horizon=4))
     wm.zero_grad(set_to_none=True)
     start = wm.initial(6)
     actor_loss, critic_loss, _ = beh.loss(wm, start, torch.ones(6))

@@ -14,7 +14,7 @@ from callwm.cli import main
 from callwm.config import with_overrides
 from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
-from callwm.marl.distributed import RolloutWorker, policy_weights, train_on_ray
+from callwm.marl.distributed import RolloutWorker, train_on_ray
 from callwm.marl.runtime import build_runtime
 from callwm.marl.train import train
 
@@ -64,7 +64,7 @@ def two_workers(ray, tmp_path_factory):
         seen["before"] = [ray.get(a.weights.remote()) for a in pool.actors]
         pool.broadcast(learner.trainer)
         seen["after"] = [ray.get(a.weights.remote()) for a in pool.actors]
-        weights = policy_weights(learner.trainer)  # on the CPU these are the live tensors
+        weights = learner.trainer.weights()  # on the CPU these are the live tensors
         seen["learner"] = {k: {n: t.clone() for n, t in m.items()} for k, m in weights.items()}
 
     run_dir = train_on_ray(cfg, out=root / "run", on_chunk=hook)

@@ -3,7 +3,7 @@ import pytest
 
 from callwm.report.plots import curves_with_spread
 from callwm.report.smoothing import ema
-from callwm.report.tables import markdown_table
+from callwm.tables import markdown_table
 
 
 def test_ema_is_debiased_and_skips_nan():

@@ -9,7 +9,8 @@ import pytest
 
 from callwm.config import with_overrides
 from callwm.errors import ConfigError
-from callwm.marl.compare import compare, sweep
+from callwm.experiments.compare import compare
+from callwm.experiments.sweep import sweep
 from callwm.marl.evaluate import evaluate
 
 

@@ -2,7 +2,7 @@ import pytest
 
 from callwm.comm.error import C_SWEEP
 from callwm.errors import UserError
-from callwm.marl.compare import sweep
+from callwm.experiments.sweep import sweep
 
 
 def test_c_sweep_values_span_always_to_never_widen():

@@ -1,13 +1,14 @@
-"""One step of V2V sharing for all agents: send, channel, check, decode, fuse.
+"""The V2V link: one step of communication for all agents: send, channel, check, decode,
+overlay.
 
-``Sharing`` is what the ``lss`` (states only) and ``lsi`` (states and intentions, CALL)
-settings run each step. Senders are the agents and the connected background vehicles;
+``V2VLink`` is what the ``lss`` (states only) and ``lsi`` (states and intentions, CALL)
+settings run each step (``callwm.comm.latent_fusion``). Senders are the agents and the connected background vehicles;
 each sends the (z, h) its world model computed from its own local BEV and, under
 ``lsi``, its planned waypoints; under ``comm.h_wire: keyframe`` h travels in keyframes only
 and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``).
 Every receiver decodes an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
-for every receiver), warps it into its own frame and fuses it.
+for every receiver), and the ``Overlay`` warps it into the receiver's frame and draws it.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from callwm.comm.admission import Admission
 from callwm.comm.auth import Keyring
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
-from callwm.comm.fusion import Fusion
 from callwm.comm.keyframes import Chains, KeyframeSchedule, Roll
 from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
+from callwm.comm.overlay import Overlay
 from callwm.comm.table import KeyTable
 from callwm.config import CommConfig
 from callwm.errors import UserError
@@ -48,7 +49,7 @@ def within_reach(state: WorldState, radius: float) -> np.ndarray:
     return (state.is_agent | state.is_connected) & (dist <= radius)
 
 
-class Sharing:
+class V2VLink:
     def __init__(
         self,
         cfg: CommConfig,
@@ -59,12 +60,12 @@ class Sharing:
         dt: float = 0.1,
         roll: Roll | None = None,
     ) -> None:
-        """``roll``: the shared RSSM's recurrent step (``keyframes.roll``), which
+        """``roll``: the shared world model's recurrent step (``keyframes.roll``), which
         ``comm.h_wire: keyframe`` needs to roll the senders' h forward."""
         if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
             raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
         if cfg.h_wire == "keyframe" and roll is None:
-            raise ValueError("comm.h_wire keyframe needs the shared RSSM's roll")
+            raise ValueError("comm.h_wire keyframe needs the shared world model's roll")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = None if cfg.auth == "none" else Keyring(cfg.auth, cfg.tag_bytes)
         self.codec = Codec(fmt, self.keyring)
@@ -75,7 +76,7 @@ class Sharing:
         keyframes = cfg.h_wire == "keyframe"
         self.schedule = KeyframeSchedule(cfg.keyframe_every) if keyframes else None
         self.chains = Chains(roll, max_age_ms) if keyframes else None
-        self.fusion = Fusion(frame)
+        self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
         self.rejected: Counter = Counter()
@@ -198,21 +199,22 @@ class Sharing:
         self.accepted += int(accepted.sum())
         return msgs.take(used), accepted[:, used]
 
-    def fuse(
+    def deliver(
         self,
         state: WorldState,
         bev: np.ndarray,
         decode_layers: LayerDecoder,
     ) -> np.ndarray:
-        """Receive and fuse into the agents' local BEVs (A, C, H, W); returns the updated BEVs."""
+        """Receive, decode and overlay onto the agents' local BEVs (A, C, H, W); returns
+        the updated BEVs."""
         msgs, accepted = self.receive(state)
         agents = state.agent_rows
         pose = np.column_stack([state.pos[agents], state.yaw[agents]])
         # decode only what can show in some receiver's window
-        accepted &= self.fusion.reachable(pose, msgs.pose.astype(np.float64))
+        accepted &= self.overlay.reachable(pose, msgs.pose.astype(np.float64))
         used = accepted.any(axis=0)
         msgs, accepted = msgs.take(used), accepted[:, used]
         self.fused += int(accepted.sum())
         layers = decode_layers(msgs.z, msgs.h) if len(msgs) else None
         wp = (msgs.waypoints, msgs.n_waypoints) if self.intentions else (None, None)
-        return self.fusion.fuse(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)
+        return self.overlay.draw(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)

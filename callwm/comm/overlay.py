@@ -1,4 +1,4 @@
-"""Latent fusion: received neighbours' views written into each receiver's BEV.
+"""The overlay: received neighbours' views drawn into each receiver's BEV.
 
 Each accepted message brings a vehicle layer (the sender's BEV vehicles, decoded once per
 sender from its latents) in the sender's frame, and the sender's waypoints. The layer is
@@ -38,7 +38,7 @@ def pixel_transforms(
     return np.stack([uv[..., 1, :] - uv[..., 0, :], uv[..., 2, :] - uv[..., 0, :], origin], axis=-1)
 
 
-class Fusion:
+class Overlay:
     def __init__(self, frame: BevFrame) -> None:
         self.frame = frame
         self.path_px = line_px(frame.ppm, PATH_WIDTH)  # the stroke bev draws paths with
@@ -51,7 +51,7 @@ class Fusion:
         gap = np.linalg.norm(receiver_pose[:, None, :2] - sender_pose[None, :, :2], axis=-1)
         return gap <= 2 * self.window_radius
 
-    def fuse(
+    def draw(
         self,
         bev: np.ndarray,
         receiver_pose: np.ndarray,
@@ -66,7 +66,7 @@ class Fusion:
         bev (A, C, H, W) uint8 local BEVs, receiver_pose (A, 3), accepted (A, M) bool,
         sender_pose (M, 3), layers (M, H, W) uint8 vehicle layers in each sender's frame
         (None: states not shared), waypoints (M, W, 2) grid cells with n_waypoints (M,)
-        (None: intentions not shared). Returns a fused copy of ``bev``.
+        (None: intentions not shared). Returns an updated copy of ``bev``.
         """
         out = bev.copy()
         size = self.frame.size

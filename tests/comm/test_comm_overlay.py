@@ -5,8 +5,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
-from callwm.comm.fusion import Fusion, pixel_transforms
 from callwm.comm.message import quantise_waypoints
+from callwm.comm.overlay import Overlay, pixel_transforms
 
 FRAME = BevFrame(size=128, meters=32.0, ego_offset=12.0)
 SHARED, SEEN, INTENT = CHANNEL_INDEX["shared"], CHANNEL_INDEX["seen"], CHANNEL_INDEX["intentions"]
@@ -44,7 +44,7 @@ def test_decoded_vehicle_lands_on_the_right_receiver_pixels(sender, receiver):
         FRAME, other, sender[2] + 0.3, sp[0, :2], sender[2]
     )
     bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
-    out = Fusion(FRAME).fuse(bev, rp, np.array([[True]]), sp, layer[None])
+    out = Overlay(FRAME).draw(bev, rp, np.array([[True]]), sp, layer[None])
     expected = box(FRAME, sp[0, :2], sender[2], rp[0, :2], receiver[2]) | box(
         FRAME, other, sender[2] + 0.3, rp[0, :2], receiver[2]
     )
@@ -59,7 +59,7 @@ def test_shared_is_not_written_where_the_receiver_sees_directly():
     layer = box(FRAME, sp[0, :2], 0.0, sp[0, :2], 0.0)
     bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
     bev[0, SEEN, :, :64] = 255  # the receiver sees the left half
-    out = Fusion(FRAME).fuse(bev, rp, np.array([[True]]), sp, layer[None])
+    out = Overlay(FRAME).draw(bev, rp, np.array([[True]]), sp, layer[None])
     assert out[0, SHARED, :, 64:].any()
     assert not out[0, SHARED, :, :64].any()
     assert np.array_equal(out[0, SEEN], bev[0, SEEN])
@@ -70,7 +70,7 @@ def test_only_accepted_messages_are_fused():
     layers = np.stack([box(FRAME, p[:2], 0.0, p[:2], 0.0) for p in sp])
     bev = np.zeros((2, len(CHANNELS), 128, 128), np.uint8)
     rp = np.zeros((2, 3))
-    out = Fusion(FRAME).fuse(bev, rp, np.array([[True, False], [False, False]]), sp, layers)
+    out = Overlay(FRAME).draw(bev, rp, np.array([[True, False], [False, False]]), sp, layers)
     assert iou(out[0, SHARED], box(FRAME, sp[0, :2], 0.0, rp[0, :2], 0.0)) > 0.85
     assert not out[1].any()
 
@@ -88,7 +88,7 @@ def test_received_waypoints_drawn_into_intentions():
     assert n.tolist() == [5]
     receiver = np.array([[18.0, 0.0, 0.1]])
     bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
-    out = Fusion(FRAME).fuse(bev, receiver, np.array([[True]]), sender, None, cells, n)
+    out = Overlay(FRAME).draw(bev, receiver, np.array([[True]]), sender, None, cells, n)
     img = out[0, INTENT]
     path = np.concatenate([sender[:, :2], route])
     uv = FRAME.world_to_pixel(path, receiver[0, :2], receiver[0, 2])
@@ -120,9 +120,9 @@ def test_senders_whose_window_cannot_reach_the_receiver_are_skipped():
     cells[:, :3] = [[64, 40], [64, 30], [64, 20]]
     n = np.array([3, 3])
     bev = np.zeros((1, len(CHANNELS), 128, 128), np.uint8)
-    fusion = Fusion(FRAME)
-    near = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, False]]), sp, layers, cells, n)
-    both = fusion.fuse(bev, np.zeros((1, 3)), np.array([[True, True]]), sp, layers, cells, n)
+    overlay = Overlay(FRAME)
+    near = overlay.draw(bev, np.zeros((1, 3)), np.array([[True, False]]), sp, layers, cells, n)
+    both = overlay.draw(bev, np.zeros((1, 3)), np.array([[True, True]]), sp, layers, cells, n)
     assert np.array_equal(near, both) and near[0, SHARED].any()
 
 

@@ -1,14 +1,17 @@
-"""The communication side of the loop, one kind per information setting.
+"""Metering: the communication side of the loop, one ``Metering`` per information setting.
 
-- ``lss`` / ``lsi``: ``LatentSharing`` drives ``callwm.comm.LatentFusion`` (the observer's
-  fusion): it hands the fusion the agents' ranges and the actions taken, and meters the
-  bytes the channel carried.
-- ``full``: ``RawBevSharing`` meters what sharing every raw BEV would cost (every
+Each step the rollout hands its setting's metering the agents' ranges and the actions
+taken, and asks it the bytes the step put on the air.
+
+- ``lss`` / ``lsi``: ``LatentMetering`` drives ``callwm.comm.latent_fusion.LatentFusion``
+  (the observer's fusion): it hands the fusion the agents' ranges and the actions taken,
+  and meters the bytes its V2V link carried.
+- ``full``: ``RawBevMetering`` meters what sharing every raw BEV would cost (every
   connected vehicle within the BEV window of some agent sends its C x H x W masks).
-- ``oracle``: ``OracleSharing`` hands the observer the agents' ranges (its ground-truth
+- ``oracle``: ``OracleMetering`` hands the observer the agents' ranges (its ground-truth
   views follow the range policy exactly as ``lsi``'s fusion does) and meters what that
   sharing would cost as raw-BEV messages: one per connected vehicle some agent hears.
-- ``local``: ``NoSharing``.
+- ``local``: ``Metering`` itself: nothing is sent.
 
 The ranges come from the rollout's range policy (``callwm.comm.ranges``), which the
 rollout feeds each training step with every agent's prediction error (paper,
@@ -29,17 +32,18 @@ from callwm.bev.observer import BevObserver
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.error import bev_error, kl_error, latent_error
 from callwm.comm.latent_fusion import LatentFusion
-from callwm.comm.sharing import within_reach
+from callwm.comm.link import within_reach
 from callwm.config import Config
-from callwm.dreamer.rssm import State
-from callwm.dreamer.world_model import WorldModel
+from callwm.dreamer.protocol import State, WorldModelProtocol
 from callwm.sim.world_state import WorldState
 
 
 @torch.inference_mode()
-def prediction_errors(wm: WorldModel, state: State, obs: np.ndarray, measure: str) -> np.ndarray:
+def prediction_errors(
+    wm: WorldModelProtocol, state: State, obs: np.ndarray, measure: str
+) -> np.ndarray:
     """(A,) one-step prediction errors of posterior ``state`` (A,) given obs (A, C, H, W)."""
-    prior = wm.rssm.prior_logp(state.h)  # (A, S, K)
+    prior = wm.prior_logp(state.h)  # (A, S, K)
     if measure == "bev":
         mode = torch.nn.functional.one_hot(prior.argmax(-1), prior.shape[-1]).to(state.h.dtype)
         pred = torch.sigmoid(wm.decode(mode, state.h).float()) * 255.0
@@ -53,7 +57,9 @@ def prediction_errors(wm: WorldModel, state: State, obs: np.ndarray, measure: st
     return latent_error(np.exp(prior), z, none, none, np.zeros((len(z), 1), bool))
 
 
-class NoSharing:
+class Metering:
+    """The base of every setting's metering, and ``local``'s: nothing is sent."""
+
     uses_ranges = False  # whether the agents' ranges decide what they receive
 
     def reset(self) -> None:
@@ -73,7 +79,7 @@ class NoSharing:
         return {}
 
 
-class LatentSharing(NoSharing):
+class LatentMetering(Metering):
     uses_ranges = True
 
     def __init__(self, fusion: LatentFusion):
@@ -84,21 +90,21 @@ class LatentSharing(NoSharing):
         self.fusion.reset()
 
     def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        self.fusion.set_ranges(ids, ranges, default)
+        self.fusion.listening.set(ids, ranges, default)
 
     def set_actions(self, actions: dict[int, int]) -> None:
         self.fusion.set_actions(actions)
 
     def step_bytes(self, state: WorldState) -> float:
-        on_air = self.fusion.sharing.meter.on_air
+        on_air = self.fusion.link.meter.on_air
         sent, self._on_air = on_air - self._on_air, on_air
         return float(sent)
 
     def metrics(self) -> dict[str, float]:
-        return {"comm/rejected": float(sum(self.fusion.sharing.rejected.values()))}
+        return {"comm/rejected": float(sum(self.fusion.link.rejected.values()))}
 
 
-class RawBevSharing(NoSharing):
+class RawBevMetering(Metering):
     def __init__(self, cfg: Config, channels: int):
         b = cfg.bev
         self.codec = BevCodec((channels, b.size, b.size), keyring=None)
@@ -109,7 +115,7 @@ class RawBevSharing(NoSharing):
         return float(int(within_reach(state, self.radius).sum()) * self.message)
 
 
-class OracleSharing(RawBevSharing):
+class OracleMetering(RawBevMetering):
     uses_ranges = True
 
     def __init__(self, cfg: Config, channels: int, observer: BevObserver):
@@ -117,7 +123,7 @@ class OracleSharing(RawBevSharing):
         self.observer = observer
 
     def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        self.observer.set_ranges(dict(zip(ids.tolist(), ranges.tolist(), strict=True)), default)
+        self.observer.listening.set(ids, ranges, default)
 
     def step_bytes(self, state: WorldState) -> float:
         heard = self.observer.links(state, state.agent_rows).any(axis=0)  # (N,) senders

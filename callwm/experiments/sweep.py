@@ -1,0 +1,109 @@
+"""``callwm sweep``: one config value (e.g. ``comm.c``) varied over training runs, with
+return, bandwidth and prediction accuracy plotted against it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from callwm.comm.error import C_SWEEP
+from callwm.config import Config, with_overrides
+from callwm.errors import UserError
+from callwm.experiments.jobs import default_jobs, run_all
+from callwm.io import atomic_write_json, atomic_write_text
+from callwm.marl.checkpoints import load_ranges
+from callwm.report.plots import save_figure
+from callwm.runs import create_run_dir
+from callwm.tables import markdown_table
+
+
+def sweep(
+    cfg: Config,
+    param: str,
+    values: list[str] | None = None,
+    out: str | Path | None = None,
+    jobs: int | None = None,
+) -> Path:
+    """Train and evaluate ``cfg`` once per value of ``param`` (and per seed). Without
+    ``values``, ``comm.c`` takes ``C_SWEEP`` of its error measure: from always widening to
+    never widening."""
+    if values is None:
+        if param != "comm.c":
+            raise UserError(f"--values is needed to sweep {param} (only comm.c has defaults)")
+        values = [f"{c:g}" for c in C_SWEEP[cfg.comm.error]]
+    trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
+    out_dir = create_run_dir(cfg, f"sweep-{param}", out, reuse=True)
+
+    def run_dir(value: str, seed: int) -> Path:
+        return out_dir / "runs" / f"{param}={value}-seed{seed}"
+
+    todo = [(dataclasses.replace(v, seed=s), run_dir(k, s)) for k, v in trials for s in cfg.seeds]
+    run_all(todo, default_jobs(cfg) if jobs is None else jobs, f"sweep {param}")
+    iou = f"iou@{min(cfg.eval.horizons)}"
+    rows = []
+    for value, _ in trials:
+        row: dict[str, Any] = {"value": value}
+        for seed in cfg.seeds:
+            m = json.loads((run_dir(value, seed) / "metrics.json").read_text())
+            ranges = load_ranges(run_dir(value, seed))
+            end = float(np.mean(ranges["ranges"])) if ranges is not None else float("nan")
+            for key, v in (
+                ("returns", m["avg_return"]),
+                ("bandwidth_mb", m["bandwidth_mb"]),
+                (iou, m.get(iou, float("nan"))),
+                ("final_range", end),
+            ):
+                row.setdefault(key, []).append(v)
+        rows.append(row)
+    _sweep_report(out_dir, param, rows, cfg, iou)
+    return out_dir
+
+
+SWEEP_PANELS = (  # sweep.json key, axis label
+    ("returns", "average return"),
+    ("bandwidth_mb", "MB per 0.1 s"),
+)
+
+
+def _sweep_report(out_dir: Path, param: str, rows: list[dict], cfg: Config, iou: str) -> None:
+    import matplotlib.pyplot as plt
+
+    try:
+        x = [float(r["value"]) for r in rows]
+    except ValueError:  # non-numeric values: evenly spaced, labelled
+        x = list(range(len(rows)))
+    panels = (*SWEEP_PANELS, (iou, f"prediction IoU at {iou[4:]} steps"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(13, 3.4))
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        mean = np.array([np.mean(r[key]) for r in rows])
+        std = np.array([np.std(r[key]) for r in rows])
+        ax.errorbar(x, mean, yerr=std, marker="o", capsize=3)
+        ax.set_xlabel(param)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"Return, bandwidth and prediction accuracy against {param} ({cfg.setting})")
+    save_figure(fig, out_dir / "sweep.png")
+    keys = ("returns", "bandwidth_mb", iou, "final_range")
+    table = markdown_table(
+        [param, "avg return", "bandwidth (MB / 0.1 s)", f"IoU @{iou[4:]}", "final range (m)"],
+        [[r["value"], *(float(np.mean(r[k])) for k in keys)] for r in rows],
+        digits=4,
+    )
+    atomic_write_json(out_dir / "sweep.json", rows)
+    atomic_write_text(
+        out_dir / "report.md",
+        f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`, "
+        f"{cfg.train.steps} training steps; final range: the mean over the agent slots "
+        f"of the ranges training ended with\n\n{table}\n![sweep](sweep.png)\n",
+    )
+
+
+def parse_values(text: str) -> list[str]:
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    if not values:
+        raise UserError("--values needs at least one value, e.g. --values 0,10,30")
+    return values
