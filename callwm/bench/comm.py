@@ -35,6 +35,7 @@ from callwm.config import CommConfig, load_config
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
+from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import make_env
 from callwm.sim.world_state import RoadGeometry, WorldState
 
@@ -306,7 +307,7 @@ def _full_run(args, states, rng, packed):
 def _decode_ms_per_message(args, fmt: LatentFormat, batch: int = 16) -> float:
     """Best of three: a batch of messages through the world model's decoder, per message."""
     torch.manual_seed(args.seed)
-    model = WorldModel(SIZES[args.model_size], len(CHANNELS), args.image, 15).eval()
+    model = WorldModel(SIZES[args.model_size], len(CHANNELS), args.image, len(ACTIONS)).eval()
     decode = layer_decoder(model, BevFrame(size=args.bev_size))
     rng = np.random.default_rng(args.seed)
     z = rng.integers(0, fmt.classes, (batch, fmt.groups))

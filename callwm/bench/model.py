@@ -16,8 +16,9 @@ from callwm.bev.frame import CHANNELS as BEV_CHANNELS
 from callwm.config import ModelConfig
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.trainer import Trainer
+from callwm.sim.dynamics import ACTIONS as ACTION_TABLE
 
-ACTIONS = 15  # the paper's discrete action table
+ACTIONS = len(ACTION_TABLE)  # the paper's discrete action table
 CHANNELS = len(BEV_CHANNELS)
 
 

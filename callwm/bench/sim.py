@@ -29,7 +29,7 @@ from callwm.config import SimConfig
 from callwm.errors import UserError
 from callwm.progress import track
 from callwm.sim import maps
-from callwm.sim.dynamics import IDLE
+from callwm.sim.dynamics import ACTIONS, IDLE
 from callwm.sim.env import make_env
 from callwm.sim.network import read_network
 from callwm.sim.session import SumoSession
@@ -75,7 +75,7 @@ def _rates(cfg: SimConfig, steps: int, seed: int, policy: str) -> dict:
             n = min(BLOCK, steps - start)
             for _ in range(n):
                 if policy == "random":
-                    actions = {a: int(rng.integers(15)) for a in env.agents}
+                    actions = {a: int(rng.integers(len(ACTIONS))) for a in env.agents}
                 else:
                     actions = dict.fromkeys(env.agents, IDLE)
                 t = time.perf_counter()

@@ -37,6 +37,9 @@ from callwm.sim.world_state import RoadGeometry, WorldState
 
 
 class LatentFusion(Fusion):
+    """The observer's fusion under ``lss`` and ``lsi``: every sender's world-model state,
+    its messages over the V2V link, and the decoded views overlaid on the agents' BEVs."""
+
     def __init__(
         self,
         cfg: Config,

@@ -137,14 +137,9 @@ class WorldModel(nn.Module):
         sample: bool = False,
         generator: torch.Generator | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Filter a context, then imagine K steps ahead under given actions.
-
-        obs (B, Tc, C, H, W) uint8, prev_action (B, Tc) int, is_first (B, Tc) bool;
-        future_action (B, K) int: future_action[:, k] leads into predicted frame k (the
-        first is the action taken at the last context frame). Returns ``image`` (B, K, C,
-        H, W) mask probabilities, ``z`` (B, K, S) int indices, ``h`` (B, K, D) and the
-        last context posterior ``context_z`` (B, S), ``context_h`` (B, D).
-        """
+        """Filter a context, then imagine K steps ahead under given actions (shapes: see
+        ``WorldModelProtocol.open_loop``); the first future action is the one taken at the
+        last context frame."""
         post, _, _ = self.rssm.observe(
             self.embed(obs),
             self.rssm.one_hot(prev_action),

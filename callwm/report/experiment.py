@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
+from callwm.marl.learner import CURVES  # noqa: E402
 from callwm.report.plots import curves_with_spread, save_figure  # noqa: E402
 from callwm.tables import markdown_table  # noqa: E402
 
@@ -33,7 +34,7 @@ LABELS = {
 
 
 def read_curves(run: Path) -> list[dict[str, float]]:
-    path = run / "curves.jsonl"
+    path = run / CURVES
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

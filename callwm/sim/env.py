@@ -14,7 +14,7 @@ modes (``sim.respawn``):
 In both, at ``sim.max_steps`` every live agent is truncated and the episode ends.
 
 Actions: ``Discrete(15)`` over ``dynamics.ACTIONS``, a Python or numpy integer per live
-agent; a live agent given no action takes ``dynamics.IDLE``. A value out of range, a float or a
+agent; a live agent given no action takes ``IDLE``. A value out of range, a float or a
 string, or a name that is not live, raises ``gymnasium.error.InvalidAction`` naming the
 agent. ``step`` before ``reset`` raises ``gymnasium.error.ResetNeeded``, and so does
 ``step`` with actions once the episode has ended; ``step({})`` then returns five empty
