@@ -211,6 +211,31 @@ def _train(data: dict) -> str:
     return _table(["workers", *[f"`{k}`" for k in keys]], rows) + _source(data)
 
 
+def _learn(data: dict) -> str:
+    """One row per ``bench learn`` run: its overrides, the last point, the best success."""
+    rows = []
+    for r in data["runs"]:
+        res, words = r["result"], shlex.split(r["command"])
+        sets = [words[i + 1] for i, w in enumerate(words[:-1]) if w == "--set"]
+        last, idle = res["final"], res["idle_reference"]
+        best = max(res["points"], key=lambda p: p["success_rate"])
+        rows.append(
+            [
+                "<br>".join(f"`{s}`" for s in sets) or "-",
+                last["step"],
+                last["updates"],
+                _fmt(last["train_minutes"], 1),
+                f"{_fmt(last['success_rate'], 1)} (best {_fmt(best['success_rate'], 1)})",
+                _fmt(last["collision_rate"], 2),
+                _fmt(last["avg_return"], 1),
+                f"{_fmt(idle['success_rate'], 1)} / {_fmt(idle['avg_return'], 1)}",
+            ]
+        )
+    header = ["overrides", "env steps", "updates", "train min", "success %", "collision %"]
+    header += ["return", "idle success % / return"]
+    return _table(header, rows) + _source(data)
+
+
 TABLES: dict[str, Callable[[dict], str]] = {
     "sim": _sim,
     "bev": _bev,
@@ -219,6 +244,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "model": _model,
     "params": _params,
     "train": _train,
+    "learn": _learn,
 }
 
 
