@@ -145,6 +145,8 @@ class ModelConfig:
     # image-loss weight of occupied pixels in the vehicle channels (seen, shared); 1 is the
     # exact likelihood, more trades calibration for recall of the ~2% vehicle pixels
     vehicle_weight: float = 1.0
+    # the learning agent: "dreamerv3" or a name given to callwm.marl.runtime.register_agent
+    agent: str = "dreamerv3"
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Benchmark figures as data: record ``callwm bench ... --json`` runs, render the docs' tables.
 
     python scripts/results.py record NAME --note TEXT -- callwm bench sim ... --json [-- ...]
-    python scripts/results.py add NAME --note TEXT RUN_DIR/learn.json [...]
+    python scripts/results.py add NAME --note TEXT [LABEL=]RUN_DIR/learn.json [...]
     python scripts/results.py render           # rewrite the tables in docs/ from results/
     python scripts/results.py render --check   # exit 1 if a table differs from its JSON
 
@@ -73,12 +73,14 @@ def record(name: str, note: str, commands: list[list[str]]) -> Path:
     return _write(name, note, runs, [load_before[0], os.getloadavg()[0]])
 
 
-def add(name: str, note: str, files: list[Path]) -> Path:
-    """``results/NAME.json`` from ``learn.json`` files, each with the command that made it."""
+def add(name: str, note: str, files: list[str]) -> Path:
+    """``results/NAME.json`` from ``learn.json`` files, each with the command that made it
+    and, given as ``LABEL=PATH``, a label (what the code of that run differed in)."""
     runs = []
-    for file in files:
-        result = json.loads(file.read_text())
-        runs.append({"command": result.pop("command"), "result": result})
+    for spec in files:
+        label, _, file = spec.rpartition("=")
+        result = json.loads(Path(file).read_text())
+        runs.append({"command": result.pop("command"), "label": label, "result": result})
     load = os.getloadavg()[0]
     return _write(name, note, runs, [load, load])
 
@@ -221,6 +223,7 @@ def _learn(data: dict) -> str:
         best = max(res["points"], key=lambda p: p["success_rate"])
         rows.append(
             [
+                r.get("label") or "-",
                 "<br>".join(f"`{s}`" for s in sets) or "-",
                 last["step"],
                 last["updates"],
@@ -231,7 +234,8 @@ def _learn(data: dict) -> str:
                 f"{_fmt(idle['success_rate'], 1)} / {_fmt(idle['avg_return'], 1)}",
             ]
         )
-    header = ["overrides", "env steps", "updates", "train min", "success %", "collision %"]
+    header = ["run", "overrides", "env steps", "updates", "train min", "success %"]
+    header += ["collision %"]
     header += ["return", "idle success % / return"]
     return _table(header, rows) + _source(data)
 
@@ -275,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     new = sub.add_parser("add", help="file bench learn's learn.json files as results/NAME.json")
     new.add_argument("name")
     new.add_argument("--note", required=True, help="how the machine was used meanwhile")
-    new.add_argument("files", nargs="+", type=Path, help="RUN_DIR/learn.json files")
+    new.add_argument("files", nargs="+", help="[LABEL=]RUN_DIR/learn.json files")
     ren = sub.add_parser("render", help="rewrite the results tables in docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
     argv = sys.argv[1:] if argv is None else argv

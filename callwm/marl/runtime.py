@@ -19,6 +19,7 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.trainer import Trainer
 from callwm.dreamer.world_model import WorldModel
+from callwm.errors import UserError
 from callwm.marl.metering import LatentMetering, Metering, OracleMetering, RawBevMetering
 from callwm.marl.rollout import Rollout
 from callwm.sim.dynamics import ACTIONS
@@ -35,11 +36,10 @@ class Runtime:
         self.env.close()
 
 
-def make_trainer(
-    cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel
-) -> AgentProtocol:
-    """The shared agent for BEV observations and the discrete action table: the one place
-    that builds the agent and its world model (``world_model``: see ``Trainer``)."""
+AgentFactory = Callable[[Config, int], AgentProtocol]  # (config, seed) -> a fresh agent
+
+
+def _dreamerv3(cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel):
     weight = np.ones(len(CHANNELS))
     weight[list(OCCUPANCY_CHANNELS)] = cfg.model.vehicle_weight
     return Trainer(
@@ -50,6 +50,32 @@ def make_trainer(
         pos_weight=weight.tolist(),
         world_model=world_model,
     )
+
+
+# model.agent -> the factory of that agent; register_agent adds one
+AGENTS: dict[str, AgentFactory] = {"dreamerv3": _dreamerv3}
+
+
+def register_agent(name: str, factory: AgentFactory) -> None:
+    """Make ``factory`` the agent of ``model.agent: name`` (train, evaluate, workers)."""
+    AGENTS[name] = factory
+
+
+def make_trainer(
+    cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel
+) -> AgentProtocol:
+    """The shared agent for BEV observations and the discrete action table: the one place
+    that builds the agent, ``model.agent`` of ``AGENTS``. The DreamerV3 agent takes another
+    world model class as ``world_model`` (see ``Trainer``)."""
+    name = cfg.model.agent
+    if name not in AGENTS:
+        raise UserError(
+            f"unknown agent model.agent={name!r}; registered: {', '.join(sorted(AGENTS))} "
+            "(callwm.marl.runtime.register_agent adds one)"
+        )
+    if name == "dreamerv3":
+        return _dreamerv3(cfg, seed, world_model)
+    return AGENTS[name](cfg, seed)
 
 
 def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) -> Runtime:
