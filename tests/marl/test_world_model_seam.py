@@ -11,8 +11,7 @@ PAGE = Path(__file__).resolve().parents[2] / "docs" / "extending.md"
 
 def _example() -> str:
     section = PAGE.read_text().split("## A world model", 1)[1]
-    (code,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
-    return code
+    return re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]  # the runnable one
 
 
 def test_a_subclass_of_the_world_model_runs_in_the_multi_agent_loop():
