@@ -25,9 +25,7 @@ from typing import Any, Literal
 import yaml
 
 from callwm.errors import ConfigError
-
-Setting = Literal["local", "lss", "lsi", "full", "oracle"]
-SETTINGS: tuple[str, ...] = typing.get_args(Setting)
+from callwm.settings import setting_named
 
 
 @dataclass
@@ -194,7 +192,7 @@ class EvalConfig:
 class Config:
     seed: int = 0
     seeds: tuple[int, ...] = (0, 1, 2)  # the seeds compare and sweep train each setting with
-    setting: Setting = "lsi"
+    setting: str = "lsi"  # a name registered in callwm.settings
     preset: str = "default"
     run_root: str = "runs"
     sim: SimConfig = field(default_factory=SimConfig)
@@ -483,7 +481,9 @@ def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Confi
 
 
 def validate(cfg: Config) -> None:
-    """Every number within its range (``RANGES``), then the checks across keys."""
+    """A registered setting, every number within its range (``RANGES``), then the checks
+    across keys."""
+    setting_named(cfg.setting)
     _check_ranges(cfg)
     if cfg.bev.ego_offset > cfg.bev.meters:
         raise ConfigError(

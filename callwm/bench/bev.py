@@ -18,11 +18,10 @@ import time
 from callwm.bev.observer import BevObserver, make_observer
 from callwm.errors import UserError
 from callwm.options import config_arguments, config_from_args
+from callwm.settings import ground_truth_settings
 from callwm.sim.env import make_env
 from callwm.sim.vector_observer import VectorObserver
 from callwm.sim.world_state import WorldState
-
-GROUND_TRUTH = ("local", "oracle", "full")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, default=10, help="agents (default 10)")
     parser.add_argument("--vehicles", type=int, default=150, help="background vehicles")
     parser.add_argument("--size", type=int, default=128, help="BEV pixels per side")
-    parser.add_argument("--setting", default="local", choices=GROUND_TRUTH)
+    parser.add_argument("--setting", default="local", choices=ground_truth_settings())
     parser.add_argument("--steps", type=int, default=60, help="env steps per round")
     parser.add_argument("--repeats", type=int, default=5, help="rounds; the best counts")
 
@@ -92,7 +91,7 @@ def run(args: argparse.Namespace) -> dict:
         "setting": args.setting,
         "map": cfg.sim.map,
     }
-    for setting in GROUND_TRUTH:
+    for setting in ground_truth_settings():
         observer = make_observer(dataclasses.replace(cfg, setting=setting))
         result[f"bev_per_s_{setting}"] = round(_rasters_per_s(observer, states, args.repeats))
     result["bev_per_s"] = result[f"bev_per_s_{args.setting}"]

@@ -35,6 +35,7 @@ from callwm.config import CommConfig, load_config
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
+from callwm.settings import SETTINGS
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import make_env
 from callwm.sim.world_state import RoadGeometry, WorldState
@@ -226,7 +227,7 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
         t1 = time.perf_counter()
         bev = np.zeros((n_agents, len(CHANNELS), frame.size, frame.size), np.uint8)
         decoded.append((np.zeros(0, np.int64), z[:0], h[:0]))
-        link.deliver(s, bev, layers)
+        link.deliver(s, bev, layers if fmt.deter else None)
         fuse_s += time.perf_counter() - t1
         send_s += t1 - t0
     out = _summary(link.meter)
@@ -437,12 +438,21 @@ def run(args: argparse.Namespace) -> dict:
     latents = SenderLatents(model, fmt, args.seed)(states, args.range)
     keyed = model if args.h_wire == "keyframe" else None
 
-    def latent_run(intentions, wire=args.h_wire):
+    def latent_run(intentions, wire=args.h_wire, with_latents=True):
         rng = np.random.default_rng(args.seed)
-        return _latent_run(args, states, latents, fmt, rng, intentions, wire, keyed)
+        if with_latents:
+            return _latent_run(args, states, latents, fmt, rng, intentions, wire, keyed)
+        bare = dataclasses.replace(fmt, groups=0, deter=0)  # messages without z and h
+        none = [(rows, z[:, :0], h[:, :0], act) for rows, z, h, act in latents]
+        return _latent_run(args, states, none, bare, rng, intentions, wire)
 
-    lss = latent_run(False)[0]
-    lsi, send_ms, fuse_ms, link, decoded = latent_run(True)
+    # the registered settings, by what they send
+    sent = {
+        s.name: latent_run(s.intentions, with_latents=s.latents)
+        for s in SETTINGS.values()
+        if s.sends == "messages"
+    }
+    lsi, send_ms, fuse_ms, link, decoded = sent["lsi"]
     full = _full_run(args, states, np.random.default_rng(args.seed), packed=False)
     full_packed = _full_run(args, states, np.random.default_rng(args.seed), packed=True)
     agents = float(np.mean([len(s.agent_rows) for s in states]))  # SUMO lets agents join
@@ -461,10 +471,9 @@ def run(args: argparse.Namespace) -> dict:
         "bev_size": args.bev_size,
         "drop": args.drop,
         "connected_rate": args.connected_rate,
-        "local": local,
-        "lss": lss,
-        "lsi": lsi,
-        "full": full,
+        **{s.name: local for s in SETTINGS.values() if s.sends == "nothing"},
+        **{name: run[0] for name, run in sent.items()},
+        **{s.name: full for s in SETTINGS.values() if s.sends == "raw_bev"},
         "full_packed": full_packed,
         "send_ms_per_step": send_ms,  # encode, sign, transmit and meter
         "fuse_ms_per_step": fuse_ms,

@@ -1,21 +1,25 @@
 """BEV observers: the env's ``Observer`` for each information setting.
 
 Each step the observer decides, per agent, which vehicles go into the ``seen``,
-``shared`` and ``intentions`` channels, then draws every agent's raster in one call:
+``shared`` and ``intentions`` channels, then draws every agent's raster in one call. The
+setting's ``view`` (``callwm.settings``) says how:
 
-- ``local``: what the agent's own sensor sees; no intentions.
-- ``full``: every vehicle and every intention in the BEV window (no range, FOV or occlusion).
-- ``oracle``: local, plus the connected vehicles within the agent's communication range
-  (its senders) and what they see, from ground truth; intentions are the senders'
-  planned waypoints. The upper bound of perfect decoding for ``lsi``. With ``hops`` > 1
-  visibility is recursive: the senders' own senders (within ``comm_range`` of them)
-  and what those see are added too, as if messages were relayed.
-- ``lss`` / ``lsi``: local, then a ``Fusion`` supplied from outside (``callwm.comm``)
-  writes the ``shared`` and ``intentions`` channels from decoded latents.
+- ``own``: what the agent's own sensor sees (``local``).
+- ``truth``: every vehicle in the BEV window (no range, FOV or occlusion) (``full``).
+- ``relayed``: own, plus the connected vehicles within the agent's communication range
+  (its senders) and what they see, from ground truth (``oracle``, the upper bound of
+  perfect decoding for ``lsi``). With ``hops`` > 1 visibility is recursive: the senders'
+  own senders (within ``comm_range`` of them) and what those see are added too, as if
+  messages were relayed.
+- ``link``: own, then a ``Fusion`` supplied from outside (``callwm.comm``) writes the
+  ``shared`` and ``intentions`` channels from received messages (``lss``, ``lsi``,
+  ``local_wp``).
 
-In every setting ``shared`` holds only what is not seen directly: pixels already in
-``seen`` are cleared from it after any fusion. Without ``waypoints`` (``bev.waypoints``
-false) the ``ego_route`` and ``intentions`` channels stay empty.
+Others' intentions are drawn only where the setting carries them (``intentions``): the
+planned waypoints of every vehicle in the window (``truth``) or of the senders
+(``relayed``). In every setting ``shared`` holds only what is not seen directly: pixels
+already in ``seen`` are cleared from it after any fusion. Without ``waypoints``
+(``bev.waypoints`` false) the ``ego_route`` and ``intentions`` channels stay empty.
 """
 
 from __future__ import annotations
@@ -30,16 +34,17 @@ from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import DEFAULT_SENSOR, Sensor, relayed, visible
-from callwm.config import SETTINGS, Config
+from callwm.config import Config
 from callwm.errors import UserError
+from callwm.settings import ground_truth_settings, setting_named
 from callwm.sim.world_state import RoadGeometry, WorldState
 
 WAYPOINT_CHANNELS = [CHANNEL_INDEX["ego_route"], CHANNEL_INDEX["intentions"]]
 
 
 class Fusion(Protocol):
-    """What fills an agent's shared channels from received messages under ``lss`` and
-    ``lsi``: ``callwm.comm.latent_fusion.LatentFusion``."""
+    """What fills an agent's shared channels from received messages under a ``link``
+    setting: ``callwm.comm.latent_fusion.LatentFusion``."""
 
     def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
         """Fill the ``shared`` and ``intentions`` channels of rasters (A, C, S, S) in place.
@@ -96,12 +101,12 @@ class BevObserver:
         hops: int = 1,
         waypoints: bool = True,
     ):
-        if setting not in SETTINGS:
-            raise UserError(f"unknown setting '{setting}'; choose one of: {', '.join(SETTINGS)}")
-        if setting in ("lss", "lsi") and fusion is None:
+        self.spec = setting_named(setting)
+        if self.spec.view == "link" and fusion is None:
             raise UserError(
-                f"setting '{setting}' fuses decoded latents and needs a fusion from "
-                "callwm.comm; use local, full or oracle for BEVs without a world model"
+                f"setting '{setting}' fills its BEVs from received messages and needs a "
+                f"fusion from callwm.comm; use {', '.join(ground_truth_settings())} for "
+                "BEVs from ground truth"
             )
         if hops < 1:
             raise UserError(f"bev.oracle_hops must be at least 1, got {hops}")
@@ -141,10 +146,11 @@ class BevObserver:
         """(seen, shared, intentions), each (A, N) bool, for this setting."""
         a, n = rows.shape[0], state.n
         none = np.zeros((a, n), bool)
-        if self.setting == "full":
-            return ~none, none, ~none
+        view = self.spec.view
+        if view == "truth":
+            return ~none, none, ~none if self.spec.intentions else none
         seen = visible(state, rows, self.sensor)
-        if self.setting != "oracle":
+        if view != "relayed":  # own, or link: the fusion fills in what it receives
             return seen, none, none
         ego = np.zeros((a, n), bool)
         ego[np.arange(a), rows] = True
@@ -158,7 +164,7 @@ class BevObserver:
             if hop + 1 < self.hops:  # the senders' own senders, not heard before
                 frontier = relayed(links, senders, self.links(state, senders)) & ~reached & ~ego
                 reached |= frontier
-        return seen, known & ~seen & ~ego, reached
+        return seen, known & ~seen & ~ego, reached if self.spec.intentions else none
 
     def batch(self, state: WorldState) -> BevBatch:
         """Every agent's raster of this step, drawn in one call."""
@@ -169,7 +175,7 @@ class BevObserver:
         rasters = self.rasteriser.render(state, rows, seen, shared, intentions)
         if self.fusion is not None:
             self.fusion(state, rows, rasters)
-        if self.setting in ("oracle", "lss", "lsi"):  # the others share nothing
+        if self.spec.view in ("relayed", "link"):  # the others share nothing
             shared_px = rasters[:, CHANNEL_INDEX["shared"]]
             shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
         if not self.waypoints:

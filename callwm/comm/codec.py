@@ -10,6 +10,7 @@ Layout (big-endian, one message):
     pose      12 B   float32 x, y, yaw
     z               G indices of ceil(log2(classes)) bits, packed (32 x 5 bits = 20 B)
     h               keyframe: D x float16 | D x float32 | float32 scale + D x int8
+                    (a format without latents, G = D = 0, has neither z nor h)
     action     1 B   delta: the action that led to this state (its h is the receiver's to
                      roll forward, ``callwm.comm.keyframes``)
     waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
@@ -39,6 +40,8 @@ assert 1 << _AXIS_BITS == WAYPOINT_GRID
 
 
 def _h_bytes(fmt: LatentFormat) -> int:
+    if not fmt.deter:  # a format without latents
+        return 0
     return {"float32": 4 * fmt.deter, "float16": 2 * fmt.deter, "int8": 4 + fmt.deter}[fmt.h_dtype]
 
 
@@ -89,6 +92,8 @@ class Codec:
     # ------------------------------------------------------------ encode
 
     def _h_field(self, h: np.ndarray) -> np.ndarray:
+        if not self.fmt.deter:
+            return np.zeros((len(h), 0), np.uint8)
         if self.fmt.h_dtype == "float32":
             return _be(h, ">f4")
         if self.fmt.h_dtype == "float16":
@@ -216,6 +221,8 @@ class Codec:
         if not keyframe:  # h is the receiver's to roll forward
             h = np.zeros((raw.shape[0], fmt.deter), np.float32)
             action = cols["action"][:, 0].astype(np.int64)
+        elif not fmt.deter:
+            h = np.zeros((raw.shape[0], 0), np.float32)
         elif fmt.h_dtype == "int8":
             scale = _from_be(cols["h"][:, :4], ">f4")
             with np.errstate(invalid="ignore", over="ignore"):  # bad scales -> "value"

@@ -1,12 +1,15 @@
-"""Latent fusion: the ``lss`` / ``lsi`` settings as the BEV observer's ``Fusion``.
+"""Latent fusion: the settings whose view is ``link`` (``callwm.settings``: ``lss``,
+``lsi``, ``local_wp``) as the BEV observer's ``Fusion``.
 
-Each step: the vehicles within reach of an agent (the farthest its range policy can
-ever listen: ``comm.range_max`` for ``call``) render their local BEVs (agents' are
-the observer's local rasters), step their world-model state on them in one batch, and
-send (z, h) (h in keyframes only under ``comm.h_wire: keyframe``) and, under ``lsi``,
-their waypoints over the ``V2VLink``; the agents receive, check, decode and fuse. The
-agents' ranges are set from outside (``listening``): the rollout's range policy
-(``callwm.comm.ranges``) decides them.
+Each step the vehicles within reach of an agent (the farthest its range policy can ever
+listen: ``comm.range_max`` for ``call``) send over the ``V2VLink``; the agents receive,
+check and fuse. In a setting with ``latents`` the senders render their local BEVs
+(agents' are the observer's local rasters), step their world-model state on them in one
+batch and send (z, h) (h in keyframes only under ``comm.h_wire: keyframe``), which the
+receivers decode into ``shared``; without, a message carries no z and no h at all. In a
+setting with ``intentions`` a message carries the sender's waypoints, which the receivers
+draw into ``intentions``. The agents' ranges are set from outside (``listening``): the
+rollout's range policy (``callwm.comm.ranges``) decides them.
 
 A sender's previous action conditions the h it sends: an agent's is the action it took
 (``set_actions``); a background vehicle SUMO drives is given the table action nearest to
@@ -15,6 +18,8 @@ through the bicycle model (``callwm.sim.dynamics.steering_of``).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -32,13 +37,15 @@ from callwm.comm.table import KeyTable
 from callwm.config import Config
 from callwm.dreamer.protocol import WorldModelProtocol
 from callwm.errors import UserError
+from callwm.settings import setting_named
 from callwm.sim.dynamics import IDLE, Bicycle, nearest_action, steering_of, wrap
 from callwm.sim.world_state import RoadGeometry, WorldState
 
 
 class LatentFusion(Fusion):
-    """The observer's fusion under ``lss`` and ``lsi``: every sender's world-model state,
-    its messages over the V2V link, and the decoded views overlaid on the agents' BEVs."""
+    """The observer's fusion under a ``link`` setting: every sender's world-model state
+    (with ``latents``), its messages over the V2V link, and what they carry overlaid on
+    the agents' BEVs."""
 
     def __init__(
         self,
@@ -46,17 +53,24 @@ class LatentFusion(Fusion):
         model: WorldModelProtocol,
         rng: np.random.Generator,
     ) -> None:
-        if cfg.setting not in ("lss", "lsi"):
-            raise UserError(f"latent fusion serves settings lss and lsi, not '{cfg.setting}'")
+        spec = setting_named(cfg.setting)
+        if spec.view != "link":
+            raise UserError(
+                f"latent fusion serves the settings that send messages, not '{cfg.setting}'"
+            )
         self.frame = BevFrame.from_config(cfg.bev)
         self.sensor = Sensor.from_config(cfg.bev)
+        self.latents = spec.latents
         fmt = LatentFormat.of(model, cfg.comm.h_dtype, cfg.sim.waypoints)
-        lsi = cfg.setting == "lsi"
-        self.link = V2VLink(cfg.comm, self.frame, fmt, rng, lsi, cfg.sim.dt, roll(model))
+        if not self.latents:  # no z, no h on the air
+            fmt = dataclasses.replace(fmt, groups=0, deter=0)
+        self.link = V2VLink(
+            cfg.comm, self.frame, fmt, rng, spec.intentions, cfg.sim.dt, roll(model)
+        )
         self.reach = policy_class(cfg.comm).reach(cfg.comm)
         self.dt, self.car = cfg.sim.dt, Bicycle(max_speed=cfg.sim.agent_max_speed)
         self.senders = SenderStates(model)
-        self.decode = layer_decoder(model, self.frame)
+        self.decode = layer_decoder(model, self.frame) if self.latents else None
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
         self._actions = KeyTable()  # vehicle id -> the action it took last step
@@ -116,10 +130,11 @@ class LatentFusion(Fusion):
         acts = self._actions.get(ids, -1)
         driven = acts < 0  # background vehicles: what SUMO made them do
         acts[driven] = self.measured_actions(state, send[driven])
-        if len(send):
+        if len(send) and self.latents:
             z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
         else:
-            z, h = np.zeros((0, self.link.fmt.groups)), np.zeros((0, self.link.fmt.deter))
+            fmt = self.link.fmt  # no sender, or a format without latents
+            z, h = np.zeros((len(send), fmt.groups), np.int64), np.zeros((len(send), fmt.deter))
         self.link.send(state, send, z, h, ranges, actions=acts)
         rasters[:] = self.link.deliver(state, rasters, self.decode)
         order = np.argsort(state.ids)

@@ -1,10 +1,12 @@
 """The V2V link: one step of communication for all agents: send, channel, check, decode,
 overlay.
 
-``V2VLink`` is what the ``lss`` (states only) and ``lsi`` (states and intentions, CALL)
-settings run each step (``callwm.comm.latent_fusion``). Senders are the agents and the connected background vehicles;
-each sends the (z, h) its world model computed from its own local BEV and, under
-``lsi``, its planned waypoints; under ``comm.h_wire: keyframe`` h travels in keyframes only
+``V2VLink`` is what the settings that send messages run each step
+(``callwm.comm.latent_fusion``): ``lss`` (states only), ``lsi`` (states and intentions,
+CALL) and ``local_wp`` (intentions only). Senders are the agents and the connected
+background vehicles; each sends the (z, h) its world model computed from its own local
+BEV (a format without latents, ``groups`` and ``deter`` 0, sends neither) and, with
+``intentions``, its planned waypoints; under ``comm.h_wire: keyframe`` h travels in keyframes only
 and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``).
 Every receiver decodes an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
@@ -64,7 +66,8 @@ class V2VLink:
         ``comm.h_wire: keyframe`` needs to roll the senders' h forward."""
         if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
             raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
-        if cfg.h_wire == "keyframe" and roll is None:
+        keyframes = cfg.h_wire == "keyframe" and fmt.deter > 0  # no h: nothing to key
+        if keyframes and roll is None:
             raise ValueError("comm.h_wire keyframe needs the shared world model's roll")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = None if cfg.auth == "none" else Keyring(cfg.auth, cfg.tag_bytes)
@@ -73,7 +76,6 @@ class V2VLink:
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
         max_age_ms = round(cfg.max_age_steps * dt * 1000)
         self.admission = Admission(max_age_ms)
-        keyframes = cfg.h_wire == "keyframe"
         self.schedule = KeyframeSchedule(cfg.keyframe_every) if keyframes else None
         self.chains = Chains(roll, max_age_ms) if keyframes else None
         self.overlay = Overlay(frame)
@@ -203,10 +205,11 @@ class V2VLink:
         self,
         state: WorldState,
         bev: np.ndarray,
-        decode_layers: LayerDecoder,
+        decode_layers: LayerDecoder | None,
     ) -> np.ndarray:
         """Receive, decode and overlay onto the agents' local BEVs (A, C, H, W); returns
-        the updated BEVs."""
+        the updated BEVs. Without ``decode_layers`` (messages without latents) only the
+        waypoints are drawn."""
         msgs, accepted = self.receive(state)
         agents = state.agent_rows
         pose = np.column_stack([state.pos[agents], state.yaw[agents]])
@@ -215,6 +218,8 @@ class V2VLink:
         used = accepted.any(axis=0)
         msgs, accepted = msgs.take(used), accepted[:, used]
         self.fused += int(accepted.sum())
-        layers = decode_layers(msgs.z, msgs.h) if len(msgs) else None
+        layers = None
+        if len(msgs) and decode_layers is not None:
+            layers = decode_layers(msgs.z, msgs.h)
         wp = (msgs.waypoints, msgs.n_waypoints) if self.intentions else (None, None)
         return self.overlay.draw(bev, pose, accepted, msgs.pose.astype(np.float64), layers, *wp)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.config import SETTINGS
 from callwm.options import config_arguments, config_from_args
+from callwm.settings import SETTINGS, compared_settings, setting_names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,8 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help="output directory (default: new in runs/)")
     parser.add_argument(
         "--settings",
-        default=",".join(SETTINGS),
-        help=f"comma-separated information settings to run (default: {','.join(SETTINGS)})",
+        default=",".join(compared_settings()),
+        help=f"comma-separated information settings to run, of {', '.join(SETTINGS)} "
+        f"(default: {','.join(compared_settings())})",
     )
     jobs_argument(parser)
 
@@ -40,13 +41,9 @@ def jobs_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from callwm.errors import UserError
     from callwm.experiments.compare import compare
 
-    settings = [s.strip() for s in args.settings.split(",") if s.strip()]
-    bad = [s for s in settings if s not in SETTINGS]
-    if bad or not settings:
-        raise UserError(f"unknown setting(s) {bad}; choose from: {', '.join(SETTINGS)}")
+    settings = setting_names(args.settings)
     out = compare(config_from_args(args), args.out, settings, jobs=args.jobs)
     print(f"report: {out / 'report.md'}")
     return 0

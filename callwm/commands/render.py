@@ -14,11 +14,10 @@ from callwm.errors import UserError
 from callwm.log import get_logger
 from callwm.options import config_arguments
 from callwm.progress import track
+from callwm.settings import ground_truth_settings
 from callwm.sim.env import make_env
 
 log = get_logger(__name__)
-
-SETTINGS = ("local", "oracle", "full")  # lss and lsi need a trained world model to decode
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="number of agents (overrides sim.agents)")
     parser.add_argument("--steps", type=int, default=100, help="steps to render")
     parser.add_argument(
-        "--setting", default="oracle", choices=SETTINGS, help="information setting (oracle)"
+        "--setting",
+        default="oracle",
+        choices=ground_truth_settings(),  # the others need messages and a world model
+        help="information setting (oracle)",
     )
     parser.add_argument(
         "--out", required=True, help="output file: .gif, .mp4, or .png (the last frame)"

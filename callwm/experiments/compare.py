@@ -7,11 +7,12 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from callwm.config import SETTINGS, Config
+from callwm.config import Config
 from callwm.experiments.jobs import default_jobs, run_all
 from callwm.log import get_logger
 from callwm.report.experiment import write_report
 from callwm.runs import create_run_dir
+from callwm.settings import compared_settings
 
 log = get_logger(__name__)
 
@@ -30,13 +31,14 @@ def _meta(cfg: Config) -> dict[str, Any]:
 
 
 def compare(
-    cfg: Config, out: str | Path | None = None, settings=SETTINGS, jobs: int | None = None
+    cfg: Config, out: str | Path | None = None, settings=None, jobs: int | None = None
 ) -> Path:
-    """Every setting under every seed; ``jobs`` runs at once (default ``default_jobs``)."""
+    """Every setting (default ``compared_settings``) under every seed; ``jobs`` runs at
+    once (default ``default_jobs``)."""
     out_dir = create_run_dir(cfg, "compare", out, reuse=True)
     runs: dict[str, list[Path]] = {}
     todo = []
-    for setting in settings:
+    for setting in compared_settings() if settings is None else settings:
         for seed in cfg.seeds:
             path = out_dir / "runs" / f"{setting}-seed{seed}"
             todo.append((dataclasses.replace(cfg, setting=setting, seed=seed), path))

@@ -1,17 +1,20 @@
 """Metering: the communication side of the loop, one ``Metering`` per information setting.
 
 Each step the rollout hands its setting's metering the agents' ranges and the actions
-taken, and asks it the bytes the step put on the air.
+taken, and asks it the bytes the step put on the air. What the setting ``sends``
+(``callwm.settings``) picks the metering (``make_metering``):
 
-- ``lss`` / ``lsi``: ``LatentMetering`` drives ``callwm.comm.latent_fusion.LatentFusion``
-  (the observer's fusion): it hands the fusion the agents' ranges and the actions taken,
-  and meters the bytes its V2V link carried.
-- ``full``: ``RawBevMetering`` meters what sharing every raw BEV would cost (every
-  connected vehicle within the BEV window of some agent sends its C x H x W masks).
-- ``oracle``: ``OracleMetering`` hands the observer the agents' ranges (its ground-truth
-  views follow the range policy exactly as ``lsi``'s fusion does) and meters what that
-  sharing would cost as raw-BEV messages: one per connected vehicle some agent hears.
-- ``local``: ``Metering`` itself: nothing is sent.
+- ``messages`` (``lss``, ``lsi``, ``local_wp``): ``LatentMetering`` drives
+  ``callwm.comm.latent_fusion.LatentFusion`` (the observer's fusion): it hands the fusion
+  the agents' ranges and the actions taken, and meters the bytes its V2V link carried.
+- ``raw_bev`` (``full``, ``full_nowp``): ``RawBevMetering`` meters what sharing every raw
+  BEV would cost (every connected vehicle within the BEV window of some agent sends its
+  C x H x W masks).
+- ``raw_bev_heard`` (``oracle``): ``OracleMetering`` hands the observer the agents' ranges
+  (its ground-truth views follow the range policy exactly as ``lsi``'s fusion does) and
+  meters what that sharing would cost as raw-BEV messages: one per connected vehicle
+  some agent hears.
+- ``nothing`` (``local``): ``Metering`` itself.
 
 The ranges come from the rollout's range policy (``callwm.comm.ranges``), which the
 rollout feeds each training step with every agent's prediction error (paper,
@@ -28,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from callwm.bev.frame import CHANNELS
 from callwm.bev.observer import BevObserver
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.error import bev_error, kl_error, latent_error
@@ -35,6 +39,7 @@ from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.link import within_reach
 from callwm.config import Config
 from callwm.dreamer.protocol import State, WorldModelProtocol
+from callwm.settings import setting_named
 from callwm.sim.world_state import WorldState
 
 
@@ -128,3 +133,16 @@ class OracleMetering(RawBevMetering):
     def step_bytes(self, state: WorldState) -> float:
         heard = self.observer.links(state, state.agent_rows).any(axis=0)  # (N,) senders
         return float(int(heard.sum()) * self.message)
+
+
+def make_metering(cfg: Config, observer: BevObserver, fusion: LatentFusion | None) -> Metering:
+    """The metering of what ``cfg.setting`` sends; ``fusion`` is the observer's, where the
+    setting sends messages."""
+    sends = setting_named(cfg.setting).sends
+    if sends == "messages":
+        return LatentMetering(fusion)
+    if sends == "raw_bev":
+        return RawBevMetering(cfg, len(CHANNELS))
+    if sends == "raw_bev_heard":
+        return OracleMetering(cfg, len(CHANNELS), observer)
+    return Metering()

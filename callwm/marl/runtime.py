@@ -1,8 +1,9 @@
-"""Everything one run needs, wired for its information setting.
+"""Everything one run needs, wired for its information setting (``callwm.settings``).
 
-``local``, ``full`` and ``oracle`` draw their BEVs from ground truth; ``lss`` and
-``lsi`` (CALL) fill the shared channels from neighbours' decoded latents through
-``callwm.comm.latent_fusion.LatentFusion``, whose world model is the learner's own.
+A setting whose view is ``link`` (``lss``, ``lsi`` = CALL, ``local_wp``) fills its
+shared channels from received messages through ``callwm.comm.latent_fusion.LatentFusion``,
+whose world model is the learner's own; the others draw their BEVs from ground truth.
+The setting's ``sends`` picks the metering (``callwm.marl.metering.make_metering``).
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.trainer import Trainer
 from callwm.dreamer.world_model import WorldModel
-from callwm.marl.metering import LatentMetering, Metering, OracleMetering, RawBevMetering
+from callwm.marl.metering import make_metering
 from callwm.marl.rollout import Rollout
+from callwm.settings import setting_named
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
 
@@ -58,16 +60,10 @@ def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) 
     if trainer is None:
         trainer = make_trainer(cfg, seed)
     fusion = None
-    if cfg.setting in ("lss", "lsi"):
+    if setting_named(cfg.setting).view == "link":
         fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7))
-        metering: Metering = LatentMetering(fusion)
-    elif cfg.setting == "full":
-        metering = RawBevMetering(cfg, len(CHANNELS))
-    else:
-        metering = Metering()
     observer = make_observer(cfg, fusion=fusion)
-    if cfg.setting == "oracle":
-        metering = OracleMetering(cfg, len(CHANNELS), observer)
+    metering = make_metering(cfg, observer, fusion)
     env = make_env(cfg, observer=observer, seed=seed)
     rollout = Rollout(cfg, env, trainer, None, seed=seed, metering=metering)
     return Runtime(env, trainer, rollout)

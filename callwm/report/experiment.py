@@ -22,15 +22,13 @@ from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
 from callwm.marl.learner import CURVES  # noqa: E402
 from callwm.report.plots import curves_with_spread, save_figure  # noqa: E402
+from callwm.settings import SETTINGS  # noqa: E402
 from callwm.tables import markdown_table  # noqa: E402
 
-LABELS = {
-    "local": "Local obs.",
-    "lss": "LSS",
-    "lsi": "LSI (CALL)",
-    "full": "Full obs.",
-    "oracle": "Oracle sharing",
-}
+
+def label(setting: str) -> str:
+    """What tables and figures call ``setting`` (its registered label)."""
+    return SETTINGS[setting].label if setting in SETTINGS else setting
 
 
 def read_curves(run: Path) -> list[dict[str, float]]:
@@ -51,7 +49,7 @@ def _series(
             if rec:
                 seeds.append((np.array([r["step"] for r in rec]), np.array([r[key] for r in rec])))
         if seeds:
-            out[LABELS.get(setting, setting)] = seeds
+            out[label(setting)] = seeds
     return out
 
 
@@ -124,7 +122,7 @@ def _horizon_curves(
             if curves:
                 c = np.asarray(curves)
                 x = np.arange(1, c.shape[1] + 1)
-                ax.plot(x, c.mean(axis=0), label=LABELS.get(s, s))
+                ax.plot(x, c.mean(axis=0), label=label(s))
                 if len(c) > 1:
                     ax.fill_between(x, c.mean(0) - c.std(0), c.mean(0) + c.std(0), alpha=0.2)
         ax.set_xlabel("prediction step")
@@ -191,14 +189,12 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
         "avg return",
     ]
     keys = ("success_rate", "avg_ttc", "avg_ttc_closing", "collision_rate", "avg_return")
-    rows = [
-        [LABELS.get(s, s)] + [_mean_std(_values(ms, k)) for k in keys] for s, ms in metrics.items()
-    ]
+    rows = [[label(s)] + [_mean_std(_values(ms, k)) for k in keys] for s, ms in metrics.items()]
     lines += ["## Testing results", "", markdown_table(header, rows), TTC_NOTE, ""]
     header = ["setting", "bandwidth (MB / 0.1 s)"]
     header += [f"latent accuracy @{h} (%)" for h in horizons]
     rows = [
-        [LABELS.get(s, s), _mean_std(_values(ms, "bandwidth_mb"))]
+        [label(s), _mean_std(_values(ms, "bandwidth_mb"))]
         + [_mean_std(_values(ms, f"latent_accuracy@{h}")) for h in horizons]
         for s, ms in metrics.items()
     ]
@@ -206,7 +202,7 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
     lines += [ACCURACY_NOTE, ""]
     header = ["setting"] + [f"IoU @{h}" for h in horizons] + [f"AP @{h}" for h in horizons]
     rows = [
-        [LABELS.get(s, s)]
+        [label(s)]
         + [
             _mean_std(_values(ms, f"{key}@{h}"))
             for key in ("iou", "occupancy_ap")
@@ -242,8 +238,8 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
                 with np.load(ex) as f:
                     example = {k: f[k] for k in f.files}
                 name = f"prediction_strip_{s}.png"
-                _prediction_strip(example, fig_dir / name, f"{LABELS[s]}: multi-step prediction")
-                lines += [f"## BEV prediction, {LABELS[s]}", "", f"![](figures/{name})", ""]
+                _prediction_strip(example, fig_dir / name, f"{label(s)}: multi-step prediction")
+                lines += [f"## BEV prediction, {label(s)}", "", f"![](figures/{name})", ""]
     path = out_dir / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path

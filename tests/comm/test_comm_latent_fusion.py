@@ -84,7 +84,7 @@ def test_thirty_percent_loss_through_the_observer(state_factory, road, world_mod
 
 def test_latent_fusion_refuses_other_settings(world_model):
     cfg = load_config("smoke", overrides=["setting=full"])
-    with pytest.raises(UserError, match="lss and lsi"):
+    with pytest.raises(UserError, match="settings that send messages"):
         LatentFusion(cfg, world_model, np.random.default_rng(0))
 
 

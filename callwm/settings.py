@@ -1,0 +1,124 @@
+"""The information settings: what each agent knows of the others and what that costs.
+
+Every setting is declared once here, as an ``InformationSetting``; the observer
+(``callwm.bev.observer``), the runtime and its metering (``callwm.marl``), the link
+(``callwm.comm.latent_fusion``), render, the benches, the report and ``compare`` read it
+from ``SETTINGS`` instead of matching names. ``register_setting`` adds one.
+
+How an agent knows the other vehicles in its BEV (``view``):
+
+- ``own``: its own sensor only (field of view, range, occlusion).
+- ``truth``: every vehicle in the BEV window, from ground truth.
+- ``relayed``: its own view plus the connected vehicles within its communication range
+  and what they see, from ground truth (``bev.oracle_hops`` hops of relaying).
+- ``link``: its own view plus what the messages it receives over the V2V link carry:
+  with ``latents`` the senders' (z, h), decoded into the ``shared`` channel; with
+  ``intentions`` their waypoints, drawn into the ``intentions`` channel.
+
+What goes on the air and is metered (``sends``):
+
+- ``nothing``: no bandwidth.
+- ``raw_bev``: every connected vehicle whose BEV window can overlap an agent's sends its
+  raw C x H x W masks.
+- ``raw_bev_heard``: every connected vehicle some agent hears sends its raw masks.
+- ``messages``: the encoded messages the V2V link carried (``callwm.comm.codec``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from callwm.errors import ConfigError
+
+View = Literal["own", "truth", "relayed", "link"]
+Sends = Literal["nothing", "raw_bev", "raw_bev_heard", "messages"]
+
+
+@dataclass(frozen=True)
+class InformationSetting:
+    name: str  # what configs and commands call it (``setting: lsi``)
+    label: str  # what tables and figures call it
+    view: View  # how the other vehicles in the BEV are known
+    intentions: bool  # others' planned waypoints fill the ``intentions`` channel
+    sends: Sends  # what goes on the air, and so what is metered
+    latents: bool = False  # (view ``link``) messages carry the senders' z and h
+    ablation: bool = False  # ``compare`` runs it only when ``--settings`` names it
+
+    def __post_init__(self) -> None:
+        if self.latents and self.view != "link":
+            raise ValueError(f"setting '{self.name}': only a link view carries latents")
+        if self.view == "link" and self.sends != "messages":
+            raise ValueError(f"setting '{self.name}': a link view sends messages")
+
+    @property
+    def ground_truth(self) -> bool:
+        """Its BEVs are drawn from ground truth alone (no link, no world model)."""
+        return self.view != "link"
+
+    @property
+    def uses_ranges(self) -> bool:
+        """The agents' communication ranges decide what they receive."""
+        return self.view in ("relayed", "link")
+
+
+SETTINGS: dict[str, InformationSetting] = {}
+
+
+def register_setting(setting: InformationSetting) -> InformationSetting:
+    """Add ``setting`` to the registry (a name is registered once); returns it."""
+    if setting.name in SETTINGS:
+        raise ValueError(f"setting '{setting.name}' is already registered")
+    SETTINGS[setting.name] = setting
+    return setting
+
+
+def _listing() -> str:
+    return ", ".join(repr(name) for name in SETTINGS)
+
+
+def setting_named(name: str) -> InformationSetting:
+    """The registered setting ``name``; an unknown one is a one-line ``ConfigError``."""
+    if name not in SETTINGS:
+        raise ConfigError(f"unknown setting {name!r}; choose one of: {_listing()}")
+    return SETTINGS[name]
+
+
+def compared_settings() -> list[str]:
+    """The settings ``compare`` runs by default: every registered one but the ablations."""
+    return [s.name for s in SETTINGS.values() if not s.ablation]
+
+
+def ground_truth_settings() -> list[str]:
+    """The settings whose BEVs ground truth alone draws (render, ``bench bev``)."""
+    return [s.name for s in SETTINGS.values() if s.ground_truth]
+
+
+def setting_names(text: str) -> list[str]:
+    """The settings of a comma-separated list (``compare --settings``), each checked."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise ConfigError(f"no setting given; choose from: {_listing()}")
+    for name in names:
+        setting_named(name)
+    return names
+
+
+for _setting in (
+    InformationSetting("local", "Local obs.", "own", intentions=False, sends="nothing"),
+    InformationSetting("lss", "LSS", "link", intentions=False, sends="messages", latents=True),
+    InformationSetting(
+        "lsi", "LSI (CALL)", "link", intentions=True, sends="messages", latents=True
+    ),
+    InformationSetting("full", "Full obs.", "truth", intentions=True, sends="raw_bev"),
+    InformationSetting(
+        "oracle", "Oracle sharing", "relayed", intentions=True, sends="raw_bev_heard"
+    ),
+    InformationSetting(
+        "local_wp", "Local obs. + WP", "link", intentions=True, sends="messages", ablation=True
+    ),
+    InformationSetting(
+        "full_nowp", "Full obs. w/o WP", "truth", intentions=False, sends="raw_bev", ablation=True
+    ),
+):
+    register_setting(_setting)
