@@ -111,7 +111,7 @@ class Codec:
         fmt, count = self.fmt, len(m)
         if count and (m.sender.min() < 0 or m.sender.max() >= 1 << 32):
             raise ValueError("sender ids must fit in 32 bits")
-        if count and (m.z.min() < 0 or m.z.max() >= fmt.classes):
+        if m.z.size and (m.z.min() < 0 or m.z.max() >= fmt.classes):
             raise ValueError(f"z indices must be in [0, {fmt.classes})")
         if count and m.n_waypoints.max() > fmt.max_waypoints:
             raise ValueError(f"at most {fmt.max_waypoints} waypoints per message")

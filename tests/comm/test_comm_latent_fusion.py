@@ -6,6 +6,7 @@ import torch
 
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS
 from callwm.bev.observer import make_observer
+from callwm.comm.bits import packed_bytes
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.senders import SenderStates
 from callwm.config import load_config
@@ -98,3 +99,23 @@ def test_sender_states_use_the_previous_action(world_model):
         runs.append(senders.step(ids, bev, np.array(second))[1])
     assert not np.allclose(runs[0][0], runs[1][0])  # vehicle 1 braked hard-left instead
     assert np.allclose(runs[0][1], runs[1][1])
+
+
+def test_local_wp_sends_waypoints_without_latents(state_factory, road, world_model):
+    s = scene(state_factory, road)
+    cfg, fusion = fusion_for("local_wp", world_model)
+    rasters = make_observer(cfg, fusion=fusion).batch(s).rasters
+    lsi_cfg, with_latents = fusion_for("lsi", world_model)
+    make_observer(lsi_cfg, fusion=with_latents).batch(s)
+    # the same four messages as lsi, without z and h: header, pose, waypoints and tag
+    meter = fusion.link.meter
+    assert meter.messages == with_latents.link.meter.messages == 4
+    fields = meter.summary()["bytes_by_field"]
+    assert fields["z"] == fields["h"] == 0
+    wp = fields["waypoints"]  # the count, then 14 bits per waypoint in the window
+    assert wp > 1
+    assert meter.on_air == 4 * (1 + 4 + 4 + 4 + 12 + wp + 64)  # Ed25519 tag
+    latent = packed_bytes(32, 5) + 2 * world_model.latent.deter  # z and float16 h
+    assert with_latents.link.meter.on_air == meter.on_air + 4 * latent
+    assert rasters[:, INTENT].any(axis=(1, 2)).all()  # every agent hears someone's path
+    assert not rasters[:, SHARED].any()  # and knows no vehicle it does not see
