@@ -68,6 +68,17 @@ def test_full_contains_oracle_contains_local_on_vehicle_channels():
             assert np.array_equal(views[s][:, :4], views["full"][:, :4])
 
 
+def test_full_nowp_is_full_without_the_intentions():
+    state = _random_traffic(np.random.default_rng(5), n=60)
+    full = BevObserver(BevFrame(), "full").batch(state)
+    nowp = BevObserver(BevFrame(), "full_nowp").batch(state)
+    assert np.array_equal(nowp.seen, full.seen) and np.array_equal(nowp.shared, full.shared)
+    others = [c for c in range(full.rasters.shape[1]) if c != INTENT]
+    assert np.array_equal(nowp.rasters[:, others], full.rasters[:, others])  # shared too
+    assert full.rasters[:, INTENT].any() and not nowp.rasters[:, INTENT].any()
+    assert not nowp.intentions.any()
+
+
 def test_fused_channels_come_from_outside():
     state = _hidden_car_scene()
 
