@@ -51,7 +51,9 @@ def test_a_link_setting_sends_messages():
 
 def test_compare_refuses_an_unknown_setting_in_one_line(capsys, tmp_path):
     out = tmp_path / "cmp"
-    assert main(["compare", "--preset", "smoke", "--settings", "lsi,nosuch", "--out", str(out)]) == 2
+    assert (
+        main(["compare", "--preset", "smoke", "--settings", "lsi,nosuch", "--out", str(out)]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'nosuch'" in err[0] and "'local_wp'" in err[0]
     assert not out.exists()
