@@ -56,11 +56,6 @@ class InformationSetting:
         """Its BEVs are drawn from ground truth alone (no link, no world model)."""
         return self.view != "link"
 
-    @property
-    def uses_ranges(self) -> bool:
-        """The agents' communication ranges decide what they receive."""
-        return self.view in ("relayed", "link")
-
 
 SETTINGS: dict[str, InformationSetting] = {}
 

@@ -38,6 +38,12 @@ def test_bench_counts_bytes_per_setting_from_encoded_messages():
     assert out["agents_present"] == 4  # the synthetic road has all agents from the start
     assert out["decodes_per_agent_step"] == out["lsi"]["links_fused_per_step"] / 4
     assert "decode_ms_per_message" not in out
+    # local_wp: the same messages as lsi, without z and h
+    wp = out["local_wp"]
+    assert wp["bytes_by_field"]["z"] == wp["bytes_by_field"]["h"] == 0
+    assert wp["messages_per_step"] == lsi["messages_per_step"]
+    assert wp["message_bytes"] == lsi["message_bytes"] - 20 - 2 * 256
+    assert out["full_nowp"] == full  # the same raw BEVs on the air
 
 
 def test_wider_range_and_h_precision_change_bandwidth():
