@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 
@@ -82,13 +83,18 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         setup_logging(_log_level(args))
-        return importlib.import_module(f"callwm.commands.{args.command}").run(args)
+        code = importlib.import_module(f"callwm.commands.{args.command}").run(args)
+        sys.stdout.flush()  # a reader that left shows here, inside the handlers below
+        return code
     except UserError as exc:
         print(f"callwm: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("callwm: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout left (`callwm bench sim --json | head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return 141  # as a shell reports a process ended by SIGPIPE
 
 
 if __name__ == "__main__":

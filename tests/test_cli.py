@@ -98,3 +98,16 @@ def test_version_is_the_installed_package_version():
     proc = run_cli("--version")
     assert proc.returncode == 0
     assert proc.stdout.strip() == f"callwm {callwm.__version__}" == f"callwm {version('callwm')}"
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    # `callwm maps list | head -0`: stdout's reader is gone before callwm writes
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "callwm.cli", "maps", "list"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+    )
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 141 and "Traceback" not in err and "BrokenPipe" not in err
