@@ -3,7 +3,7 @@
 A configuration is built in layers, each overriding the one before:
 
 1. the defaults written in the dataclasses below,
-2. a named preset shipped in ``callwm/presets/NAME.yaml`` (``smoke``, ``quick``, ``paper``),
+2. a named preset shipped in ``callwm/presets/NAME.yaml`` (``smoke``, ``quick``, ``drive``, ``paper``),
 3. a user YAML file (``--config file.yaml``),
 4. command-line overrides (``--set train.steps=1000``, repeatable).
 

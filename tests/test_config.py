@@ -15,12 +15,21 @@ from callwm.runs import create_run_dir
 
 
 def test_presets_ship_and_load():
-    assert {"smoke", "quick", "paper"} <= set(preset_names())
+    assert {"smoke", "quick", "drive", "paper"} <= set(preset_names())
     smoke = load_config("smoke")
     paper = load_config("paper")
     assert smoke.preset == "smoke"
     assert smoke.train.steps < paper.train.steps
     assert paper.bev.size == 128 and paper.model.size == "L"
+
+
+def test_drive_is_quick_with_the_learning_levers():
+    quick, drive = load_config("quick"), load_config("drive")
+    assert drive.sim == quick.sim and drive.bev == quick.bev and drive.comm == quick.comm
+    assert drive.model.size == quick.model.size and drive.model.image == quick.model.image
+    assert drive.train.pretrain > 0 and drive.train.prefill_hold > 1
+    assert drive.train.batch * drive.train.length == quick.train.batch * quick.train.length
+    assert drive.model.actor_lr > quick.model.actor_lr
 
 
 def test_override_parses_yaml_values():

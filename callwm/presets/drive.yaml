@@ -1,0 +1,42 @@
+# drive: quick's world and model with the learning levers that pay on a CPU budget
+# (docs/training.md, "What a CPU budget learns"): a world-model warm-up on held random
+# prefill, faster actor and critic, longer sequences. On the empty road a local run of
+# it passes the idle reference (71 % success against 67 %) after ~2,700 updates.
+seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
+sim:
+  map: four_lane
+  vehicles: 150  # the paper's density: ~3 vehicles in every 32 m window
+  agents: 4
+  max_steps: 400
+bev:
+  size: 32  # rendered at the model resolution
+  meters: 16  # 2 px per metre: a car is 10x4 px (at 1 px/m, 5x2 px, the XS world model
+  # hardly learned vehicles in this budget: recon IoU 0.05-0.09 against 0.33 here)
+  ego_offset: 6  # the paper's proportion (12 of 32 m)
+model:
+  actor_lr: 1.0e-4  # 3e-5 hardly moves the policy in a few thousand updates
+  critic_lr: 1.0e-4
+  size: XS
+  image: 32
+  wm_lr: 3.0e-4  # 3x the paper's 1e-4: a short CPU run needs the world model to learn fast
+  threads: 1  # on a CPU shared with other jobs, one thread avoids oversubscribing it
+  # (docs/world-model.md, "Speed"); compare then trains one run per core (--jobs)
+  vehicle_weight: 5.0  # without it the XS model predicts empty roads at this budget
+train:
+  steps: 6000  # ~2,900 updates with the warm-up
+  batch: 4  # 4 x 32: quick's transitions per update in longer sequences
+  length: 32
+  prefill: 500
+  prefill_hold: 5  # held random actions: the prefill sees the road at several speeds
+  pretrain: 500  # world-model updates on the prefill before the actor starts
+  train_ratio: 14.0
+  replay_capacity: 20000
+  log_every: 50
+  checkpoint_every: 1000
+comm:
+  c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
+  eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
+eval:
+  steps: 400
+  horizons: [5, 30, 60]
+  context: 5
