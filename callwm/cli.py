@@ -19,7 +19,7 @@ from callwm.log import setup_logging
 
 COMMANDS: dict[str, str] = {
     "train": "train N agents with a shared world model and actor-critic",
-    "evaluate": "evaluate a trained run: success, TTC, collisions, bandwidth, prediction IoU",
+    "evaluate": "evaluate a trained run: success, TTC, collisions, bandwidth, prediction accuracy",
     "compare": "train and evaluate every information setting; write the report",
     "sweep": "sweep one config value (e.g. comm.c) and plot return and bandwidth",
     "render": "render agents' BEVs and a top-down overview to a GIF, an MP4 or a PNG",
