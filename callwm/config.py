@@ -44,6 +44,8 @@ class RewardConfig:
     offroad: float = 10.0  # one-off penalty when an episode ends off the road
     speed_limit: float = 5.0  # m/s: the velocity term penalises speed above this
     target_speed: float = 8.0  # m/s: progress at this speed earns target term 1 per step
+    route_tolerance: float = 2.0  # m from the route at which the distance cost reaches 1
+    gated_progress: bool = False  # progress earns in proportion to 1 - distance / tolerance
     ttc_max: float = 10.0  # s: TTC cap (no vehicle closing in)
 
 
@@ -188,6 +190,9 @@ class EvalConfig:
     # lane and speed, the same trajectories for every setting of a seed: a paired test)
     # or "policy" (each run's own trained policy, as the testing metrics)
     prediction_drive: Literal["keep", "policy"] = "keep"
+    # roads every run of ``callwm compare`` is evaluated on as well (callwm maps list):
+    # the report's generalisation table
+    maps: tuple[str, ...] = ()
 
 
 @dataclass
@@ -218,6 +223,7 @@ RANGES: dict[str, str] = {
     "sim.reward.close_leader_distance": "[0, 1000]",
     "sim.reward.speed_limit": "[0, 100]",
     "sim.reward.target_speed": "(0, 100]",
+    "sim.reward.route_tolerance": "(0, 100]",
     "sim.reward.ttc_max": "(0, 1000]",
     "sim.vehicles": "[0, 2000]",
     "sim.agents": "[1, 32]",

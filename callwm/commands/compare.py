@@ -17,7 +17,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated information settings to run, of {', '.join(SETTINGS)} "
         f"(default: {','.join(compared_settings())})",
     )
+    parser.add_argument(
+        "--vehicles",
+        type=_counts,
+        metavar="N,N",
+        help="the scale experiment: train and evaluate every setting at each of these "
+        "background-vehicle counts (e.g. 150,250); the report adds a scale table",
+    )
     jobs_argument(parser)
+
+
+def _counts(text: str) -> list[int]:
+    parts = [p.strip() for p in text.split(",")]
+    if not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"give whole numbers of vehicles separated by commas, e.g. 150,250; got '{text}'"
+        )
+    counts = [int(p) for p in parts]
+    if len(set(counts)) != len(counts):
+        raise argparse.ArgumentTypeError(f"give each vehicle count once, got '{text}'")
+    return counts
 
 
 def _positive_int(text: str) -> int:
@@ -44,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
     from callwm.experiments.compare import compare
 
     settings = setting_names(args.settings)
-    out = compare(config_from_args(args), args.out, settings, jobs=args.jobs)
+    out = compare(
+        config_from_args(args), args.out, settings, jobs=args.jobs, vehicles=args.vehicles
+    )
     print(f"report: {out / 'report.md'}")
     return 0

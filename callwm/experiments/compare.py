@@ -7,12 +7,13 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from callwm.config import Config
+from callwm.config import Config, with_overrides
 from callwm.experiments.jobs import default_jobs, run_all
 from callwm.log import get_logger
 from callwm.report.experiment import write_report
 from callwm.runs import create_run_dir
 from callwm.settings import compared_settings
+from callwm.sim import maps
 
 log = get_logger(__name__)
 
@@ -31,19 +32,32 @@ def _meta(cfg: Config) -> dict[str, Any]:
 
 
 def compare(
-    cfg: Config, out: str | Path | None = None, settings=None, jobs: int | None = None
+    cfg: Config,
+    out: str | Path | None = None,
+    settings=None,
+    jobs: int | None = None,
+    vehicles: list[int] | None = None,
 ) -> Path:
-    """Every setting (default ``compared_settings``) under every seed; ``jobs`` runs at
-    once (default ``default_jobs``)."""
+    """Every setting (default ``compared_settings``) under every seed, and with
+    ``vehicles`` at each of those background-vehicle counts (the scale experiment; the
+    first count is the report's main one); ``jobs`` runs at once (default
+    ``default_jobs``)."""
+    for name in (cfg.sim.map, *cfg.eval.maps):
+        maps.check(name)  # before any directory is made
+    counts = [cfg.sim.vehicles] if not vehicles else list(vehicles)
+    worlds = {n: with_overrides(cfg, [f"sim.vehicles={n}"]) for n in counts}  # in range
     out_dir = create_run_dir(cfg, "compare", out, reuse=True)
-    runs: dict[str, list[Path]] = {}
+    scale: dict[int, dict[str, list[Path]]] = {}
     todo = []
-    for setting in compared_settings() if settings is None else settings:
-        for seed in cfg.seeds:
-            path = out_dir / "runs" / f"{setting}-seed{seed}"
-            todo.append((dataclasses.replace(cfg, setting=setting, seed=seed), path))
-            runs.setdefault(setting, []).append(path)
+    for n, world in worlds.items():
+        for setting in compared_settings() if settings is None else settings:
+            for seed in cfg.seeds:
+                name = f"{setting}-seed{seed}" if not vehicles else f"{setting}-{n}v-seed{seed}"
+                path = out_dir / "runs" / name
+                todo.append((dataclasses.replace(world, setting=setting, seed=seed), path))
+                scale.setdefault(n, {}).setdefault(setting, []).append(path)
     run_all(todo, default_jobs(cfg) if jobs is None else jobs, "compare")
-    report = write_report(out_dir, runs, _meta(cfg))
+    meta = {**_meta(cfg), "vehicles": counts[0], "eval_maps": list(cfg.eval.maps)}
+    report = write_report(out_dir, scale[counts[0]], meta, scale if vehicles else None)
     log.info("report: %s", report)
     return out_dir

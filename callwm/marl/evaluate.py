@@ -262,13 +262,18 @@ def idle_metrics(cfg: Config, trainer: AgentProtocol, bar) -> dict[str, float]:
     return recorder.summary().as_dict()
 
 
+def map_eval_dir(run_dir: Path, map_name: str) -> Path:
+    """Where ``evaluate(run_dir, map_name)`` writes: a folder of the run per other road."""
+    return run_dir / f"eval-{Path(map_name).stem}"
+
+
 def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     """Evaluate a trained run; returns the directory holding metrics.json and metrics.md."""
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     if map_name is not None:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
-    out_dir = run_dir if map_name is None else run_dir / f"eval-{Path(map_name).stem}"
+    out_dir = run_dir if map_name is None else map_eval_dir(run_dir, map_name)
     trainer = load_trainer(run_dir, cfg)
     with progress_bar() as bar:
         measured, pred = measure(cfg, trainer, bar, ranges=load_ranges(run_dir))

@@ -36,3 +36,4 @@ eval:
   steps: 400
   horizons: [5, 30, 60]
   context: 5
+  maps: [two_lane, crossroad]  # every run is evaluated on these unseen roads too

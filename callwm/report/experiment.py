@@ -20,8 +20,15 @@ import numpy as np  # noqa: E402
 from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
+from callwm.marl.evaluate import map_eval_dir  # noqa: E402
 from callwm.marl.learner import CURVES  # noqa: E402
-from callwm.report.plots import curves_with_spread, save_figure  # noqa: E402
+from callwm.report.paper import (  # noqa: E402
+    ACCURACY_DIFFERENCE,
+    TESTING_DIFFERENCE,
+    budget_difference,
+    paper_cell,
+)
+from callwm.report.plots import curves_with_spread, plot_spread, save_figure  # noqa: E402
 from callwm.settings import SETTINGS  # noqa: E402
 from callwm.tables import markdown_table  # noqa: E402
 
@@ -135,15 +142,29 @@ def _horizon_curves(
     return save_figure(fig, path)
 
 
-def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any]) -> Path:
-    """Write ``report.md`` and its figures into ``out_dir``; returns the report's path."""
-    fig_dir = out_dir / "figures"
+def read_metrics(runs: dict[str, list[Path]], folder=lambda d: d) -> dict[str, list[dict]]:
+    """Per setting, the ``metrics.json`` of each run that has one (in ``folder(run)``)."""
     metrics: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for setting, dirs in runs.items():
         for d in dirs:
-            f = d / "metrics.json"
+            f = folder(d) / "metrics.json"
             if f.is_file():
                 metrics[setting].append(json.loads(f.read_text()))
+    return metrics
+
+
+def write_report(
+    out_dir: Path,
+    runs: dict[str, list[Path]],
+    meta: dict[str, Any],
+    scale: dict[int, dict[str, list[Path]]] | None = None,
+) -> Path:
+    """Write ``report.md`` and its figures into ``out_dir``; returns the report's path.
+
+    ``runs``: per setting, its run directories; ``scale``: the same per background-vehicle
+    count, for the scale table (``compare --vehicles``)."""
+    fig_dir = out_dir / "figures"
+    metrics = read_metrics(runs)
     horizons = meta["horizons"]
     lines = [
         "# callwm compare report",
@@ -188,18 +209,33 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
         "collision rate (%)",
         "avg return",
     ]
+    header.append("paper: success / TTC / collision")
     keys = ("success_rate", "avg_ttc", "avg_ttc_closing", "collision_rate", "avg_return")
-    rows = [[label(s)] + [_mean_std(_values(ms, k)) for k in keys] for s, ms in metrics.items()]
+    rows = [
+        [label(s)]
+        + [_mean_std(_values(ms, k)) for k in keys]
+        + [paper_cell(s, ("success_rate", "avg_ttc", "collision_rate"))]
+        for s, ms in metrics.items()
+    ]
     lines += ["## Testing results", "", markdown_table(header, rows), TTC_NOTE, ""]
+    lines += [TESTING_DIFFERENCE + " " + budget_difference(meta), ""]
+    accuracy = tuple(f"latent_accuracy@{h}" for h in horizons)
     header = ["setting", "bandwidth (MB / 0.1 s)"]
     header += [f"latent accuracy @{h} (%)" for h in horizons]
+    header.append("paper: bandwidth / " + " / ".join(f"@{h}" for h in horizons))
     rows = [
         [label(s), _mean_std(_values(ms, "bandwidth_mb"))]
-        + [_mean_std(_values(ms, f"latent_accuracy@{h}")) for h in horizons]
+        + [_mean_std(_values(ms, k)) for k in accuracy]
+        + [paper_cell(s, ("bandwidth_mb", *accuracy))]
         for s, ms in metrics.items()
     ]
     lines += ["## Bandwidth and prediction accuracy", "", markdown_table(header, rows)]
-    lines += [ACCURACY_NOTE, ""]
+    lines += [ACCURACY_NOTE, "", ACCURACY_DIFFERENCE + " " + budget_difference(meta), ""]
+    lines += _ablations(runs, metrics, horizons, fig_dir)
+    if meta.get("eval_maps"):
+        lines += _generalisation(runs, meta, horizons)
+    if scale:
+        lines += _scale(scale, horizons)
     header = ["setting"] + [f"IoU @{h}" for h in horizons] + [f"AP @{h}" for h in horizons]
     rows = [
         [label(s)]
@@ -243,6 +279,81 @@ def write_report(out_dir: Path, runs: dict[str, list[Path]], meta: dict[str, Any
     path = out_dir / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path
+
+
+ABLATIONS = {  # the paper's ablation figures: (setting, its ablation), title
+    ("lsi", "lss"): "Sharing intentions: LSI against LSS",
+    ("local", "local_wp"): "Waypoints alone: local against local + WP",
+}
+TABLE_KEYS = ("success_rate", "collision_rate", "avg_return")
+
+
+def _ablations(runs, metrics, horizons, fig_dir: Path) -> list[str]:
+    """The paper's ablation figures, for each pair of settings that was run: learning
+    curves and latent accuracy against the horizon."""
+    lines = []
+    for pair, title in ABLATIONS.items():
+        if not all(s in metrics for s in pair):
+            continue
+        fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6))
+        sub = {s: runs[s] for s in pair}
+        key, ylabel = "train/return", "episode return"
+        if not _series(sub, key):
+            key, ylabel = "train/step_reward", "mean reward per step"
+        plot_spread(left, _series(sub, key), xlabel="env step", ylabel=ylabel, title="learning")
+        for s in pair:
+            acc = np.array([[m.get(f"latent_accuracy@{h}", np.nan) for h in horizons]
+                            for m in metrics[s]])  # fmt: skip
+            right.errorbar(horizons, np.nanmean(acc, 0), yerr=np.nanstd(acc, 0), marker="o",
+                           capsize=3, label=label(s))  # fmt: skip
+        right.set_xlabel("prediction step")
+        right.set_ylabel("latent accuracy (%)")
+        right.set_title("prediction")
+        right.grid(alpha=0.3)
+        right.legend(fontsize="small")
+        fig.suptitle(title)
+        name = f"ablation_{pair[0]}_{pair[1]}.png"
+        save_figure(fig, fig_dir / name)
+        lines += [f"## Ablation: {title}", "", f"![{title}](figures/{name})", ""]
+    return lines
+
+
+def _generalisation(runs, meta, horizons) -> list[str]:
+    """Every run evaluated on the training road and on each road of ``eval.maps``."""
+    header = ["setting", "road", "success rate (%)", "collision rate (%)", "avg return"]
+    header += [f"latent accuracy @{h} (%)" for h in horizons]
+    keys = TABLE_KEYS + tuple(f"latent_accuracy@{h}" for h in horizons)
+    rows = []
+    for s in runs:
+        for road in (meta["map"], *meta["eval_maps"]):
+            folder = (
+                (lambda d: d) if road == meta["map"] else (lambda d, r=road: map_eval_dir(d, r))
+            )
+            ms = read_metrics({s: runs[s]}, folder).get(s, [])
+            rows.append([label(s), f"`{road}`" + (" (trained)" if road == meta["map"] else "")]
+                        + [_mean_std(_values(ms, k)) for k in keys])  # fmt: skip
+    return [
+        "## Generalisation to other roads",
+        "",
+        markdown_table(header, rows),
+        "Each run trained on the first road, evaluated on every road listed (`eval.maps`).",
+        "",
+    ]
+
+
+def _scale(scale: dict[int, dict[str, list[Path]]], horizons) -> list[str]:
+    """Every setting at each background-vehicle count (``compare --vehicles``)."""
+    header = ["setting", "vehicles", "success rate (%)", "collision rate (%)", "avg return"]
+    header += ["avg TTC, closing in (s)", "bandwidth (MB / 0.1 s)"]
+    header += [f"latent accuracy @{h} (%)" for h in horizons]
+    keys = TABLE_KEYS + ("avg_ttc_closing", "bandwidth_mb")
+    keys += tuple(f"latent_accuracy@{h}" for h in horizons)
+    rows = []
+    for n, runs in scale.items():
+        for s, ms in read_metrics(runs).items():
+            rows.append([label(s), str(n)] + [_mean_std(_values(ms, k)) for k in keys])
+    rows.sort(key=lambda r: r[0])  # a setting's counts side by side, in the order given
+    return ["## Scale", "", markdown_table(header, rows), ""]
 
 
 def _paired(lsi: dict, local: dict, key: str) -> tuple[np.ndarray, np.ndarray] | None:

@@ -32,12 +32,26 @@ def curves_with_spread(
     title: str = "",
     smoothing: float = 0.72,
 ) -> Path:
+    """A figure of ``plot_spread``."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    plot_spread(ax, series, xlabel=xlabel, ylabel=ylabel, title=title, smoothing=smoothing)
+    return save_figure(fig, path)
+
+
+def plot_spread(
+    ax: plt.Axes,
+    series: Mapping[str, list[tuple[np.ndarray, np.ndarray]]],
+    *,
+    xlabel: str,
+    ylabel: str,
+    title: str = "",
+    smoothing: float = 0.72,
+) -> None:
     """One line per label: the mean over seeds of EMA-smoothed curves, +-1 std shaded.
 
     ``series[label]`` is a list of (x, y) per seed; seeds are aligned on the union of
     their x values by linear interpolation within each seed's own range.
     """
-    fig, ax = plt.subplots(figsize=(6, 3.6))
     for label, runs in series.items():
         runs = [(np.asarray(x, float), np.asarray(y, float)) for x, y in runs if len(x)]
         if not runs:
@@ -62,4 +76,3 @@ def curves_with_spread(
         ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
-    return save_figure(fig, path)

@@ -213,6 +213,7 @@ def list_maps() -> list[tuple[str, str]]:
 
 def resolve(spec: str) -> MapInfo:
     """A built-in name, a CARLA town, an imported map's name, or a path to an ``.xodr`` file."""
+    check(spec)
     if spec in GENERATORS:
         return builtin(spec)
     if spec in CARLA_TOWNS:
@@ -220,15 +221,24 @@ def resolve(spec: str) -> MapInfo:
     if spec in CARLA_TASKS:
         return carla_task(spec)
     if spec.endswith(".xodr"):
+        return import_xodr(spec)
+    folder = cache_root() / "imported"
+    meta = json.loads((folder / f"{spec}.json").read_text())
+    return MapInfo(
+        name=spec, net_path=folder / f"{spec}.net.xml", section=None, source=meta["source"]
+    )
+
+
+def check(spec: str) -> None:
+    """Raise the one-line error ``resolve`` gives for ``spec``, without building its network."""
+    if spec in GENERATORS or spec in CARLA_TOWNS or spec in CARLA_TASKS:
+        return
+    if spec.endswith(".xodr"):
         if not Path(spec).is_file():
             raise UserError(f"OpenDRIVE file '{spec}' not found")
-        return import_xodr(spec)
+        return
     if spec in imported_names():
-        folder = cache_root() / "imported"
-        meta = json.loads((folder / f"{spec}.json").read_text())
-        return MapInfo(
-            name=spec, net_path=folder / f"{spec}.net.xml", section=None, source=meta["source"]
-        )
+        return
     known = ", ".join(n for n, _ in list_maps())
     raise UserError(
         f"unknown map '{spec}'; choose one of: {known}, or pass a path to an .xodr file (callwm maps import FILE.xodr)"

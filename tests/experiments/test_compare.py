@@ -11,12 +11,12 @@ from callwm.config import with_overrides
 from callwm.errors import ConfigError
 from callwm.experiments.compare import compare
 from callwm.experiments.sweep import sweep
-from callwm.marl.evaluate import evaluate
 
 
 @pytest.mark.slow
 def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
-    out = compare(smoke_cfg, tmp_path / "cmp", settings=("local", "lsi"), jobs=2)
+    cfg = with_overrides(smoke_cfg, ["eval.maps=[crossroad]"])
+    out = compare(cfg, tmp_path / "cmp", settings=("local", "lsi"), jobs=2)
     report = (out / "report.md").read_text()
     for heading in (
         "## Testing results",
@@ -24,6 +24,7 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
         "## Vehicle-occupancy prediction",
         "## Pixel error of the whole BEV",
         "## Finding",
+        "## Generalisation to other roads",
     ):
         assert heading in report
     for column in ("avg TTC, every step (s)", "avg TTC, closing in (s)", "latent accuracy @5 (%)"):
@@ -52,19 +53,27 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     lsi = json.loads((out / "runs" / "lsi-seed0" / "curves.jsonl").read_text().splitlines()[-1])
     assert "comm/range" in lsi and "comm/pred_error" in lsi
 
-    # held-out road: the model trained on four_lane evaluates on the crossroad
-    held_out = evaluate(out / "runs" / "local-seed0", "crossroad")
-    m = json.loads((held_out / "metrics.json").read_text())
-    assert held_out.name == "eval-crossroad" and m["map"] == "crossroad"
-    assert m["agent_steps"] > 0 and m["episodes"] >= smoke_cfg.sim.agents
+    # held-out road (eval.maps): the model trained on four_lane evaluated on the crossroad
+    for setting in ("local", "lsi"):
+        m = json.loads(
+            (out / "runs" / f"{setting}-seed0" / "eval-crossroad" / "metrics.json").read_text()
+        )
+        assert m["map"] == "crossroad" and m["setting"] == setting
+        assert m["agent_steps"] > 0 and m["episodes"] >= smoke_cfg.sim.agents
+    assert "| Local obs. | `crossroad` |" in report
 
-    # the same run trained in this process, alone, gives the same numbers
-    alone = compare(smoke_cfg, tmp_path / "alone", settings=("local",), jobs=1)
+    # the scale experiment, in this process alone: its run at the preset's vehicle count
+    # gives the same numbers as that of the compare above
+    n = smoke_cfg.sim.vehicles
+    alone = compare(smoke_cfg, tmp_path / "alone", settings=("local",), jobs=1, vehicles=[n, 2 * n])
     a, b = (
-        json.loads((d / "runs" / "local-seed0" / "metrics.json").read_text()) for d in (alone, out)
+        json.loads((d / "runs" / name / "metrics.json").read_text())
+        for d, name in ((alone, f"local-{n}v-seed0"), (out, "local-seed0"))
     )
     a.pop("run"), b.pop("run")
     assert a == b
+    scale = (alone / "report.md").read_text().split("## Scale", 1)[1]
+    assert f"| Local obs. | {n} |" in scale and f"| Local obs. | {2 * n} |" in scale
 
 
 def test_sweep_rejects_a_bad_value_before_running(smoke_cfg, tmp_path):
