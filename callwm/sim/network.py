@@ -49,13 +49,13 @@ class Network:
     links: dict[str, list[str]] = field(default_factory=dict)  # lane -> next lanes (via first)
 
     def neighbour(self, lane_id: str, side: int) -> str | None:
-        """The lane beside ``lane_id`` on the same edge: side +1 left, -1 right."""
+        """The car lane right beside ``lane_id`` on the same edge: side +1 left, -1 right
+        (None where the lane beside it is not a car lane, or there is none)."""
         lane = self.lanes[lane_id]
         if lane.internal:
             return None
-        lanes = self.edges[lane.edge]
-        j = lane.index + side
-        return lanes[j] if 0 <= j < len(lanes) else None
+        beside = lane.index + side  # SUMO's index; the edge keeps only its car lanes
+        return next((i for i in self.edges[lane.edge] if self.lanes[i].index == beside), None)
 
     def next_lanes(self, lane_id: str, edge: str | None = None) -> list[str]:
         """Lanes that ``lane_id`` continues into (the junction-internal lane first, if any).
