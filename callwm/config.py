@@ -45,7 +45,6 @@ class RewardConfig:
     speed_limit: float = 5.0  # m/s: the velocity term penalises speed above this
     target_speed: float = 8.0  # m/s: progress at this speed earns target term 1 per step
     route_tolerance: float = 2.0  # m from the route at which the distance cost reaches 1
-    gated_progress: bool = False  # progress earns in proportion to 1 - distance / tolerance
     ttc_max: float = 10.0  # s: TTC cap (no vehicle closing in)
 
 

@@ -10,11 +10,8 @@ Raw terms, all per agent (A,), each 0 at best:
 - velocity    = -clip((v - speed_limit) / speed_limit, 0, 1) while the leader's gap is
   below ``close_leader_distance``, else 0
 - orientation = -|heading error to the route| / pi
-- target      = progress along the route this step / (target_speed * dt) [* on_route]
+- target      = progress along the route this step / (target_speed * dt)
                 - min(distance from the route / route_tolerance, 1)
-  where on_route = max(1 - distance / route_tolerance, 0) with ``gated_progress``: then
-  driving beside the route (in the wrong lane) earns no progress, so the way back to it
-  pays at every step instead of only within ``route_tolerance``
 
 The reward is sum_k w_k * term_k - collision * [collided] - offroad * [off road]; every
 weighted term is returned so runs can plot them.
@@ -38,17 +35,14 @@ def reward_terms(
     """Weighted terms, each (A,); their sum over keys is the reward."""
     close = leader_gap < cfg.close_leader_distance
     speeding = _unit((speed - cfg.speed_limit) / cfg.speed_limit)
-    off_route = np.minimum(route_distance / cfg.route_tolerance, 1.0)
-    gain = progress / (cfg.target_speed * dt)
-    if cfg.gated_progress:
-        gain = gain * (1.0 - off_route)
     raw = {
         "safety": -_unit(1.0 - ttc / cfg.ttc_threshold),
         "comfort": -(np.abs(accel) / 2.0 + np.abs(accel - prev_accel) / 4.0) / 2.0,
         "time": -np.ones_like(speed),
         "velocity": -np.where(close, speeding, 0.0),
         "orientation": -np.abs(heading_error) / np.pi,
-        "target": gain - off_route,
+        "target": progress / (cfg.target_speed * dt)
+        - np.minimum(route_distance / cfg.route_tolerance, 1.0),
     }
     out = {k: getattr(cfg, k) * v for k, v in raw.items()}
     out["collision"] = -cfg.collision * collided.astype(np.float64)
