@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 import yaml
 
@@ -23,13 +25,13 @@ def test_presets_ship_and_load():
     assert paper.bev.size == 128 and paper.model.size == "L"
 
 
-def test_drive_is_quick_with_the_learning_levers():
+def test_drive_is_quick_trained_longer():
     quick, drive = load_config("quick"), load_config("drive")
     assert drive.sim == quick.sim and drive.bev == quick.bev and drive.comm == quick.comm
-    assert drive.model.size == quick.model.size and drive.model.image == quick.model.image
-    assert drive.train.pretrain > 0 and drive.train.prefill_hold > 1
-    assert drive.train.batch * drive.train.length == quick.train.batch * quick.train.length
-    assert drive.model.actor_lr > quick.model.actor_lr
+    assert drive.model == quick.model
+    assert quick.train.pretrain > 0 and quick.train.prefill_hold > 1  # the levers that pay
+    assert drive.train == dataclasses.replace(quick.train, steps=drive.train.steps)
+    assert drive.train.steps > quick.train.steps
 
 
 def test_override_parses_yaml_values():

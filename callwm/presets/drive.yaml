@@ -1,7 +1,7 @@
-# drive: quick's world and model with the learning levers that pay on a CPU budget
-# (docs/training.md, "What a CPU budget learns"): a world-model warm-up on held random
-# prefill, faster actor and critic, longer sequences. On the empty road a local run of
-# it passes the idle reference (71 % success against 67 %) after ~2,700 updates.
+# drive: quick trained three times longer, for learning to drive (callwm bench learn
+# --preset drive; docs/training.md, "What a CPU budget learns"). On the empty road a
+# local run of it passes the idle reference (72 % success against 67 %) in 20 minutes on
+# both cores (~3,000 updates).
 seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
 sim:
   map: four_lane

@@ -17,15 +17,19 @@ model:
   size: XS
   image: 32
   wm_lr: 3.0e-4  # 3x the paper's 1e-4: a short CPU run needs the world model to learn fast
+  actor_lr: 1.0e-4  # 3e-5 hardly moves the policy in a few thousand updates
+  critic_lr: 1.0e-4
   threads: 1  # on a CPU shared with other jobs, one thread avoids oversubscribing it
   # (docs/world-model.md, "Speed"); compare then trains one run per core (--jobs)
   vehicle_weight: 5.0  # without it the XS model predicts empty roads at this budget
 train:
   steps: 2000
-  batch: 8
-  length: 16
-  prefill: 200
-  train_ratio: 14.0  # ~740 updates per run: the five settings x two seeds fit in 30 minutes
+  batch: 4  # 4 x 32: the same transitions per update as 8 x 16, in longer sequences
+  length: 32
+  prefill: 500
+  prefill_hold: 5  # held random actions: the prefill sees the road at several speeds
+  pretrain: 500  # world-model updates on the prefill before the actor starts
+  train_ratio: 14.0  # ~650 updates after the warm-up
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000
