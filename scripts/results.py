@@ -2,15 +2,17 @@
 
     python scripts/results.py record NAME --note TEXT -- callwm bench sim ... --json [-- ...]
     python scripts/results.py add NAME --note TEXT [LABEL=]RUN_DIR/learn.json [...]
+    python scripts/results.py compare NAME --note TEXT [--minutes M] COMPARE_DIR
     python scripts/results.py render           # rewrite the tables in docs/ from results/
     python scripts/results.py render --check   # exit 1 if a table differs from its JSON
 
 ``add`` files what ``callwm bench learn`` wrote into its run directories (long runs are
-started by hand, not by ``record``) in the same form. ``record`` runs each command (``--``
+started by hand, not by ``record``) in the same form, ``compare`` the metrics of a
+``callwm compare`` directory's runs. ``record`` runs each command (``--``
 separates them) under ``nice``, and writes
 ``results/NAME.json``: the date, the machine (CPU model, cores, load, Python, torch, SUMO
 and callwm versions), the note, and every command with the JSON object it printed. In
-``docs/*.md`` a table lives between ``<!-- results NAME TABLE -->`` and
+``README.md`` and ``docs/*.md`` a table lives between ``<!-- results NAME TABLE -->`` and
 ``<!-- /results -->``; ``render`` replaces what is between them with ``TABLES[TABLE]``
 applied to ``results/NAME.json``.
 """
@@ -240,7 +242,103 @@ def _learn(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
+
+
+def compare(name: str, note: str, out_dir: str, minutes: float | None) -> Path:
+    """``results/NAME.json`` from a ``callwm compare`` directory: per run its setting,
+    seed and scalar metrics, on the training road and on each road of ``eval.maps``."""
+    import yaml
+
+    runs = []
+    for run in sorted(Path(out_dir, "runs").iterdir()):
+        metrics = run / "metrics.json"
+        if not metrics.is_file():
+            continue
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        entry = {"run": run.name, "setting": cfg["setting"], "seed": cfg["seed"]}
+        entry["vehicles"] = cfg["sim"]["vehicles"]
+        for folder in [run, *sorted(run.glob("eval-*"))]:
+            m = json.loads((folder / "metrics.json").read_text())
+            scalars = {k: v for k, v in m.items() if isinstance(v, int | float) or v is None}
+            entry.setdefault("roads", {})[m["map"]] = scalars
+        runs.append(entry)
+    if not runs:
+        sys.exit(f"results: no evaluated runs under {out_dir}/runs")
+    first = yaml.safe_load((Path(out_dir) / "config.yaml").read_text())
+    meta = {"preset": first["preset"], "seeds": first["seeds"], "steps": first["train"]["steps"]}
+    meta |= {"map": first["sim"]["map"], "eval_maps": first["eval"]["maps"]}
+    meta |= {"horizons": first["eval"]["horizons"], "wall_minutes": minutes}
+    load = os.getloadavg()[0]
+    return _write(name, note, [{"command": f"callwm compare --preset {meta['preset']}",
+                                "meta": meta, "runs": runs}], [load, load])  # fmt: skip
+
+
+def _mean_std(values: list[float], digits: int) -> str:
+    values = [v for v in values if v is not None]
+    if not values:
+        return "-"
+    mean = sum(values) / len(values)
+    std = (sum((v - mean) ** 2 for v in values) / len(values)) ** 0.5
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if len(values) > 1 else f"{mean:.{digits}f}"
+
+
+def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
+    """The compare's meta and, per setting in run order, its runs."""
+    res = data["runs"][0]
+    settings: dict[str, list[dict]] = {}
+    for r in res["runs"]:
+        settings.setdefault(r["setting"], []).append(r)
+    return res["meta"], settings
+
+
+def _compare(data: dict) -> str:
+    """Per setting, mean ± std over seeds on the training road, and the paper's numbers."""
+    from callwm.report.paper import paper_cell
+
+    meta, settings = _per_setting(data)
+    acc = [f"latent_accuracy@{h}" for h in meta["horizons"]]
+    header = ["setting", "success %", "collision %", "return", "TTC closing in (s)"]
+    header += ["MB / 0.1 s", *[f"latent acc. @{h} %" for h in meta["horizons"]]]
+    header += ["paper: success / MB / " + " / ".join(f"@{h}" for h in meta["horizons"])]
+    digits = {"bandwidth_mb": 4, "collision_rate": 2, "avg_ttc_closing": 2}
+    rows = []
+    for s, runs in settings.items():
+        ms = [r["roads"][meta["map"]] for r in runs]
+        rows.append(
+            [s]
+            + [_mean_std([m.get(k) for m in ms], digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
+            + [paper_cell(s, ("success_rate", "bandwidth_mb", *acc))]
+        )
+    return _table(header, rows) + _source(data)
+
+
+def _roads(data: dict) -> str:
+    """Per setting and road (training road first), success and latent accuracy."""
+    meta, settings = _per_setting(data)
+    far = f"latent_accuracy@{max(meta['horizons'])}"
+    header = [
+        "setting",
+        "road",
+        "success %",
+        "collision %",
+        f"latent acc. @{max(meta['horizons'])} %",
+    ]
+    rows = []
+    for s, runs in settings.items():
+        for road in (meta["map"], *meta["eval_maps"]):
+            ms = [r["roads"][road] for r in runs if road in r["roads"]]
+            trained = " (trained)" if road == meta["map"] else ""
+            rows.append([s, f"`{road}`{trained}"] + [
+                _mean_std([m.get(k) for m in ms], d)
+                for k, d in (("success_rate", 1), ("collision_rate", 2), (far, 1))
+            ])  # fmt: skip
+    return _table(header, rows) + _source(data)
+
+
 TABLES: dict[str, Callable[[dict], str]] = {
+    "compare": _compare,
+    "roads": _roads,
     "sim": _sim,
     "bev": _bev,
     "comm": _comm,
@@ -280,7 +378,12 @@ def main(argv: list[str] | None = None) -> int:
     new.add_argument("name")
     new.add_argument("--note", required=True, help="how the machine was used meanwhile")
     new.add_argument("files", nargs="+", help="[LABEL=]RUN_DIR/learn.json files")
-    ren = sub.add_parser("render", help="rewrite the results tables in docs/")
+    cmp = sub.add_parser("compare", help="file a callwm compare directory as results/NAME.json")
+    cmp.add_argument("name")
+    cmp.add_argument("--note", required=True, help="how the machine was used meanwhile")
+    cmp.add_argument("--minutes", type=float, help="the compare's wall time")
+    cmp.add_argument("dir", help="the compare's --out directory")
+    ren = sub.add_parser("render", help="rewrite the results tables in README.md and docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
     argv = sys.argv[1:] if argv is None else argv
     cut = argv.index("--") if "--" in argv else len(argv)
@@ -300,8 +403,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.action == "add":
         print(add(args.name, args.note, args.files))
         return 0
+    if args.action == "compare":
+        print(compare(args.name, args.note, args.dir, args.minutes))
+        return 0
     stale = []
-    for path in sorted(DOCS.glob("*.md")):
+    for path in [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]:
         text = path.read_text()
         new = render(text)
         if new != text:

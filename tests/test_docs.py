@@ -90,4 +90,4 @@ def test_performance_tables_are_rendered_from_results_json():
         if path.stem not in rendered:
             continue  # a study's own record (e.g. the range error measurements)
         assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
-        assert all(re.match(r"callwm (-q )?bench ", r["command"]) for r in data["runs"])
+        assert all(re.match(r"callwm (-q )?(bench|compare) ", r["command"]) for r in data["runs"])
