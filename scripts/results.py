@@ -242,6 +242,32 @@ def _learn(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _keyframes(data: dict) -> str:
+    """One row per ``bench comm --h-wire keyframe`` run: bytes, decoding and drift."""
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        k = res["keyframes"]
+        rows.append(
+            [
+                f"{res['range_m']:g} m",
+                f"{res['drop']:g}",
+                res["h_dtype"],
+                _fmt(res["lsi"]["messages_per_step"]),
+                _fmt(k["keyframes_per_step"]),
+                _fmt(res["lsi"]["mb_per_step"], 4),
+                _fmt(k["full_mb_per_step"], 4),
+                _fmt(k["decodable_share"], 2),
+                f"{100 * k.get('decoded_px_differ_share', float('nan')):.2f}",
+                f"{k['h_max_abs_error_vs_sender']:.1e}",
+            ]
+        )
+    header = ["range", "loss", "h", "messages / step", "keyframes / step", "MB / step"]
+    header += ["MB / step, h every step", "decodable links", "decoded px differ %"]
+    header += ["max abs h error"]
+    return _table(header, rows) + _source(data)
+
+
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
 
 
@@ -338,6 +364,7 @@ def _roads(data: dict) -> str:
 
 TABLES: dict[str, Callable[[dict], str]] = {
     "compare": _compare,
+    "keyframes": _keyframes,
     "roads": _roads,
     "sim": _sim,
     "bev": _bev,
