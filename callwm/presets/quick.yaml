@@ -29,7 +29,7 @@ train:
   prefill: 500
   prefill_hold: 5  # held random actions: the prefill sees the road at several speeds
   pretrain: 500  # world-model updates on the prefill before the actor starts
-  train_ratio: 14.0  # ~650 updates after the warm-up
+  train_ratio: 14.0  # ~600 updates after the warm-up, ~1,100 in all
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000
