@@ -311,9 +311,12 @@ def _mean_std(values: list[float], digits: int) -> str:
 
 def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
     """The compare's meta and, per setting in run order, its runs."""
+    from callwm.settings import SETTINGS
+
     res = data["runs"][0]
     settings: dict[str, list[dict]] = {}
-    for r in res["runs"]:
+    order = list(SETTINGS)
+    for r in sorted(res["runs"], key=lambda r: (order.index(r["setting"]), r["seed"])):
         settings.setdefault(r["setting"], []).append(r)
     return res["meta"], settings
 
@@ -324,8 +327,10 @@ def _compare(data: dict) -> str:
 
     meta, settings = _per_setting(data)
     acc = [f"latent_accuracy@{h}" for h in meta["horizons"]]
+    iou = [f"iou@{h}" for h in (meta["horizons"][0], meta["horizons"][-1])]
     header = ["setting", "success %", "collision %", "return", "TTC closing in (s)"]
     header += ["MB / 0.1 s", *[f"latent acc. @{h} %" for h in meta["horizons"]]]
+    header += [f"IoU @{k.split('@')[1]}" for k in iou]
     header += ["paper: success / MB / " + " / ".join(f"@{h}" for h in meta["horizons"])]
     digits = {"bandwidth_mb": 4, "collision_rate": 2, "avg_ttc_closing": 2}
     rows = []
@@ -334,6 +339,7 @@ def _compare(data: dict) -> str:
         rows.append(
             [s]
             + [_mean_std([m.get(k) for m in ms], digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
+            + [_mean_std([m.get(k) for m in ms], 3) for k in iou]
             + [paper_cell(s, ("success_rate", "bandwidth_mb", *acc))]
         )
     return _table(header, rows) + _source(data)

@@ -1,4 +1,4 @@
-# quick: the paper's system end to end on a 2-core CPU in about half an hour
+# quick: the paper's system end to end on a 2-core CPU in about an hour
 # (callwm compare --preset quick). Small model and resolution, chosen by measurement:
 # an XS update (world model + actor-critic) at 32x32 with batch 8x16 costs ~0.3 s here,
 # a 64x64 S one several seconds.
