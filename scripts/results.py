@@ -300,15 +300,6 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None) -> Path:
                                 "meta": meta, "runs": runs}], [load, load])  # fmt: skip
 
 
-def _mean_std(values: list[float], digits: int) -> str:
-    values = [v for v in values if v is not None]
-    if not values:
-        return "-"
-    mean = sum(values) / len(values)
-    std = (sum((v - mean) ** 2 for v in values) / len(values)) ** 0.5
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if len(values) > 1 else f"{mean:.{digits}f}"
-
-
 def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
     """The compare's meta and, per setting in run order, its runs."""
     from callwm.settings import SETTINGS
@@ -324,6 +315,7 @@ def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
 def _compare(data: dict) -> str:
     """Per setting, mean ± std over seeds on the training road, and the paper's numbers."""
     from callwm.report.paper import paper_cell
+    from callwm.tables import mean_std
 
     meta, settings = _per_setting(data)
     acc = [f"latent_accuracy@{h}" for h in meta["horizons"]]
@@ -338,8 +330,8 @@ def _compare(data: dict) -> str:
         ms = [r["roads"][meta["map"]] for r in runs]
         rows.append(
             [s]
-            + [_mean_std([m.get(k) for m in ms], digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
-            + [_mean_std([m.get(k) for m in ms], 3) for k in iou]
+            + [mean_std([m.get(k) for m in ms], digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
+            + [mean_std([m.get(k) for m in ms], 3) for k in iou]
             + [paper_cell(s, ("success_rate", "bandwidth_mb", *acc))]
         )
     return _table(header, rows) + _source(data)
@@ -347,6 +339,8 @@ def _compare(data: dict) -> str:
 
 def _roads(data: dict) -> str:
     """Per setting and road (training road first), success and latent accuracy."""
+    from callwm.tables import mean_std
+
     meta, settings = _per_setting(data)
     far = f"latent_accuracy@{max(meta['horizons'])}"
     header = [
@@ -362,7 +356,7 @@ def _roads(data: dict) -> str:
             ms = [r["roads"][road] for r in runs if road in r["roads"]]
             trained = " (trained)" if road == meta["map"] else ""
             rows.append([s, f"`{road}`{trained}"] + [
-                _mean_std([m.get(k) for m in ms], d)
+                mean_std([m.get(k) for m in ms], d)
                 for k, d in (("success_rate", 1), ("collision_rate", 2), (far, 1))
             ])  # fmt: skip
     return _table(header, rows) + _source(data)

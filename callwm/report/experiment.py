@@ -30,7 +30,7 @@ from callwm.report.paper import (  # noqa: E402
 )
 from callwm.report.plots import curves_with_spread, plot_spread, save_figure  # noqa: E402
 from callwm.settings import SETTINGS  # noqa: E402
-from callwm.tables import markdown_table  # noqa: E402
+from callwm.tables import markdown_table, mean_std  # noqa: E402
 
 
 def label(setting: str) -> str:
@@ -58,13 +58,6 @@ def _series(
         if seeds:
             out[label(setting)] = seeds
     return out
-
-
-def _mean_std(values: list[float]) -> str:
-    if not values:
-        return "-"
-    v = np.asarray(values, dtype=np.float64)
-    return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}"
 
 
 def _prediction_strip(example: dict[str, np.ndarray], path: Path, title: str) -> Path:
@@ -213,7 +206,7 @@ def write_report(
     keys = ("success_rate", "avg_ttc", "avg_ttc_closing", "collision_rate", "avg_return")
     rows = [
         [label(s)]
-        + [_mean_std(_values(ms, k)) for k in keys]
+        + [mean_std(_values(ms, k)) for k in keys]
         + [paper_cell(s, ("success_rate", "avg_ttc", "collision_rate"))]
         for s, ms in metrics.items()
     ]
@@ -224,8 +217,8 @@ def write_report(
     header += [f"latent accuracy @{h} (%)" for h in horizons]
     header.append("paper: bandwidth / " + " / ".join(f"@{h}" for h in horizons))
     rows = [
-        [label(s), _mean_std(_values(ms, "bandwidth_mb"))]
-        + [_mean_std(_values(ms, k)) for k in accuracy]
+        [label(s), mean_std(_values(ms, "bandwidth_mb"))]
+        + [mean_std(_values(ms, k)) for k in accuracy]
         + [paper_cell(s, ("bandwidth_mb", *accuracy))]
         for s, ms in metrics.items()
     ]
@@ -239,11 +232,7 @@ def write_report(
     header = ["setting"] + [f"IoU @{h}" for h in horizons] + [f"AP @{h}" for h in horizons]
     rows = [
         [label(s)]
-        + [
-            _mean_std(_values(ms, f"{key}@{h}"))
-            for key in ("iou", "occupancy_ap")
-            for h in horizons
-        ]
+        + [mean_std(_values(ms, f"{key}@{h}")) for key in ("iou", "occupancy_ap") for h in horizons]
         for s, ms in metrics.items()
     ]
     lines += ["## Vehicle-occupancy prediction", "", markdown_table(header, rows)]
@@ -331,7 +320,7 @@ def _generalisation(runs, meta, horizons) -> list[str]:
             )
             ms = read_metrics({s: runs[s]}, folder).get(s, [])
             rows.append([label(s), f"`{road}`" + (" (trained)" if road == meta["map"] else "")]
-                        + [_mean_std(_values(ms, k)) for k in keys])  # fmt: skip
+                        + [mean_std(_values(ms, k)) for k in keys])  # fmt: skip
     return [
         "## Generalisation to other roads",
         "",
@@ -351,7 +340,7 @@ def _scale(scale: dict[int, dict[str, list[Path]]], horizons) -> list[str]:
     rows = []
     for n, runs in scale.items():
         for s, ms in read_metrics(runs).items():
-            rows.append([label(s), str(n)] + [_mean_std(_values(ms, k)) for k in keys])
+            rows.append([label(s), str(n)] + [mean_std(_values(ms, k)) for k in keys])
     rows.sort(key=lambda r: r[0])  # a setting's counts side by side, in the order given
     return ["## Scale", "", markdown_table(header, rows), ""]
 
