@@ -144,6 +144,9 @@ class ModelConfig:
     # image-loss weight of occupied pixels in the vehicle channels (seen, shared); 1 is the
     # exact likelihood, more trades calibration for recall of the ~2% vehicle pixels
     vehicle_weight: float = 1.0
+    # the same for the ego_route channel: the ego's route is a thin line of ~2% of the
+    # pixels, and where it lies beside the ego is what the route-distance reward depends on
+    route_weight: float = 1.0
     # the learning agent: "dreamerv3" or a name given to callwm.marl.runtime.register_agent
     agent: str = "dreamerv3"
 
@@ -265,6 +268,7 @@ RANGES: dict[str, str] = {
     **{f"model.{k}": "[0, 1000]" for k in ("free_nats", "dyn_scale", "rep_scale", "critic_reg")},
     "model.threads": "[0, 1024]",
     "model.vehicle_weight": "(0, 10000]",
+    "model.route_weight": "(0, 10000]",
     "train.steps": "[1, 1000000000]",
     "train.train_ratio": "(0, 100000]",
     "train.batch": "[1, 4096]",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from callwm.bev.frame import CHANNELS, OCCUPANCY_CHANNELS
+from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, OCCUPANCY_CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.config import Config
@@ -44,6 +44,7 @@ AgentFactory = Callable[[Config, int], AgentProtocol]  # (config, seed) -> a fre
 def _dreamerv3(cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel):
     weight = np.ones(len(CHANNELS))
     weight[list(OCCUPANCY_CHANNELS)] = cfg.model.vehicle_weight
+    weight[CHANNEL_INDEX["ego_route"]] = cfg.model.route_weight
     return Trainer(
         cfg.model,
         channels=len(CHANNELS),

@@ -28,3 +28,16 @@ def test_world_model_checks_and_keeps_its_weight_out_of_checkpoints():
     wm = WorldModel(get_size("XS"), 3, 16, 4, pos_weight=[1.0, 2.0, 5.0])
     assert wm.pos_weight.flatten().tolist() == [1.0, 2.0, 5.0]
     assert "pos_weight" not in wm.state_dict()
+
+
+def test_config_weights_the_vehicle_and_route_channels():
+    from callwm.bev.frame import CHANNELS
+    from callwm.config import load_config
+    from callwm.marl.runtime import make_trainer
+
+    cfg = load_config(
+        "smoke", overrides=["model.vehicle_weight=5", "model.route_weight=3", "model.threads=1"]
+    )
+    weight = make_trainer(cfg, seed=0).wm.pos_weight.flatten().tolist()
+    expected = {"seen": 5.0, "shared": 5.0, "ego_route": 3.0}
+    assert weight == [expected.get(name, 1.0) for name in CHANNELS]
