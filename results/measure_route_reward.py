@@ -34,7 +34,8 @@ ROUTE = CHANNEL_INDEX["ego_route"]
 def route_distances(fleet) -> dict[str, float]:
     """Agent name -> its centre's distance from the nearest point of its route."""
     d2 = (fleet.path_x - fleet.x[:, None]) ** 2 + (fleet.path_y - fleet.y[:, None]) ** 2
-    return {agent_name(v): float(np.sqrt(d)) for v, d in zip(fleet.ids, d2.min(axis=1))}
+    dist = np.sqrt(d2.min(axis=1))
+    return {agent_name(v): float(d) for v, d in zip(fleet.ids, dist, strict=True)}
 
 
 def main() -> None:
