@@ -85,7 +85,9 @@ def main() -> None:
                 "target_term": round(float(mean[3]), 3), "route_iou": round(float(mean[4]), 3),
             })  # fmt: skip
     print(json.dumps({
-        "run": str(args.run), "steps": args.steps, "agent_steps": len(a),
+        "run": str(args.run), "route_weight": cfg.model.route_weight,
+        "updates": json.loads((args.run / "train_summary.json").read_text())["updates"],
+        "steps": args.steps, "agent_steps": len(a),
         "reward_correlation": round(float(np.corrcoef(a[:, 0], a[:, 1])[0, 1]), 3),
         "by_route_distance": bins,
     }, indent=2))  # fmt: skip

@@ -268,6 +268,29 @@ def _keyframes(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _route_reward(data: dict) -> str:
+    """Per ``results/measure_route_reward.py`` run and route-distance bin: the reward the
+    world model predicts against the true one, and how well it decodes its route."""
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        for b in res["by_route_distance"]:
+            lo, hi = b["metres"]
+            rows.append(
+                [
+                    f"`model.route_weight={res['route_weight']:g}`, {res['updates']} updates",
+                    f"{lo:g}-{hi:g} m" if hi is not None else f"> {lo:g} m",
+                    b["steps"],
+                    _fmt(b["predicted_reward"], 2),
+                    _fmt(b["reward"], 2),
+                    _fmt(b["route_iou"], 2),
+                ]
+            )
+    header = ["run", "from the route", "agent steps", "predicted reward", "reward"]
+    header += ["route IoU"]
+    return _table(header, rows) + _source(data)
+
+
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
 
 
@@ -374,6 +397,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "params": _params,
     "train": _train,
     "learn": _learn,
+    "route_reward": _route_reward,
 }
 
 
