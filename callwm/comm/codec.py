@@ -13,6 +13,10 @@ Layout (big-endian, one message):
                     (a format without latents, G = D = 0, has neither z nor h)
     action     1 B   delta: the action that led to this state (its h is the receiver's to
                      roll forward, ``callwm.comm.keyframes``)
+    history         delta with ``comm.delta_history`` K > 1: 1 B count c <= K - 1, then K - 1
+                    slots of z (as above) + 1 B action: the steps before this one since the
+                    chain's keyframe, newest first, each with the action that led to it; the
+                    first c are filled, the rest zero (so every delta is the same size)
     waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
     tag             the sender's signature (64 B: Ed25519, or ECDSA P-256 r and s), or
                     HMAC-SHA256 truncated to ``comm.tag_bytes``; absent with ``comm.auth: none``
@@ -63,13 +67,19 @@ HEADER_BYTES = {"header": 1, "sender": 4, "seq": 4, "timestamp": 4, "pose": 12}
 class Codec:
     """Encodes and decodes batches of ``Messages`` for one latent format."""
 
-    def __init__(self, fmt: LatentFormat, keyring: Keyring | None = None) -> None:
+    def __init__(
+        self, fmt: LatentFormat, keyring: Keyring | None = None, delta_history: int = 1
+    ) -> None:
+        """``delta_history``: K, the steps a delta carries (``comm.delta_history``)."""
         self.fmt = fmt
         self.keyring = keyring
         self.tag_bytes = 0 if keyring is None else keyring.tag_bytes
         z = {**HEADER_BYTES, "z": packed_bytes(fmt.groups, fmt.z_bits)}
         self.sizes = {**z, "h": _h_bytes(fmt)}  # a keyframe's fields before the waypoints
         self.delta_sizes = {**z, "action": 1}  # a delta's
+        self.slots = delta_history - 1  # earlier steps a delta repeats
+        if self.slots:
+            self.delta_sizes["history"] = 1 + self.slots * (z["z"] + 1)
         self.header_byte = (VERSION << 2) | H_CODES[fmt.h_dtype]
         self.delta_byte = (VERSION << 2) | DELTA_CODE
         # header byte -> (fields, bytes before the waypoint count)
@@ -106,18 +116,38 @@ class Codec:
             q = np.where(np.isfinite(h / scale), np.rint(h / scale), 0).clip(-127, 127)
         return np.concatenate([_be(scale, ">f4"), _be(q, "i1")], axis=1)
 
+    def _history_field(self, m: Messages) -> np.ndarray:
+        """(M, history bytes): the count of filled slots, then the slots, zero-padded."""
+        fmt, count, slots = self.fmt, len(m), self.slots
+        if not slots:
+            return np.zeros((count, 0), np.uint8)
+        action = np.full((count, slots), -1, np.int64)
+        z = np.zeros((count, slots, fmt.groups), np.int64)
+        w = min(slots, m.past_action.shape[1])  # a message may hold fewer slots
+        action[:, :w], z[:, :w] = m.past_action[:, :w], m.past_z[:, :w]
+        filled = action >= 0
+        z = np.where(filled[..., None], z, 0).reshape(count * slots, fmt.groups)
+        entries = np.concatenate(
+            [pack_uint(z, fmt.z_bits), np.where(filled, action, 0).reshape(-1, 1)], axis=1
+        )
+        size = self.delta_sizes["history"] - 1
+        return np.concatenate(
+            [filled.sum(axis=1, keepdims=True), entries.reshape(count, size)], axis=1
+        ).astype(np.uint8)
+
     def encode(self, m: Messages) -> list[bytes]:
         """One ``bytes`` per message row."""
         fmt, count = self.fmt, len(m)
         if count and (m.sender.min() < 0 or m.sender.max() >= 1 << 32):
             raise ValueError("sender ids must fit in 32 bits")
-        if m.z.size and (m.z.min() < 0 or m.z.max() >= fmt.classes):
+        z = np.r_[m.z.ravel(), m.past_z.ravel()]  # a delta's history included
+        if z.size and (z.min() < 0 or z.max() >= fmt.classes):
             raise ValueError(f"z indices must be in [0, {fmt.classes})")
         if count and m.n_waypoints.max() > fmt.max_waypoints:
             raise ValueError(f"at most {fmt.max_waypoints} waypoints per message")
-        delta = ~m.keyframe
-        if delta.any() and (m.action[delta].min() < 0 or m.action[delta].max() >= fmt.actions):
-            raise ValueError(f"a delta's action must be in [0, {fmt.actions})")
+        act = np.r_[m.action[~m.keyframe], m.past_action[m.past_action >= 0]]
+        if act.size and (act.min() < 0 or act.max() >= fmt.actions):
+            raise ValueError(f"a delta's actions must be in [0, {fmt.actions})")
         start = [
             _be(m.sender[:, None], ">u4"),
             _be(m.seq[:, None] % (1 << 32), ">u4"),
@@ -129,7 +159,12 @@ class Codec:
             [np.full((count, 1), self.header_byte, np.uint8), *start, self._h_field(m.h)], axis=1
         )  # (M, fixed) keyframe bodies
         body = np.concatenate(
-            [np.full((count, 1), self.delta_byte, np.uint8), *start, _be(m.action[:, None], "u1")],
+            [
+                np.full((count, 1), self.delta_byte, np.uint8),
+                *start,
+                _be(m.action[:, None], "u1"),
+                self._history_field(m),
+            ],
             axis=1,
         )  # (M, delta fixed) delta bodies
         slot = np.arange(fmt.max_waypoints)[None, :]
@@ -217,22 +252,36 @@ class Codec:
         fmt, at, cols = self.fmt, 0, {}
         for name, size in (self.sizes if keyframe else self.delta_sizes).items():
             cols[name], at = raw[:, at : at + size], at + size
-        action = np.zeros(raw.shape[0], np.int64)
+        rows, slots = raw.shape[0], self.slots
+        action = np.zeros(rows, np.int64)
+        past_z = np.zeros((rows, slots, fmt.groups), np.int64)
+        past_action = np.full((rows, slots), -1, np.int64)
         if not keyframe:  # h is the receiver's to roll forward
-            h = np.zeros((raw.shape[0], fmt.deter), np.float32)
+            h = np.zeros((rows, fmt.deter), np.float32)
             action = cols["action"][:, 0].astype(np.int64)
         elif not fmt.deter:
-            h = np.zeros((raw.shape[0], 0), np.float32)
+            h = np.zeros((rows, 0), np.float32)
         elif fmt.h_dtype == "int8":
             scale = _from_be(cols["h"][:, :4], ">f4")
             with np.errstate(invalid="ignore", over="ignore"):  # bad scales -> "value"
                 h = _from_be(cols["h"][:, 4:], "i1").astype(np.float32) * scale
         else:
             h = _from_be(cols["h"], ">f4" if fmt.h_dtype == "float32" else ">f2")
+        if not keyframe and slots:
+            count, entries = cols["history"][:, :1], cols["history"][:, 1:]
+            z_bytes = self.delta_sizes["z"]
+            entries = entries.reshape(rows, slots, z_bytes + 1)
+            filled = np.arange(slots) < count  # (M, slots)
+            z = unpack_uint(
+                entries[..., :-1].reshape(rows * slots, z_bytes), fmt.groups, fmt.z_bits
+            )
+            past_z = np.where(filled[..., None], z.reshape(past_z.shape), 0)
+            past_action = np.where(filled, entries[..., -1].astype(np.int64), -1)
+            past_action[count[:, 0] > slots] = fmt.actions  # a count beyond: refused as "value"
         code = unpack_uint(
             raw[:, at + 1 : at + 1 + packed_bytes(n, WAYPOINT_BITS)], n, WAYPOINT_BITS
         )
-        wp = np.zeros((raw.shape[0], fmt.max_waypoints, 2), np.int64)
+        wp = np.zeros((rows, fmt.max_waypoints, 2), np.int64)
         wp[:, :n, 0], wp[:, :n, 1] = code >> _AXIS_BITS, code & (WAYPOINT_GRID - 1)
         return Messages(
             sender=_from_be(cols["sender"], ">u4")[:, 0].astype(np.int64),
@@ -242,9 +291,11 @@ class Codec:
             z=unpack_uint(cols["z"], fmt.groups, fmt.z_bits),
             h=h.astype(np.float32),
             waypoints=wp,
-            n_waypoints=np.full(raw.shape[0], n, np.int64),
+            n_waypoints=np.full(rows, n, np.int64),
             action=action,
-            keyframe=np.full(raw.shape[0], keyframe),
+            keyframe=np.full(rows, keyframe),
+            past_z=past_z,
+            past_action=past_action,
         )
 
     def _impossible(self, m: Messages) -> np.ndarray:
@@ -254,4 +305,6 @@ class Codec:
             | ~np.isfinite(m.h).all(axis=1)
             | (m.z >= self.fmt.classes).any(axis=1)
             | (m.action >= self.fmt.actions)
+            | (m.past_z >= self.fmt.classes).any(axis=(1, 2))
+            | (m.past_action >= self.fmt.actions).any(axis=1)
         )

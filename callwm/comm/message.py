@@ -3,6 +3,8 @@
 A message is a keyframe, which carries h, or a delta, which carries instead the action
 that led from the sender's previous state to this one: a receiver that holds the previous
 state rolls h forward itself with the shared world model (``callwm.comm.keyframes``).
+With ``comm.delta_history`` K > 1 a delta also repeats the (z, action) of up to K - 1
+steps before it, so that a receiver that lost those deltas can still roll forward.
 
 ``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
 of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
@@ -66,7 +68,12 @@ class Message:
 
 @dataclass(frozen=True, eq=False)
 class Messages:
-    """M messages as arrays; waypoints beyond a row's ``n_waypoints`` are ignored."""
+    """M messages as arrays; waypoints beyond a row's ``n_waypoints`` are ignored.
+
+    A delta's history (``past_z``, ``past_action``): the steps before it, newest first, that
+    it repeats; slot j holds z of the step j + 1 back and the action that led to it, and
+    an action of -1 marks an empty slot (the filled slots come first). None: no history.
+    """
 
     sender: np.ndarray  # (M,) int64
     seq: np.ndarray  # (M,) int64
@@ -78,6 +85,13 @@ class Messages:
     n_waypoints: np.ndarray  # (M,) int64
     action: np.ndarray  # (M,) int64 the action that led to this state
     keyframe: np.ndarray  # (M,) bool: carries h (a delta's h is the receiver's to roll)
+    past_z: np.ndarray | None = None  # (M, P, G) int64, P <= K - 1 slots
+    past_action: np.ndarray | None = None  # (M, P) int64, -1: empty
+
+    def __post_init__(self) -> None:
+        if self.past_action is None:  # no slots
+            object.__setattr__(self, "past_z", np.zeros((len(self), 0, self.z.shape[1]), np.int64))
+            object.__setattr__(self, "past_action", np.zeros((len(self), 0), np.int64))
 
     def __len__(self) -> int:
         return int(self.sender.shape[0])

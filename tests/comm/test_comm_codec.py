@@ -1,5 +1,6 @@
 import hashlib
 import hmac
+import struct
 
 import numpy as np
 import pytest
@@ -224,3 +225,60 @@ def test_arbitrary_bytes_never_crash_and_never_pass_authentication(junk, m):
     out, idx, rejected = codec.decode([junk, spliced, good])
     assert idx.tolist() == [2]
     assert sum(rejected.values()) == 2
+
+
+def _delta(history: int) -> Messages:
+    """One delta of sender 7 at seq 9 whose history holds ``history - 1`` earlier steps."""
+    rng = np.random.default_rng(1)
+    z = rng.integers(0, 32, (1, 3, 32))
+    return Messages(
+        sender=np.array([7]),
+        seq=np.array([9]),
+        time_ms=np.array([900]),
+        pose=np.array([[1.5, -2.0, 0.25]], np.float32),
+        z=z[:, 0],
+        h=np.zeros((1, FMT.deter), np.float32),
+        waypoints=np.array([[[3, 4], [5, 6]] + [[0, 0]] * 8]),
+        n_waypoints=np.array([2]),
+        action=np.array([11]),
+        keyframe=np.array([False]),
+        past_z=z[:, 1:history],
+        past_action=np.array([[4, 2][: history - 1]]),
+    )
+
+
+def test_a_delta_without_history_keeps_its_bytes():
+    m = _delta(1)
+    head = bytes([(1 << 2) | 3]) + struct.pack(">III3f", 7, 9, 900, 1.5, -2.0, 0.25)
+    wp = pack_uint(np.array([[(3 << 7) | 4, (5 << 7) | 6]]), 14).tobytes()
+    want = head + pack_uint(m.z, 5).tobytes() + bytes([11, 2]) + wp
+    assert Codec(FMT).encode(m) == [want]
+    assert Codec(FMT, delta_history=1).encode(m) == [want]
+
+
+@pytest.mark.parametrize("history", [2, 3])
+def test_a_delta_carries_its_history_in_fixed_slots(history):
+    codec, plain = Codec(FMT, delta_history=3), Codec(FMT)
+    m = _delta(history)
+    (data,) = codec.encode(m)
+    fields, today = codec.split(data), plain.split(plain.encode(m)[0])
+    assert fields == {**today, "history": fields["history"]}  # the history comes on top
+    slots = b"".join(
+        pack_uint(m.past_z[:, j], 5).tobytes() + bytes([m.past_action[0, j]])
+        for j in range(history - 1)
+    )
+    assert fields["history"] == bytes([history - 1]) + slots.ljust(2 * 21, b"\0")
+    back, _, rejected = codec.decode([data])
+    assert not rejected
+    assert back.past_action.tolist() == [[4, 2][: history - 1] + [-1] * (3 - history)]
+    assert np.array_equal(back.past_z[:, : history - 1], m.past_z)
+    assert not back.past_z[:, history - 1 :].any()
+
+
+def test_a_history_count_beyond_its_slots_is_refused():
+    codec = Codec(FMT, delta_history=3)
+    (data,) = codec.encode(_delta(3))
+    at = len(data) - len(codec.split(data)["history"]) - 1 - 4  # 2 waypoints: 1 + 4 B
+    assert data[at] == 2
+    _, idx, rejected = codec.decode([data[:at] + bytes([3]) + data[at + 1 :]])
+    assert len(idx) == 0 and rejected == {"value": 1}
