@@ -105,6 +105,9 @@ class CommConfig:
     # h in every message, or in keyframes only (receivers roll it forward: docs/keyframes.md)
     h_wire: Literal["full", "keyframe"] = "full"
     keyframe_every: int = 20  # keyframe: messages between a sender's periodic keyframes
+    # keyframe: steps whose (z, action) a delta carries, its own and up to K - 1 before it,
+    # so that a receiver that lost up to K - 1 deltas in a row still rolls h forward
+    delta_history: int = 1
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"
     tag_bytes: int = 16  # hmac: truncated tag length (4-32)
@@ -252,6 +255,7 @@ RANGES: dict[str, str] = {
     "comm.narrow_below": "[0, 1000000]",
     "comm.tag_bytes": "[4, 32]",
     "comm.keyframe_every": "[1, 100000]",
+    "comm.delta_history": "[1, 16]",
     "comm.latency_steps": "[0, 1000]",
     "comm.drop_prob": "[0, 1]",
     "comm.max_age_steps": "[0, 1000]",

@@ -10,14 +10,17 @@ Sender side, ``KeyframeSchedule``: a message is a keyframe when the sender's own
 restarts (it did not send the step before, e.g. at an episode start), when a receiver
 that did not hear it the step before hears it now (one that joins its range), or when
 ``comm.keyframe_every`` messages have gone since its last keyframe (a receiver that
-lost a delta gets back on).
+lost a delta gets back on). With ``comm.delta_history`` K > 1 it also gives each delta
+its history (``repeat``): the (z, action) of up to K - 1 steps before it, back to the
+chain's keyframe.
 
-Receiver side, ``Chains``: one tracked state per sender, advanced once per delta in one
-batch over all senders (the weights are shared, so every receiver that followed the
-chain computes the same h), and a record per (receiver, sender) link of the last message
-that receiver took in. A receiver decodes a delta only when it took in every message of
-the chain since its keyframe; after a loss, a refusal or a replay it decodes nothing of
-that sender until the next keyframe, so no one decodes from a state that may have drifted.
+Receiver side, ``Chains``: one tracked state per sender, advanced in one batch over all
+senders (the weights are shared, so every receiver that followed the chain computes the
+same h), one roll per step, and a record per (receiver, sender) link of the last message
+that receiver took in. A receiver decodes a delta only when the delta's own step and its
+history hold every step since the last message it took in of that chain; after a longer
+run of losses, refusals or replays it decodes nothing of that sender until the next
+keyframe, so no one decodes from a state that may have drifted.
 """
 
 from __future__ import annotations
@@ -37,10 +40,11 @@ Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 class KeyframeSchedule:
-    """Decides, per sender and step, whether its message is a keyframe."""
+    """Decides, per sender and step, whether its message is a keyframe, and what a delta
+    repeats of the steps before it."""
 
-    def __init__(self, every: int) -> None:
-        self.every = every
+    def __init__(self, every: int, history: int = 1) -> None:
+        self.every, self.slots = every, history - 1
         self._last_key = KeyTable()  # sender id -> seq of its last keyframe
         self.reset()
 
@@ -48,6 +52,9 @@ class KeyframeSchedule:
         """A new episode: every chain restarts."""
         self._sent = np.zeros(0, np.int64)  # sorted ids that sent the step before
         self._heard = np.zeros(0, np.int64)  # sorted link keys heard the step before
+        # sorted ids that sent the step before, and the history (``Messages.past_z``,
+        # ``past_action``) their next delta repeats
+        self._past = (np.zeros(0, np.int64), np.zeros((0, self.slots, 0)), np.zeros((0, 0)))
 
     def due(
         self, ids: np.ndarray, seq: np.ndarray, receivers: np.ndarray, heard: np.ndarray
@@ -66,15 +73,37 @@ class KeyframeSchedule:
         self._sent, self._heard = np.unique(ids), np.unique(keys)
         return key
 
+    def repeat(self, msgs: Messages) -> Messages:
+        """``msgs``, a step's messages whose keyframes ``due`` marked, with each delta's
+        history: the steps before it since its chain's keyframe, at most K - 1."""
+        m, slots = len(msgs), self.slots
+        past_z = np.zeros((m, slots, msgs.z.shape[1]), np.int64)
+        past_action = np.full((m, slots), -1, np.int64)
+        delta = np.flatnonzero(~msgs.keyframe)
+        if len(delta) and slots:  # a delta's sender sent the step before (else: keyframe)
+            ids, z, action = self._past
+            at = np.searchsorted(ids, msgs.sender[delta])
+            past_z[delta], past_action[delta] = z[at], action[at]
+        # the next delta repeats this one's step, not a keyframe's (a chain may restart there)
+        own = np.where(msgs.keyframe, -1, msgs.action)
+        order = np.argsort(msgs.sender)
+        self._past = (
+            msgs.sender[order],
+            np.concatenate([msgs.z[:, None], past_z], axis=1)[order, :slots],
+            np.concatenate([own[:, None], past_action], axis=1)[order, :slots],
+        )
+        return dataclasses.replace(msgs, past_z=past_z, past_action=past_action)
+
 
 class Chains:
     """The receivers' tracked state of each sender and who follows it."""
 
-    def __init__(self, roll_step: Roll, max_age_ms: int) -> None:
+    def __init__(self, roll_step: Roll, max_age_ms: int, history: int = 1) -> None:
         self.roll = roll_step
         self.max_age_ms = max_age_ms
-        self.rolled = 0  # RSSM steps run on tracked states, whole run (one per delta)
-        self.rolled_links = 0  # deltas decoded, per receiving link: each receiver's own roll
+        self.history = history  # K: steps a delta carries at most (its own included)
+        self.rolled = 0  # RSSM steps run on tracked states, whole run (one per step)
+        self.rolled_links = 0  # steps rolled per receiving link: each receiver's own rolls
         self.roll_s = 0.0  # seconds spent rolling
         self.reset()
 
@@ -123,31 +152,36 @@ class Chains:
         head = np.zeros(m, bool)
         head[first] = True
         at, held = self._held(msgs.sender)
-        # a delta continues its sender's chain when it is the next message after the state
-        # held; a keyframe newer than the state held restarts the chain
+        # a delta continues its sender's chain when its own step and its history hold every
+        # step after the state held; a keyframe newer than the state held restarts the chain
         key = msgs.keyframe
-        cont = head & ~key & (held >= 0) & (msgs.seq == held + 1)
+        steps = 1 + (msgs.past_action >= 0).sum(axis=1)  # (M,) steps a delta carries
+        behind = msgs.seq - held  # steps to roll
+        cont = head & ~key & (held >= 0) & (behind >= 1) & (behind <= steps)
         sync = head & key & (msgs.seq > held)
         h = msgs.h.copy()
         rows = np.flatnonzero(cont)
         if len(rows):
             start = time.perf_counter()
-            h[rows] = self.roll(self._h[at[rows]], self._z[at[rows]], msgs.action[rows])
+            h[rows] = self._roll(rows, behind[rows], msgs)
             self.roll_s += time.perf_counter() - start
-            self.rolled += len(rows)
+            self.rolled += int(behind[rows].sum())
         rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
         h[rolled] = h[same[rolled]]
-        # a receiver decodes a delta when it took in the message just before it
+        # a receiver decodes a delta when the delta carries every step since the last
+        # message of that chain it took in
         a, j = np.nonzero(accepted)
         keys = link_keys(receivers[a], msgs.sender[j])
-        ok = key[j] | (rolled[j] & (self._links.get(keys, -1) == msgs.seq[j] - 1))
+        gone = msgs.seq[j] - self._links.get(keys, -(1 << 40))  # steps it missed, plus one
+        ok = key[j] | (rolled[j] & (gone >= 1) & (gone <= steps[j]))
         out = accepted.copy()
         out[a[~ok], j[~ok]] = False
-        self.rolled_links += int((ok & ~key[j]).sum())
+        self.rolled_links += int(gone[ok & ~key[j]].sum())
         self._links.set(keys[ok], msgs.seq[j[ok]])  # one accepted copy per link
-        # chains move to their new heads; one with a gap (a lost delta) is no longer held
+        # chains move to their new heads; one with a gap its deltas do not fill is no
+        # longer held
         moved = np.flatnonzero(cont | sync)
-        gap = head & ~key & (held >= 0) & (msgs.seq > held + 1)
+        gap = head & ~key & (held >= 0) & (behind > steps)
         drop = np.isin(self._ids, np.r_[msgs.sender[gap], msgs.sender[moved]])
         drop |= self._when < now_ms - self.max_age_ms  # too old for any delta to continue
         ids = np.r_[self._ids[~drop], msgs.sender[moved]]
@@ -157,9 +191,24 @@ class Chains:
         self._when = np.r_[self._when[~drop], msgs.time_ms[moved]][order]
         self._h = np.concatenate([self._h[~drop], h[moved]])[order]
         self._z = np.concatenate([self._z[~drop], msgs.z[moved]])[order]
-        # links that fell behind their sender's chain can decode nothing until a keyframe
+        # links that fell K steps behind their sender's chain can decode nothing until a
+        # keyframe
         links = self._links
         _, held = self._held(links.keys & 0xFFFFFFFF)
-        keep = held == links.values
+        keep = (links.values <= held) & (links.values > held - self.history)
         links.keys, links.values = links.keys[keep], links.values[keep]
         return dataclasses.replace(msgs, h=h), out
+
+    def _roll(self, rows: np.ndarray, behind: np.ndarray, msgs: Messages) -> np.ndarray:
+        """h of the deltas ``rows`` (R,), each ``behind`` (R,) steps after its chain's held
+        state: one batched roll per step, oldest step first, through the deltas' history."""
+        at, _ = self._held(msgs.sender[rows])
+        h, z = self._h[at], self._z[at]
+        # (R, K) z and action of each step, newest first: the delta's own, then its history
+        all_z = np.concatenate([msgs.z[rows, None], msgs.past_z[rows]], axis=1)
+        all_action = np.concatenate([msgs.action[rows, None], msgs.past_action[rows]], axis=1)
+        for back in range(int(behind.max()) - 1, -1, -1):  # the slot of the step rolled to
+            go = np.flatnonzero(behind > back)
+            h[go] = self.roll(h[go], z[go], all_action[go, back])
+            z[go] = all_z[go, back]
+        return h

@@ -71,13 +71,14 @@ class V2VLink:
             raise ValueError("comm.h_wire keyframe needs the shared world model's roll")
         self.cfg, self.frame, self.fmt, self.intentions = cfg, frame, fmt, intentions
         self.keyring = None if cfg.auth == "none" else Keyring(cfg.auth, cfg.tag_bytes)
-        self.codec = Codec(fmt, self.keyring)
+        history = cfg.delta_history
+        self.codec = Codec(fmt, self.keyring, history)
         self.meter = BandwidthMeter(dt, split=self.codec.split, kind=self.codec.kind)
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
         max_age_ms = round(cfg.max_age_steps * dt * 1000)
         self.admission = Admission(max_age_ms)
-        self.schedule = KeyframeSchedule(cfg.keyframe_every) if keyframes else None
-        self.chains = Chains(roll, max_age_ms) if keyframes else None
+        self.schedule = KeyframeSchedule(cfg.keyframe_every, history) if keyframes else None
+        self.chains = Chains(roll, max_age_ms, history) if keyframes else None
         self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
@@ -160,7 +161,7 @@ class V2VLink:
         if self.schedule is not None:
             heard = self.channel.heard(ids, pos, state.ids[agents], state.pos[agents], ranges)
             key = self.schedule.due(ids, msgs.seq, state.ids[agents], heard)
-            msgs = dataclasses.replace(msgs, keyframe=key)
+            msgs = self.schedule.repeat(dataclasses.replace(msgs, keyframe=key))
         payloads = self.codec.encode(msgs)
         if extra:
             payloads = payloads + [p for p, _ in extra]

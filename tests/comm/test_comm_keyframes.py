@@ -79,6 +79,41 @@ def test_a_lost_delta_stops_decoding_until_the_next_keyframe(world_model, state_
         assert np.abs(run.decoded[i] - run.sent[i]).max() <= TOLERANCE
 
 
+@pytest.mark.parametrize("start,lost", [(1, 1), (1, 2), (3, 1), (3, 2)])
+def test_a_delta_repeats_the_steps_a_receiver_lost(world_model, state_factory, start, lost):
+    whole = Run(world_model, state_factory, keyframe_every=1000, delta_history=3)
+    lossy = Run(world_model, state_factory, keyframe_every=1000, delta_history=3)
+    missed = range(start, start + lost)
+    for t in range(8):
+        for run in (whole, lossy):
+            s, _ = run.send(t)
+            if run is lossy and t in missed:
+                run.link.channel.receive(s.step)  # the radio loses this step's delta
+                continue
+            run.fuse(s)
+    assert sorted(lossy.decoded) == [t for t in range(8) if t not in missed]
+    assert not lossy.link.rejected
+    for t in lossy.decoded:  # the steps it lost rolled from the next delta's history
+        assert np.abs(lossy.decoded[t] - whole.decoded[t]).max() <= TOLERANCE
+        assert np.abs(lossy.decoded[t] - lossy.sent[t]).max() <= TOLERANCE
+    assert lossy.link.chains.rolled == whole.link.chains.rolled == 7  # one roll per step
+
+
+def test_losing_k_deltas_in_a_row_stops_decoding_until_the_next_keyframe(
+    world_model, state_factory
+):
+    run = Run(world_model, state_factory, keyframe_every=10, delta_history=3)
+    for t in range(14):
+        s, _ = run.send(t)
+        if t in (3, 4, 5):
+            run.link.channel.receive(s.step)
+            continue
+        run.fuse(s)
+    # 6 carries 5 and 4, not 3: nothing decodes until the keyframe at 10
+    assert sorted(run.decoded) == [0, 1, 2, 10, 11, 12, 13]
+    assert run.link.rejected == {"chain": 4}
+
+
 @pytest.mark.parametrize("auth", ["ed25519", "hmac"])
 def test_forged_and_replayed_deltas_are_rejected(world_model, state_factory, auth):
     run = Run(world_model, state_factory, keyframe_every=1000, auth=auth)
@@ -95,15 +130,38 @@ def test_forged_and_replayed_deltas_are_rejected(world_model, state_factory, aut
     assert sorted(run.decoded) == [0, 1, 2]  # the honest chain goes on
 
 
+@pytest.mark.parametrize("auth", ["ed25519", "hmac"])
+def test_a_delta_whose_history_was_tampered_with_is_rejected(world_model, state_factory, auth):
+    run = Run(world_model, state_factory, keyframe_every=1000, delta_history=3, auth=auth)
+    for t in range(2):
+        run.fuse(run.send(t)[0])
+    s, (delta,) = run.send(2)
+    run.link.channel.receive(s.step)  # lost: the next delta's history has to carry step 2
+    s, (honest,) = run.send(3)
+    run.link.channel.receive(s.step)
+    at = 1 + 4 + 4 + 4 + 12 + 20 + 1 + 1 + 20  # the action of history slot 0 (step 2)
+    forged = honest[:at] + bytes([(honest[at] + 1) % 15]) + honest[at + 1 :]
+    s, _ = run.send(4, [(forged, np.array([3.0, 0.0]))])
+    run.fuse(s)
+    # the forgery is refused; 4 carries steps 3 and 2 itself
+    assert run.link.rejected == {"tag": 1}
+    assert sorted(run.decoded) == [0, 1, 4]
+    assert np.abs(run.decoded[4] - run.sent[4]).max() <= TOLERANCE
+
+
+@pytest.mark.parametrize("history", [1, 3])
 @pytest.mark.parametrize("auth,tag", [("ed25519", 64), ("hmac", 16), ("none", 0)])
-def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag):
-    run = Run(world_model, state_factory, keyframe_every=1000, auth=auth)
-    sizes = [len(run.send(t)[1][0]) for t in range(3)]
+def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag, history):
+    run = Run(world_model, state_factory, keyframe_every=1000, auth=auth, delta_history=history)
+    sizes = [len(run.send(t)[1][0]) for t in range(4)]
     wp = 7  # 4 waypoints of 14 bits
     head = 1 + 4 + 4 + 4 + 12 + 20  # header, sender, seq, timestamp, pose, z (32 x 5 bits)
-    assert sizes == [head + 2 * 256 + 1 + wp + tag] + [head + 1 + 1 + wp + tag] * 2
-    assert run.link.codec.length(4, keyframe=False) == sizes[1]
-    fields = run.link.codec.split(run.send(3)[1][0])
+    # K - 1 slots of z and action after a count, filled or not: every delta is one size
+    past = {1: {}, 3: {"history": 1 + 2 * (20 + 1)}}[history]
+    delta = head + 1 + sum(past.values()) + 1 + wp + tag
+    assert sizes == [head + 2 * 256 + 1 + wp + tag] + [delta] * 3
+    assert run.link.codec.length(4, keyframe=False) == delta
+    fields = run.link.codec.split(run.send(4)[1][0])
     assert {k: len(v) for k, v in fields.items()} == {
         "header": 1,
         "sender": 4,
@@ -112,6 +170,7 @@ def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag):
         "pose": 12,
         "z": 20,
         "action": 1,
+        **past,
         "waypoints": 1 + wp,
         "tag": tag,
     }
