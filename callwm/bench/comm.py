@@ -71,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--h-wire keyframe: messages between a sender's periodic keyframes",
     )
     parser.add_argument(
+        "--delta-history",
+        type=int,
+        default=CommConfig().delta_history,
+        help="--h-wire keyframe: steps whose (z, action) a delta carries, its own included",
+    )
+    parser.add_argument(
         "--auth", default=CommConfig().auth, choices=typing.get_args(Scheme), help="message tags"
     )
     parser.add_argument(
@@ -206,7 +212,11 @@ class SenderLatents:
 
 def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=None):
     cfg = CommConfig(
-        drop_prob=args.drop, auth=args.auth, h_wire=wire, keyframe_every=args.keyframe_every
+        drop_prob=args.drop,
+        auth=args.auth,
+        h_wire=wire,
+        keyframe_every=args.keyframe_every,
+        delta_history=args.delta_history,
     )
     frame = BevFrame(size=args.bev_size)
     link = V2VLink(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
@@ -249,13 +259,15 @@ def _keyframe_costs(args, latents, runs, model, agents: float) -> dict:
     refused = link.rejected.get("chain", 0)
     out = {
         "keyframe_every": args.keyframe_every,
+        "delta_history": args.delta_history,
         "keyframes_per_step": count.get("keyframe", 0.0),
         "deltas_per_step": count.get("delta", 0.0),
         "keyframe_mb_per_step": kinds.get("keyframe", 0.0),
         "delta_mb_per_step": kinds.get("delta", 0.0),
+        "delta_bytes": link.meter.kind_bytes["delta"] / max(link.meter.kind_messages["delta"], 1),
         # of the links that passed every check, the share whose sender's h was known
         "decodable_share": link.accepted / max(link.accepted + refused, 1),
-        # each receiver rolls every sender it follows: one RSSM step per decoded delta link
+        # each receiver rolls every sender it follows: one RSSM step per step it rolls
         "rssm_steps_per_agent_step": link.chains.rolled_links / args.steps / agents,
         "rssm_steps_shared_per_step": link.chains.rolled / args.steps,  # once per sender
     }
@@ -420,8 +432,8 @@ def _summary(meter: BandwidthMeter) -> dict:
 def run(args: argparse.Namespace) -> dict:
     if args.vehicles < 1 or not 1 <= args.agents <= args.vehicles:
         raise UserError("bench comm needs --vehicles >= 1 and 1 <= --agents <= --vehicles")
-    if args.keyframe_every < 1:
-        raise UserError("bench comm needs --keyframe-every >= 1")
+    if args.keyframe_every < 1 or args.delta_history < 1:
+        raise UserError("bench comm needs --keyframe-every >= 1 and --delta-history >= 1")
     if args.h_wire == "keyframe" and args.vehicles > 1024:
         raise UserError("bench comm --h-wire keyframe checks at most 1024 --vehicles")
     if args.steps < 1 or not 0.0 <= args.drop <= 1.0 or not 0.0 <= args.connected_rate <= 1.0:
