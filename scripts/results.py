@@ -268,6 +268,29 @@ def _keyframes(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _keyframe_history(data: dict) -> str:
+    """One row per ``bench comm --h-wire keyframe --delta-history K`` run, by range, loss
+    and K: bytes per delta and per step, and the share of links that decode."""
+    rows = []
+    for r in sorted(data["runs"], key=lambda r: (r["result"]["range_m"], r["result"]["drop"])):
+        res = r["result"]
+        k = res["keyframes"]
+        rows.append(
+            [
+                f"{res['range_m']:g} m",
+                f"{res['drop']:g}",
+                k["delta_history"],
+                _fmt(k["delta_bytes"], 1),
+                _fmt(res["lsi"]["mb_per_step"], 4),
+                _fmt(k["decodable_share"], 2),
+                _fmt(k["rssm_steps_per_agent_step"], 1),
+            ]
+        )
+    header = ["range", "loss", "delta history K", "bytes / delta", "MB / step"]
+    header += ["decodable links", "RSSM steps / agent step"]
+    return _table(header, rows) + _source(data)
+
+
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
 
 
@@ -365,6 +388,7 @@ def _roads(data: dict) -> str:
 TABLES: dict[str, Callable[[dict], str]] = {
     "compare": _compare,
     "keyframes": _keyframes,
+    "keyframe_history": _keyframe_history,
     "roads": _roads,
     "sim": _sim,
     "bev": _bev,
