@@ -52,9 +52,10 @@ class KeyframeSchedule:
         """A new episode: every chain restarts."""
         self._sent = np.zeros(0, np.int64)  # sorted ids that sent the step before
         self._heard = np.zeros(0, np.int64)  # sorted link keys heard the step before
-        # sorted ids that sent the step before, and the history (``Messages.past_z``,
-        # ``past_action``) their next delta repeats
-        self._past = (np.zeros(0, np.int64), np.zeros((0, self.slots, 0)), np.zeros((0, 0)))
+        # what each of those senders' next delta repeats: sorted ids, z (P, K - 1, G) and
+        # actions (P, K - 1), as ``Messages.past_z`` and ``past_action``
+        none = np.zeros((0, self.slots), np.int64)
+        self._past = (np.zeros(0, np.int64), none[..., None], none)
 
     def due(
         self, ids: np.ndarray, seq: np.ndarray, receivers: np.ndarray, heard: np.ndarray
@@ -121,7 +122,7 @@ class Chains:
 
     @property
     def links(self) -> int:
-        """(receiver, sender) links that hold their sender's current state."""
+        """(receiver, sender) links that can still follow their sender's chain."""
         return len(self._links.keys)
 
     def _held(self, senders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +164,7 @@ class Chains:
         rows = np.flatnonzero(cont)
         if len(rows):
             start = time.perf_counter()
-            h[rows] = self._roll(rows, behind[rows], msgs)
+            h[rows] = self._roll(msgs.take(rows), at[rows], behind[rows])
             self.roll_s += time.perf_counter() - start
             self.rolled += int(behind[rows].sum())
         rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
@@ -199,14 +200,13 @@ class Chains:
         links.keys, links.values = links.keys[keep], links.values[keep]
         return dataclasses.replace(msgs, h=h), out
 
-    def _roll(self, rows: np.ndarray, behind: np.ndarray, msgs: Messages) -> np.ndarray:
-        """h of the deltas ``rows`` (R,), each ``behind`` (R,) steps after its chain's held
-        state: one batched roll per step, oldest step first, through the deltas' history."""
-        at, _ = self._held(msgs.sender[rows])
+    def _roll(self, deltas: Messages, at: np.ndarray, behind: np.ndarray) -> np.ndarray:
+        """h of ``deltas`` (R,), each ``behind`` (R,) steps after the state of chain row
+        ``at`` (R,): one batched roll per step, oldest first, through the deltas' history."""
         h, z = self._h[at], self._z[at]
         # (R, K) z and action of each step, newest first: the delta's own, then its history
-        all_z = np.concatenate([msgs.z[rows, None], msgs.past_z[rows]], axis=1)
-        all_action = np.concatenate([msgs.action[rows, None], msgs.past_action[rows]], axis=1)
+        all_z = np.concatenate([deltas.z[:, None], deltas.past_z], axis=1)
+        all_action = np.concatenate([deltas.action[:, None], deltas.past_action], axis=1)
         for back in range(int(behind.max()) - 1, -1, -1):  # the slot of the step rolled to
             go = np.flatnonzero(behind > back)
             h[go] = self.roll(h[go], z[go], all_action[go, back])

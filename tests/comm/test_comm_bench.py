@@ -136,3 +136,7 @@ def test_keyframe_wire_beside_todays_with_the_same_keys():
     assert k["h_max_abs_error_vs_sender"] <= 5e-4  # about the float16 keyframe's rounding
     lossy = bench(**kw, h_wire="keyframe", keyframe_every=3, drop=0.3)["keyframes"]
     assert 0.0 < lossy["decodable_share"] < 0.9
+    # deltas that repeat two steps: 43 bytes more, and links get over lost deltas
+    deep = bench(**kw, h_wire="keyframe", keyframe_every=3, drop=0.3, delta_history=3)
+    assert deep["keyframes"]["delta_bytes"] == lossy["delta_bytes"] + 1 + 2 * 21
+    assert deep["keyframes"]["decodable_share"] > lossy["decodable_share"]
