@@ -22,7 +22,8 @@ Layout (big-endian, one message):
                     HMAC-SHA256 truncated to ``comm.tag_bytes``; absent with ``comm.auth: none``
 
 The waypoint count makes the length variable; a receiver knows every other size from the
-header and the shared world model, so a message of any other length is malformed.
+header, the shared world model and ``comm.delta_history``, so a message of any other length
+is malformed.
 """
 
 from __future__ import annotations
