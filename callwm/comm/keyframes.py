@@ -12,15 +12,19 @@ that did not hear it the step before hears it now (one that joins its range), or
 ``comm.keyframe_every`` messages have gone since its last keyframe (a receiver that
 lost a delta gets back on). With ``comm.delta_history`` K > 1 it also gives each delta
 its history (``repeat``): the (z, action) of up to K - 1 steps before it, back to the
-chain's keyframe.
+chain's last restart. Periodic and join keyframes are steps of the chain like any other,
+so the history reaches across them, and a receiver that lost one rolls over its step.
 
 Receiver side, ``Chains``: one tracked state per sender, advanced in one batch over all
 senders (the weights are shared, so every receiver that followed the chain computes the
 same h), one roll per step, and a record per (receiver, sender) link of the last message
 that receiver took in. A receiver decodes a delta only when the delta's own step and its
-history hold every step since the last message it took in of that chain; after a longer
-run of losses, refusals or replays it decodes nothing of that sender until the next
-keyframe, so no one decodes from a state that may have drifted.
+history hold every step since the last message it took in of that chain, i.e. when it
+could roll its own state forward to the delta from what it holds and what the delta
+carries, whatever the tracked state is (it may have taken a keyframe that receiver
+lost); after a longer run of losses, refusals or replays, or a lost restart, it decodes
+nothing of that sender until the next keyframe, so no one decodes from a state that may
+be wrong.
 """
 
 from __future__ import annotations
@@ -76,23 +80,27 @@ class KeyframeSchedule:
 
     def repeat(self, msgs: Messages) -> Messages:
         """``msgs``, a step's messages whose keyframes ``due`` marked, with each delta's
-        history: the steps before it since its chain's keyframe, at most K - 1."""
+        history: the steps before it back to its chain's last restart, at most K - 1.
+
+        A periodic or join keyframe's step is one of them: its z and the action that led
+        to it, which the sender holds, so a receiver that lost the keyframe rolls over it.
+        A restart's is not, as its h does not follow from the step before."""
         m, slots = len(msgs), self.slots
         past_z = np.zeros((m, slots, msgs.z.shape[1]), np.int64)
         past_action = np.full((m, slots), -1, np.int64)
-        delta = np.flatnonzero(~msgs.keyframe)
-        if len(delta) and slots:  # a delta's sender sent the step before (else: keyframe)
-            ids, z, action = self._past
-            at = np.searchsorted(ids, msgs.sender[delta])
-            past_z[delta], past_action[delta] = z[at], action[at]
-        # the next delta repeats this one's step, not a keyframe's (a chain may restart there)
-        own = np.where(msgs.keyframe, -1, msgs.action)
+        ids, z, action = self._past
+        at = np.minimum(np.searchsorted(ids, msgs.sender), max(len(ids) - 1, 0))
+        went_on = np.flatnonzero(ids[at] == msgs.sender) if len(ids) else at[:0]
+        past_z[went_on], past_action[went_on] = z[at[went_on]], action[at[went_on]]
+        own = np.full(m, -1, np.int64)  # a restart's step cannot be rolled to
+        own[went_on] = msgs.action[went_on]
         order = np.argsort(msgs.sender)
         self._past = (
             msgs.sender[order],
             np.concatenate([msgs.z[:, None], past_z], axis=1)[order, :slots],
             np.concatenate([own[:, None], past_action], axis=1)[order, :slots],
         )
+        past_z[msgs.keyframe], past_action[msgs.keyframe] = 0, -1  # a keyframe carries h
         return dataclasses.replace(msgs, past_z=past_z, past_action=past_action)
 
 
@@ -154,7 +162,7 @@ class Chains:
         head[first] = True
         at, held = self._held(msgs.sender)
         # a delta continues its sender's chain when its own step and its history hold every
-        # step after the state held; a keyframe newer than the state held restarts the chain
+        # step after the state held; a keyframe newer than the state held replaces it
         key = msgs.keyframe
         steps = 1 + (msgs.past_action >= 0).sum(axis=1)  # (M,) steps a delta carries
         behind = msgs.seq - held  # steps to roll
@@ -170,7 +178,8 @@ class Chains:
         rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
         h[rolled] = h[same[rolled]]
         # a receiver decodes a delta when the delta carries every step since the last
-        # message of that chain it took in
+        # message of that chain it took in: when it could roll its own state to the delta,
+        # even where the tracked state took a keyframe this receiver lost
         a, j = np.nonzero(accepted)
         keys = link_keys(receivers[a], msgs.sender[j])
         gone = msgs.seq[j] - self._links.get(keys, -(1 << 40))  # steps it missed, plus one

@@ -20,26 +20,54 @@ FMT = LatentFormat(deter=256, max_waypoints=4)  # the XS world model's h
 TOLERANCE = 5e-4
 
 
-class Run:
-    """A sender vehicle (id 11) driving past agent 10, its h from the world model; the
-    keyframe wire format unless told otherwise."""
+class Lose:
+    """A channel's random draws that lose the copies of the receivers ``rows`` (agent
+    rows) and no others."""
 
-    def __init__(self, world_model, state_factory, **cfg):
+    def __init__(self, rows):
+        self.rows = list(rows)
+
+    def random(self, shape):
+        out = np.ones(shape)
+        out[self.rows] = 0.0
+        return out
+
+
+class Run:
+    """A sender vehicle (id 11) driving past agent 10 (and agent 12 with ``receivers=2``),
+    its h from the world model; the keyframe wire format unless told otherwise."""
+
+    def __init__(self, world_model, state_factory, receivers=1, **cfg):
         cfg = dataclasses.replace(CommConfig(h_wire="keyframe"), **cfg)
         self.link = V2VLink(cfg, FRAME, FMT, np.random.default_rng(0), True, roll=roll(world_model))
         self.senders, self.state_factory = SenderStates(world_model), state_factory
+        self.receivers = receivers
         self.rng = np.random.default_rng(3)
         self.decoded: dict[int, np.ndarray] = {}  # sender seq -> the h its receiver decoded
         self.sent: list[np.ndarray] = []  # the sender's own h, by seq
 
-    def send(self, t, extra=()):
-        s = self.state_factory([[t, 0], [8 + t, 0]], agents=(0,), step=t)
+    def send(self, t, extra=(), lose=()):
+        """The sender's message of step ``t``; the receivers ``lose`` (agent rows) lose it."""
+        s = self.state(t)
         bev = (self.rng.random((1, len(CHANNELS), 32, 32)) > 0.9).astype(np.uint8) * 255
         action = self.rng.integers(0, 15, 1)
         z, h = self.senders.step(s.ids[[1]], bev, action)
         self.sent.append(h[0])
-        sent = self.link.send(s, np.array([1]), z, h, np.array([20.0]), extra, action)
+        channel = self.link.channel
+        channel.rng, channel.drop_prob = Lose(lose), 0.5
+        ranges = np.full(self.receivers, 20.0)
+        sent = self.link.send(s, np.array([1]), z, h, ranges, extra, action)
         return s, sent[:1]
+
+    def state(self, t):
+        pos = [[t, 0], [8 + t, 0], [t, 3]][: 1 + self.receivers]
+        return self.state_factory(pos, agents=(0, 2)[: self.receivers], step=t)
+
+    def pause(self, t):
+        """Step ``t`` without the sender's message (it is out of every agent's reach)."""
+        s, z, h = self.state(t), np.zeros((0, FMT.groups), np.int64), np.zeros((0, FMT.deter))
+        self.link.send(s, np.zeros(0, np.int64), z, h, np.full(self.receivers, 20.0))
+        self.link.receive(s)
 
     def fuse(self, s):
         def decode(z, h):
@@ -47,8 +75,13 @@ class Run:
             self.decoded[seq] = h[0]
             return np.zeros((len(z), FRAME.size, FRAME.size), np.uint8)
 
-        bev = np.zeros((1, len(CHANNELS), FRAME.size, FRAME.size), np.uint8)
+        bev = np.zeros((self.receivers, len(CHANNELS), FRAME.size, FRAME.size), np.uint8)
         self.link.deliver(s, bev, decode)
+
+    def take(self, s):
+        """Per receiver, the h it took in of this step's message, or None."""
+        msgs, accepted = self.link.receive(s)
+        return [msgs.h[row][0] if row.any() else None for row in accepted]
 
 
 def test_a_delta_chain_reproduces_the_senders_h(world_model, state_factory):
@@ -114,6 +147,95 @@ def test_losing_k_deltas_in_a_row_stops_decoding_until_the_next_keyframe(
     assert run.link.rejected == {"chain": 4}
 
 
+@pytest.mark.parametrize("lost", [(5,), (5, 6)])
+def test_a_delta_rolls_over_a_lost_periodic_keyframe(world_model, state_factory, lost):
+    whole = Run(world_model, state_factory, keyframe_every=5, delta_history=3)
+    lossy = Run(world_model, state_factory, keyframe_every=5, delta_history=3)
+    for t in range(9):
+        for run in (whole, lossy):
+            s, _ = run.send(t, lose=[0] if run is lossy and t in lost else [])
+            run.fuse(s)
+    assert lossy.link.meter.kind_messages == {"keyframe": 2, "delta": 7}  # keyframes 0, 5
+    assert sorted(lossy.decoded) == [t for t in range(9) if t not in lost]
+    assert not lossy.link.rejected
+    for t in lossy.decoded:  # whole took h at 5; lossy rolled its own chain over step 5
+        assert np.abs(lossy.decoded[t] - whole.decoded[t]).max() <= TOLERANCE
+        assert np.abs(lossy.decoded[t] - lossy.sent[t]).max() <= TOLERANCE
+    assert (whole.link.chains.rolled, lossy.link.chains.rolled) == (7, 8)
+
+
+@pytest.mark.parametrize("history,lost,decodes", [(3, (5,), True), (2, (5, 6), False)])
+def test_a_receiver_that_lost_a_keyframe_another_took_in_decodes_only_its_own_chain(
+    world_model, state_factory, history, lost, decodes
+):
+    """Receiver 0 loses the keyframe at 5 (and the delta at 6), receiver 1 takes them
+    in: the tracked state re-syncs to the keyframe's h, but receiver 0 decodes 7 only
+    when 7 carries every step since the last message it took in (4)."""
+    alone = Run(world_model, state_factory, keyframe_every=5, delta_history=history)
+    both = Run(world_model, state_factory, 2, keyframe_every=5, delta_history=history)
+    took = {}
+    for t in range(8):
+        for run in (alone, both):
+            s, _ = run.send(t, lose=[0] if t in lost else [])
+            if run is alone:
+                run.fuse(s)
+            else:
+                took[t] = run.take(s)
+    assert all(h1 is not None for _, h1 in took.values())  # receiver 1 lost nothing
+    got = [t for t in range(8) if took[t][0] is not None]
+    assert got == [t for t in range(8) if t not in lost and (decodes or t < 5)]
+    assert sorted(alone.decoded) == got  # as alone, where nobody took the keyframe
+    for t in got:
+        assert np.abs(took[t][0] - alone.decoded[t]).max() <= TOLERANCE
+        assert np.abs(took[t][0] - took[t][1]).max() <= TOLERANCE
+    assert both.link.rejected == ({} if decodes else {"chain": 1})
+
+
+@pytest.mark.parametrize("receivers", [1, 2])
+def test_a_restart_keyframe_is_never_crossed(world_model, state_factory, receivers):
+    """The sender skips step 4 and restarts at 5 (seq 4); receiver 0 loses the restart
+    keyframe (receiver 1, if there, takes it in), and decodes nothing after it."""
+    run = Run(world_model, state_factory, receivers, keyframe_every=1000, delta_history=3)
+    took, sent = {}, {}
+    for t in [0, 1, 2, 3, 5, 6, 7, 8]:
+        if t == 5:
+            run.pause(4)
+        s, (sent[t],) = run.send(t, lose=[0] if t == 5 else [])
+        took[t] = run.take(s)
+    kinds = {t: run.link.codec.kind(p) for t, p in sent.items()}
+    assert [t for t, kind in kinds.items() if kind == "keyframe"] == [0, 5]
+    msgs, _, _ = run.link.codec.decode([sent[t] for t in (6, 7, 8)])
+    # the deltas after a restart carry no step before it
+    assert ((msgs.past_action >= 0).sum(axis=1)).tolist() == [0, 1, 2]
+    assert [t for t in took if took[t][0] is not None] == [0, 1, 2, 3]
+    assert run.link.rejected == {"chain": 3}
+    if receivers == 2:
+        assert all(took[t][1] is not None for t in took)
+
+
+@pytest.mark.parametrize("auth", ["ed25519", "hmac"])
+def test_a_delta_whose_keyframe_action_was_tampered_with_is_rejected(
+    world_model, state_factory, auth
+):
+    """The action that led to a keyframe's step travels in the next deltas' history."""
+    run = Run(world_model, state_factory, keyframe_every=3, delta_history=3, auth=auth)
+    for t in range(3):
+        run.fuse(run.send(t)[0])
+    s, (key,) = run.send(3, lose=[0])  # the periodic keyframe
+    assert run.link.codec.kind(key) == "keyframe"
+    run.fuse(s)
+    s, (honest,) = run.send(4, lose=[0])
+    run.fuse(s)
+    at = 1 + 4 + 4 + 4 + 12 + 20 + 1 + 1 + 20  # the action of history slot 0 (step 3)
+    forged = honest[:at] + bytes([(honest[at] + 1) % 15]) + honest[at + 1 :]
+    s, _ = run.send(5, [(forged, np.array([3.0, 0.0]))])
+    run.fuse(s)
+    # the forgery is refused; 5 carries steps 4 and 3 itself
+    assert run.link.rejected == {"tag": 1}
+    assert sorted(run.decoded) == [0, 1, 2, 5]
+    assert np.abs(run.decoded[5] - run.sent[5]).max() <= TOLERANCE
+
+
 @pytest.mark.parametrize("auth", ["ed25519", "hmac"])
 def test_forged_and_replayed_deltas_are_rejected(world_model, state_factory, auth):
     run = Run(world_model, state_factory, keyframe_every=1000, auth=auth)
@@ -152,14 +274,16 @@ def test_a_delta_whose_history_was_tampered_with_is_rejected(world_model, state_
 @pytest.mark.parametrize("history", [1, 3])
 @pytest.mark.parametrize("auth,tag", [("ed25519", 64), ("hmac", 16), ("none", 0)])
 def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag, history):
-    run = Run(world_model, state_factory, keyframe_every=1000, auth=auth, delta_history=history)
+    run = Run(world_model, state_factory, keyframe_every=3, auth=auth, delta_history=history)
     sizes = [len(run.send(t)[1][0]) for t in range(4)]
     wp = 7  # 4 waypoints of 14 bits
     head = 1 + 4 + 4 + 4 + 12 + 20  # header, sender, seq, timestamp, pose, z (32 x 5 bits)
     # K - 1 slots of z and action after a count, filled or not: every delta is one size
     past = {1: {}, 3: {"history": 1 + 2 * (20 + 1)}}[history]
     delta = head + 1 + sum(past.values()) + 1 + wp + tag
-    assert sizes == [head + 2 * 256 + 1 + wp + tag] + [delta] * 3
+    # a keyframe (a restart at 0, periodic at 3) is the same size whatever K
+    key = head + 2 * 256 + 1 + wp + tag
+    assert sizes == [key, delta, delta, key]
     assert run.link.codec.length(4, keyframe=False) == delta
     fields = run.link.codec.split(run.send(4)[1][0])
     assert {k: len(v) for k, v in fields.items()} == {
