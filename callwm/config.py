@@ -106,7 +106,8 @@ class CommConfig:
     h_wire: Literal["full", "keyframe"] = "full"
     keyframe_every: int = 20  # keyframe: messages between a sender's periodic keyframes
     # keyframe: steps whose (z, action) a delta carries, its own and up to K - 1 before it,
-    # so that a receiver that lost up to K - 1 deltas in a row still rolls h forward
+    # so that a receiver that lost up to K - 1 messages in a row (deltas, or keyframes
+    # that do not restart the sender's chain) still rolls h forward
     delta_history: int = 1
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"

@@ -15,8 +15,9 @@ Layout (big-endian, one message):
                      roll forward, ``callwm.comm.keyframes``)
     history         delta with ``comm.delta_history`` K > 1: 1 B count c <= K - 1, then K - 1
                     slots of z (as above) + 1 B action: the steps before this one since the
-                    chain's keyframe, newest first, each with the action that led to it; the
-                    first c are filled, the rest zero (so every delta is the same size)
+                    chain's last restart (periodic and join keyframes' steps included), newest
+                    first, each with the action that led to it; the first c are filled, the
+                    rest zero (so every delta is the same size)
     waypoints       1 B count n, then n x 14 bits packed (7 bits per axis)
     tag             the sender's signature (64 B: Ed25519, or ECDSA P-256 r and s), or
                     HMAC-SHA256 truncated to ``comm.tag_bytes``; absent with ``comm.auth: none``

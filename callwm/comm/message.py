@@ -4,7 +4,8 @@ A message is a keyframe, which carries h, or a delta, which carries instead the 
 that led from the sender's previous state to this one: a receiver that holds the previous
 state rolls h forward itself with the shared world model (``callwm.comm.keyframes``).
 With ``comm.delta_history`` K > 1 a delta also repeats the (z, action) of up to K - 1
-steps before it, so that a receiver that lost those deltas can still roll forward.
+steps before it, so that a receiver that lost those messages (deltas, or a keyframe that
+did not restart the sender's chain) can still roll forward.
 
 ``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
 of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
