@@ -293,7 +293,7 @@ def _route_reward(data: dict) -> str:
 
 def _keyframe_history(data: dict) -> str:
     """One row per ``bench comm --h-wire keyframe --delta-history K`` run, by range, loss
-    and K: bytes per delta and per step, and the share of links that decode."""
+    and K: bytes per delta, per keyframe and per step, and the share of links that decode."""
     rows = []
     for r in sorted(data["runs"], key=lambda r: (r["result"]["range_m"], r["result"]["drop"])):
         res = r["result"]
@@ -304,13 +304,14 @@ def _keyframe_history(data: dict) -> str:
                 f"{res['drop']:g}",
                 k["delta_history"],
                 _fmt(k["delta_bytes"], 1),
+                _fmt(1e6 * k["keyframe_mb_per_step"] / k["keyframes_per_step"], 1),
                 _fmt(res["lsi"]["mb_per_step"], 4),
                 _fmt(k["decodable_share"], 2),
                 _fmt(k["rssm_steps_per_agent_step"], 1),
             ]
         )
-    header = ["range", "loss", "delta history K", "bytes / delta", "MB / step"]
-    header += ["decodable links", "RSSM steps / agent step"]
+    header = ["range", "loss", "delta history K", "bytes / delta", "bytes / keyframe"]
+    header += ["MB / step", "decodable links", "RSSM steps / agent step"]
     return _table(header, rows) + _source(data)
 
 
