@@ -1,7 +1,7 @@
-# drive: quick trained three times longer, for learning to drive (callwm bench learn
-# --preset drive; docs/training.md, "What a CPU budget learns"). On the empty road a
-# local run of it passes the idle reference (72 % success against 67 %) in 20 minutes on
-# both cores (~3,000 updates).
+# drive: quick trained three times longer, with its route weighted in the image loss, for
+# learning to drive (callwm bench learn --preset drive; docs/training.md, "What a CPU
+# budget learns"). On the empty road a local run of it reaches 90 % success in ~2,500
+# updates; without the route weight it levels off at 72 % (lane keeping, no lane change).
 seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
 sim:
   map: four_lane
@@ -22,6 +22,8 @@ model:
   threads: 1  # on a CPU shared with other jobs, one thread avoids oversubscribing it
   # (docs/world-model.md, "Speed"); compare then trains one run per core (--jobs)
   vehicle_weight: 5.0  # without it the XS model predicts empty roads at this budget
+  route_weight: 5.0  # without it the XS model hardly reconstructs its route, and its reward
+  # head cannot tell the route's lane from the next one: no lane change is learned
 train:
   steps: 6000  # ~2,900 updates with the warm-up
   batch: 4  # 4 x 32: quick's transitions per update in longer sequences
