@@ -77,6 +77,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--h-wire keyframe: steps whose (z, action) a delta carries, its own included",
     )
     parser.add_argument(
+        "--resync",
+        action=argparse.BooleanOptionalAction,
+        default=CommConfig().resync,
+        help="--h-wire keyframe: receivers that lack a sender's chain ask it for a keyframe",
+    )
+    parser.add_argument(
         "--auth", default=CommConfig().auth, choices=typing.get_args(Scheme), help="message tags"
     )
     parser.add_argument(
@@ -217,6 +223,7 @@ def _latent_run(args, states, latents, fmt, rng, intentions, wire="full", model=
         h_wire=wire,
         keyframe_every=args.keyframe_every,
         delta_history=args.delta_history,
+        resync=args.resync,
     )
     frame = BevFrame(size=args.bev_size)
     link = V2VLink(cfg, frame, fmt, rng, intentions, DT, None if model is None else roll(model))
@@ -260,11 +267,15 @@ def _keyframe_costs(args, latents, runs, model, agents: float) -> dict:
     out = {
         "keyframe_every": args.keyframe_every,
         "delta_history": args.delta_history,
+        "resync": args.resync,
         "keyframes_per_step": count.get("keyframe", 0.0),
         "deltas_per_step": count.get("delta", 0.0),
         "keyframe_mb_per_step": kinds.get("keyframe", 0.0),
         "delta_mb_per_step": kinds.get("delta", 0.0),
         "delta_bytes": link.meter.kind_bytes["delta"] / max(link.meter.kind_messages["delta"], 1),
+        # resync requests, included in the MB per step
+        "requests_per_step": count.get("request", 0.0),
+        "request_bytes_per_step": 1e6 * kinds.get("request", 0.0),
         # of the links that passed every check, the share whose sender's h was known
         "decodable_share": link.accepted / max(link.accepted + refused, 1),
         # each receiver rolls every sender it follows: one RSSM step per step it rolls

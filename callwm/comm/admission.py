@@ -3,7 +3,9 @@
 A message is refused by a receiver when its claimed pose lies farther from the receiver
 than the range it arrived over, when it is older than ``max_age_ms`` or from the
 future, or when its sequence number is not newer than the last one accepted from that
-sender (a replay).
+sender (a replay). A resync request (``callwm.comm.message.Requests``) claims no pose:
+``timely`` checks it for age and replay only, in an ``Admission`` of its own, keyed by
+(asked sender, requester).
 
 The replay table lives for the whole run (timestamps come from a run clock and sequence
 numbers never restart), and it stays small: a (receiver, sender) entry whose newest
@@ -18,7 +20,7 @@ from collections import Counter
 
 import numpy as np
 
-from callwm.comm.message import Messages
+from callwm.comm.message import Messages, Requests
 from callwm.comm.table import KeyTable, link_keys
 
 POSE_TOLERANCE_M = 0.5  # float32 pose rounding and clock jitter
@@ -80,15 +82,28 @@ class Admission:
 
         Returns accepted (A, M) and the refusals counted by reason.
         """
-        age = now_ms - msgs.time_ms  # (M,)
-        stale = (age > self.max_age_ms) | (age < 0)
+        stale = self._stale(now_ms, msgs)
         dist = np.linalg.norm(receiver_pos[:, None, :] - msgs.pose[None, :, :2], axis=-1)
-        far = dist > ranges[:, None] + POSE_TOLERANCE_M  # (A, M)
-        refused = Counter(
-            stale=int((mask & stale[None, :]).sum()),
-            range=int((mask & ~stale[None, :] & far).sum()),
-        )
-        ok = mask & ~stale[None, :] & ~far
+        far = (dist > ranges[:, None] + POSE_TOLERANCE_M) & ~stale[None, :]  # (A, M)
+        ok, refused = self.timely(now_ms, receivers, msgs, mask & ~far)
+        refused["range"] = int((mask & far).sum())
+        return ok, +refused
+
+    def _stale(self, now_ms: int, msgs: Messages | Requests) -> np.ndarray:
+        """(M,) bool: older than ``max_age_ms``, or from the future."""
+        age = now_ms - msgs.time_ms
+        return (age > self.max_age_ms) | (age < 0)
+
+    def timely(
+        self, now_ms: int, receivers: np.ndarray, msgs: Messages | Requests, mask: np.ndarray
+    ) -> tuple[np.ndarray, Counter]:
+        """The age and replay checks alone: receivers (A,), mask (A, M) received.
+
+        Returns accepted (A, M) and the refusals counted by reason.
+        """
+        stale = self._stale(now_ms, msgs)
+        refused = Counter(stale=int((mask & stale[None, :]).sum()))
+        ok = mask & ~stale[None, :]
         a, m = np.nonzero(ok)  # (P,) pairs, receiver by receiver
         key = link_keys(receivers[a], msgs.sender[m])
         self._forget(now_ms)

@@ -2,8 +2,9 @@
 
 Layout (big-endian, one message):
 
-    header     1 B   version (high 6 bits) | kind (low 2 bits): the h precision code of a
-                     keyframe (0 float32, 1 float16, 2 int8), or 3 for a delta
+    header     1 B   request bit (bit 7, 0 here) | version (bits 6-2) | kind (low 2 bits):
+                     the h precision code of a keyframe (0 float32, 1 float16, 2 int8), or 3
+                     for a delta
     sender     4 B   uint32 vehicle id
     seq        4 B   uint32 sequence number
     timestamp  4 B   uint32 ms of the run clock (it goes on across episodes)
@@ -25,6 +26,16 @@ Layout (big-endian, one message):
 The waypoint count makes the length variable; a receiver knows every other size from the
 header, the shared world model and ``comm.delta_history``, so a message of any other length
 is malformed.
+
+A resync request (``comm.resync``, ``Requests``), one receiver asking one sender for a
+keyframe, has a layout of its own:
+
+    header     1 B   0x84: the request bit (0x80) | version 1 << 2, kind bits 0
+    requester  4 B   uint32 vehicle id of the receiver that asks (it signs the request)
+    target     4 B   uint32 vehicle id of the sender asked
+    seq        4 B   uint32 the requester's request counter, +1 per step it asks
+    timestamp  4 B   uint32 ms of the run clock
+    tag              as above, the requester's
 """
 
 from __future__ import annotations
@@ -35,11 +46,13 @@ import numpy as np
 
 from callwm.comm.auth import Keyring
 from callwm.comm.bits import pack_uint, packed_bytes, unpack_uint
-from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Message, Messages
+from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Message, Messages, Requests
 
 VERSION = 1
 H_CODES = {"float32": 0, "float16": 1, "int8": 2}
 DELTA_CODE = 3  # the header's kind bits of a delta
+REQUEST_BYTE = 0x80 | VERSION << 2  # the header byte of a resync request
+REQUEST_SIZES = {"header": 1, "requester": 4, "target": 4, "seq": 4, "timestamp": 4}
 WAYPOINT_BITS = 14  # 7 bits per axis of the 128x128 grid
 _AXIS_BITS = WAYPOINT_BITS // 2
 assert 1 << _AXIS_BITS == WAYPOINT_GRID
@@ -98,8 +111,13 @@ class Codec:
         return fixed + 1 + packed_bytes(n_waypoints, WAYPOINT_BITS) + self.tag_bytes
 
     def kind(self, data: bytes) -> str:
-        """The kind of message the header says: "delta" or "keyframe"."""
-        return "delta" if data[:1] == bytes([self.delta_byte]) else "keyframe"
+        """The kind of message the header says: "delta", "request" or "keyframe"."""
+        kinds = {self.delta_byte: "delta", REQUEST_BYTE: "request"}
+        return kinds.get(data[0] if data else -1, "keyframe")
+
+    def _tagged(self, sender: int, body: bytes) -> bytes:
+        """``body`` with ``sender``'s tag appended (as it is without ``comm.auth``)."""
+        return body if self.keyring is None else body + self.keyring.tag(sender, body)
 
     # ------------------------------------------------------------ encode
 
@@ -179,10 +197,25 @@ class Codec:
             n = int(m.n_waypoints[i])
             head = key[i] if m.keyframe[i] else body[i]
             data = head.tobytes() + bytes([n]) + wp[i, : packed_bytes(n, WAYPOINT_BITS)].tobytes()
-            if self.keyring is not None:
-                data += self.keyring.tag(int(m.sender[i]), data)
-            out.append(data)
+            out.append(self._tagged(int(m.sender[i]), data))
         return out
+
+    def encode_requests(self, r: Requests) -> list[bytes]:
+        """One ``bytes`` per resync request, signed by its requester."""
+        ids = np.r_[r.sender, r.target]
+        if len(ids) and (ids.min() < 0 or ids.max() >= 1 << 32):
+            raise ValueError("vehicle ids must fit in 32 bits")
+        body = np.concatenate(
+            [
+                np.full((len(r), 1), REQUEST_BYTE, np.uint8),
+                _be(r.sender[:, None], ">u4"),
+                _be(r.target[:, None], ">u4"),
+                _be(r.seq[:, None] % (1 << 32), ">u4"),
+                _be(r.time_ms[:, None], ">u4"),
+            ],
+            axis=1,
+        )
+        return [self._tagged(int(i), row.tobytes()) for i, row in zip(r.sender, body, strict=True)]
 
     def encode_one(self, m: Message) -> bytes:
         return self.encode(Messages.of([m], self.fmt))[0]
@@ -191,12 +224,14 @@ class Codec:
 
     def split(self, data: bytes) -> dict[str, bytes]:
         """The fields of one encoded message, as bytes (for byte accounting)."""
-        out, at = {}, 0
-        sizes = self.delta_sizes if self.kind(data) == "delta" else self.sizes
-        for name, size in sizes.items():
+        out, at, kind = {}, 0, self.kind(data)
+        sizes = {"delta": self.delta_sizes, "keyframe": self.sizes, "request": REQUEST_SIZES}
+        for name, size in sizes[kind].items():
             out[name], at = data[at : at + size], at + size
         end = len(data) - self.tag_bytes
-        out["waypoints"], out["tag"] = data[at:end], data[end:]
+        if kind != "request":
+            out["waypoints"] = data[at:end]
+        out["tag"] = data[end:]
         return out
 
     def decode(self, payloads: list[bytes]) -> tuple[Messages, np.ndarray, Counter]:
@@ -233,6 +268,28 @@ class Codec:
             index.append(idx[ok][~bad])
         index_arr = np.concatenate(index) if index else np.zeros(0, np.int64)
         return Messages.concat(parts, self.fmt), index_arr, +rejected
+
+    def decode_requests(self, payloads: list[bytes]) -> tuple[Requests, np.ndarray, Counter]:
+        """Decode and check resync requests, as ``decode`` does messages: returns the
+        authentic ones, the index into ``payloads`` of each, and the rejections by reason
+        ("format", "length", "tag")."""
+        rejected: Counter = Counter()
+        length = sum(REQUEST_SIZES.values()) + self.tag_bytes
+        kind = np.array([p[0] if p else -1 for p in payloads], np.int64)
+        size = np.array([len(p) for p in payloads], np.int64)
+        rejected["format"] = int((kind != REQUEST_BYTE).sum())
+        rejected["length"] = int(((kind == REQUEST_BYTE) & (size != length)).sum())
+        idx = np.flatnonzero((kind == REQUEST_BYTE) & (size == length))
+        raw = np.frombuffer(b"".join(payloads[i] for i in idx), np.uint8).reshape(-1, length)
+        if self.keyring is not None:
+            ok = self._verify(raw, np.ones(len(idx), bool), rejected)
+            raw, idx = raw[ok], idx[ok]
+
+        def field(at: int) -> np.ndarray:  # the uint32 field at byte ``at``
+            return _from_be(raw[:, at : at + 4], ">u4")[:, 0].astype(np.int64)
+
+        requests = Requests(sender=field(1), seq=field(9), time_ms=field(13), target=field(5))
+        return requests, idx, +rejected
 
     def decode_one(self, data: bytes) -> Message | None:
         m, _, _ = self.decode([data])

@@ -10,7 +10,8 @@ Sender side, ``KeyframeSchedule``: a message is a keyframe when the sender's own
 restarts (it did not send the step before, e.g. at an episode start), when a receiver
 that did not hear it the step before hears it now (one that joins its range), or when
 ``comm.keyframe_every`` messages have gone since its last keyframe (a receiver that
-lost a delta gets back on). With ``comm.delta_history`` K > 1 it also gives each delta
+lost a delta gets back on), or, with ``comm.resync``, when a receiver asked for one the
+step before (it heard a delta it could not decode). With ``comm.delta_history`` K > 1 it also gives each delta
 its history (``repeat``): the (z, action) of up to K - 1 steps before it, back to the
 chain's last restart. Periodic and join keyframes are steps of the chain like any other,
 so the history reaches across them, and a receiver that lost one rolls over its step.
@@ -62,10 +63,16 @@ class KeyframeSchedule:
         self._past = (np.zeros(0, np.int64), none[..., None], none)
 
     def due(
-        self, ids: np.ndarray, seq: np.ndarray, receivers: np.ndarray, heard: np.ndarray
+        self,
+        ids: np.ndarray,
+        seq: np.ndarray,
+        receivers: np.ndarray,
+        heard: np.ndarray,
+        asked: np.ndarray = (),
     ) -> np.ndarray:
         """(S,) bool keyframes for senders ``ids`` (S,) sending ``seq`` (S,), given which
-        receivers (A,) hear them now: heard (A, S)."""
+        receivers (A,) hear them now, heard (A, S), and the ids of the senders that took in
+        a resync request since their last message, ``asked``."""
         ids = np.asarray(ids, np.int64)
         restart = ~np.isin(ids, self._sent)
         a, s = np.nonzero(heard)
@@ -73,7 +80,7 @@ class KeyframeSchedule:
         joined = np.zeros(len(ids), bool)
         joined[s[~np.isin(keys, self._heard)]] = True
         period = seq - self._last_key.get(ids, -(1 << 40)) >= self.every
-        key = restart | joined | period
+        key = restart | joined | period | np.isin(ids, asked)
         self._last_key.set(ids[key], seq[key])
         self._sent, self._heard = np.unique(ids), np.unique(keys)
         return key

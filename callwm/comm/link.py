@@ -7,8 +7,10 @@ CALL) and ``local_wp`` (intentions only). Senders are the agents and the connect
 background vehicles; each sends the (z, h) its world model computed from its own local
 BEV (a format without latents, ``groups`` and ``deter`` 0, sends neither) and, with
 ``intentions``, its planned waypoints; under ``comm.h_wire: keyframe`` h travels in keyframes only
-and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``).
-Every receiver decodes an accepted message's latents
+and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``);
+with ``comm.resync`` a receiver that hears a delta it cannot decode sends that sender a
+signed resync request over a channel of its own (same loss, one step more latency), and
+the sender's next message is a keyframe. Every receiver decodes an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
 for every receiver), and the ``Overlay`` warps it into the receiver's frame and draws it.
 """
@@ -27,10 +29,10 @@ from callwm.comm.auth import Keyring
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
 from callwm.comm.keyframes import Chains, KeyframeSchedule, Roll
-from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
+from callwm.comm.message import LatentFormat, Messages, Requests, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.overlay import Overlay
-from callwm.comm.table import KeyTable
+from callwm.comm.table import KeyTable, link_keys
 from callwm.config import CommConfig
 from callwm.errors import UserError
 from callwm.sim.world_state import WorldState
@@ -79,6 +81,12 @@ class V2VLink:
         self.admission = Admission(max_age_ms)
         self.schedule = KeyframeSchedule(cfg.keyframe_every, history) if keyframes else None
         self.chains = Chains(roll, max_age_ms, history) if keyframes else None
+        # resync requests, sent while receiving step t, reach their senders for step t + 1
+        # (plus the latency), subject to the same loss, checked for age and replay apart
+        resync = keyframes and cfg.resync
+        self.requests = Channel(rng, cfg.latency_steps + 1, cfg.drop_prob) if resync else None
+        self.request_admission = Admission(max_age_ms)
+        self._request_seq = KeyTable()  # requester id -> last request sequence number
         self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
@@ -96,6 +104,8 @@ class V2VLink:
     def reset(self) -> None:
         """A new episode: what is in flight is lost; the run clock goes on a step later."""
         self.channel.reset()
+        if self.requests is not None:
+            self.requests.reset()
         if self.schedule is not None:
             self.schedule.reset()
             self.chains.reset()
@@ -160,7 +170,7 @@ class V2VLink:
         msgs = self.messages(state, rows, z, h, actions)
         if self.schedule is not None:
             heard = self.channel.heard(ids, pos, state.ids[agents], state.pos[agents], ranges)
-            key = self.schedule.due(ids, msgs.seq, state.ids[agents], heard)
+            key = self.schedule.due(ids, msgs.seq, state.ids[agents], heard, self._asked(state))
             msgs = self.schedule.repeat(dataclasses.replace(msgs, keyframe=key))
         payloads = self.codec.encode(msgs)
         if extra:
@@ -176,7 +186,7 @@ class V2VLink:
         """Messages due now that pass every check, and accepted (A, M) per current agent."""
         agents = state.ids[state.agent_rows]
         row_of = {vid: a for a, vid in enumerate(agents.tolist())}
-        parts, masks = [], []
+        parts, masks, lacking = [], [], []
         now = self.clock_ms(state)
         for d in self.channel.receive(state.step):
             got = np.flatnonzero(d.mask.any(axis=0))  # payloads someone received
@@ -185,9 +195,11 @@ class V2VLink:
                 now, d.receivers, d.receiver_pos, d.ranges, msgs, d.mask[:, got[idx]]
             )
             if self.chains is not None:
-                taken = ok.sum()
+                taken = ok
                 msgs, ok = self.chains.follow(now, d.receivers, msgs, ok)
-                refused["chain"] = int(taken - ok.sum())  # deltas of a chain they lost
+                refused["chain"] = int(taken.sum() - ok.sum())  # deltas of a chain they lost
+                a, j = np.nonzero(taken & ~ok)
+                lacking.append((d.receivers[a], msgs.sender[j], d.ranges[a]))
             self.rejected.update(rejected)
             self.rejected.update(+refused)
             here = np.zeros((len(agents), len(msgs)), bool)
@@ -196,11 +208,55 @@ class V2VLink:
                     here[row_of[vid]] = ok[a]
             parts.append(msgs)
             masks.append(here)
+        if self.requests is not None and lacking:
+            self._ask(state, *(np.concatenate(c) for c in zip(*lacking, strict=True)))
         msgs = Messages.concat(parts, self.fmt)
         accepted = np.concatenate(masks, axis=1) if masks else np.zeros((len(agents), 0), bool)
         used = accepted.any(axis=0)
         self.accepted += int(accepted.sum())
         return msgs.take(used), accepted[:, used]
+
+    def _ask(
+        self, state: WorldState, requesters: np.ndarray, targets: np.ndarray, ranges: np.ndarray
+    ) -> None:
+        """Send one resync request per (requester, target) link: the requester heard a
+        delta of ``target`` it could not decode, over its range ``ranges``."""
+        _, first = np.unique(link_keys(requesters, targets), return_index=True)
+        here = np.isin(targets[first], state.ids) & np.isin(requesters[first], state.ids)
+        first = first[here]  # both still in the world
+        if not len(first):
+            return
+        requesters, targets, ranges = requesters[first], targets[first], ranges[first]
+        seq = self._request_seq.get(requesters, -1) + 1  # one number per requester and step
+        asking, at = np.unique(requesters, return_index=True)
+        self._request_seq.set(asking, seq[at])
+        requests = Requests(
+            sender=requesters,
+            seq=seq,
+            time_ms=np.full(len(requesters), self.clock_ms(state), np.int64),
+            target=targets,
+        )
+        payloads = self.codec.encode_requests(requests)
+        self.meter.transmit(payloads)
+        row = {vid: r for r, vid in enumerate(state.ids.tolist())}
+        pos = state.pos[[row[int(v)] for v in np.r_[requesters, targets]]]
+        n = len(requesters)
+        # receiver row i is request i's target, listening over its requester's range
+        self.requests.send(state.step, payloads, requesters, pos[:n], targets, pos[n:], ranges)
+
+    def _asked(self, state: WorldState) -> np.ndarray:
+        """Ids of the senders that took in an authentic, fresh resync request (each its
+        own target's copy) since their last message."""
+        now, asked = self.clock_ms(state), [np.zeros(0, np.int64)]
+        for d in self.requests.receive(state.step) if self.requests is not None else ():
+            got = np.flatnonzero(np.diagonal(d.mask))
+            requests, idx, rejected = self.codec.decode_requests([d.payloads[i] for i in got])
+            targets = d.receivers[got[idx]]  # the vehicle that got each copy
+            mask = np.diag(requests.target == targets)
+            ok, refused = self.request_admission.timely(now, targets, requests, mask)
+            self.rejected.update({f"request_{k}": v for k, v in (rejected + refused).items()})
+            asked.append(requests.target[ok.any(axis=0)])
+        return np.concatenate(asked)
 
     def deliver(
         self,

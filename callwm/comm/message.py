@@ -8,7 +8,8 @@ steps before it, so that a receiver that lost those messages (deltas, or a keyfr
 did not restart the sender's chain) can still roll forward.
 
 ``Messages`` holds a batch of messages as arrays (one row per message); ``Message`` is one
-of them. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
+of them. ``Requests`` are the receivers' resync requests (``comm.resync``): a receiver that
+lacks a sender's chain asks it for a keyframe. Waypoints travel as cells of a 128x128 grid laid over the sender's own BEV
 window (7 bits per axis, 14 bits per waypoint, as the paper counts them), whatever the
 raster size of the BEV itself.
 """
@@ -143,6 +144,19 @@ class Messages:
                 for f in fields(Messages)
             }
         )
+
+
+@dataclass(frozen=True, eq=False)
+class Requests:
+    """R resync requests: ``sender`` asks ``target`` for a keyframe at its next message."""
+
+    sender: np.ndarray  # (R,) int64 the requester's vehicle id
+    seq: np.ndarray  # (R,) int64 the requester's request counter, +1 per step it asks
+    time_ms: np.ndarray  # (R,) int64 send time, ms of the run clock
+    target: np.ndarray  # (R,) int64 the sender whose chain the requester lacks
+
+    def __len__(self) -> int:
+        return int(self.sender.shape[0])
 
 
 def waypoint_grid(frame: BevFrame) -> BevFrame:

@@ -39,23 +39,27 @@ class BandwidthMeter:
     ) -> None:
         """One step: payloads (S,), heard (A, S) in range, delivered (A, S) after loss."""
         sizes = np.array([len(p) for p in payloads], np.int64)
-        sent = heard.any(axis=0)  # (S,)
-        if self.split is not None:
-            for i in np.flatnonzero(sent):
-                self.field_bytes.update({k: len(v) for k, v in self.split(payloads[i]).items()})
-        if self.kind is not None:
-            for i in np.flatnonzero(sent):
-                k = self.kind(payloads[i])
-                self.kind_bytes[k] += len(payloads[i])
-                self.kind_messages[k] += 1
+        self.transmit([payloads[i] for i in np.flatnonzero(heard.any(axis=0))])
         self.steps += 1
-        self.on_air += int(sizes[sent].sum())
-        self.messages += int(sent.sum())
         got = delivered.astype(np.int64) @ sizes.astype(np.int64)  # (A,)
         self.delivered += int(got.sum())
         for rid, b in zip(receivers.tolist(), got.tolist(), strict=True):
             self.per_agent[rid] = self.per_agent.get(rid, 0) + b
             self.agent_steps[rid] = self.agent_steps.get(rid, 0) + 1
+
+    def transmit(self, payloads: list[bytes]) -> None:
+        """Payloads put on the air, once each: a step's messages that someone hears, and
+        the receivers' resync requests (which no agent's received bytes count)."""
+        if self.split is not None:
+            for p in payloads:
+                self.field_bytes.update({k: len(v) for k, v in self.split(p).items()})
+        if self.kind is not None:
+            for p in payloads:
+                k = self.kind(p)
+                self.kind_bytes[k] += len(p)
+                self.kind_messages[k] += 1
+        self.on_air += sum(len(p) for p in payloads)
+        self.messages += len(payloads)
 
     def summary(self) -> dict:
         steps = max(self.steps, 1)
