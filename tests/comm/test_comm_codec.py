@@ -11,7 +11,7 @@ from callwm.comm.auth import Keyring
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.bits import pack_uint, unpack_uint
 from callwm.comm.codec import Codec
-from callwm.comm.message import LatentFormat, Message, Messages
+from callwm.comm.message import LatentFormat, Message, Messages, Requests
 
 FMT = LatentFormat(deter=64, max_waypoints=10)
 
@@ -282,3 +282,45 @@ def test_a_history_count_beyond_its_slots_is_refused():
     assert data[at] == 2
     _, idx, rejected = codec.decode([data[:at] + bytes([3]) + data[at + 1 :]])
     assert len(idx) == 0 and rejected == {"value": 1}
+
+
+@pytest.mark.parametrize("auth,tag", [("ed25519", 64), ("hmac", 16), (None, 0)])
+def test_a_resync_request_is_17_bytes_and_its_tag(auth, tag):
+    ring = None if auth is None else Keyring(auth)
+    codec = Codec(LatentFormat(), ring)
+    asked = Requests(
+        sender=np.array([7, 7, 9]),
+        seq=np.array([3, 3, 0]),
+        time_ms=np.array([1200, 1200, 1300]),
+        target=np.array([11, 12, 11]),
+    )
+    payloads = codec.encode_requests(asked)
+    assert [len(p) for p in payloads] == [17 + tag] * 3
+    assert payloads[0][:17] == bytes([0x84]) + struct.pack(">IIII", 7, 11, 3, 1200)
+    assert codec.kind(payloads[0]) == "request"
+    fields = {k: len(v) for k, v in codec.split(payloads[0]).items()}
+    assert fields == {
+        "header": 1,
+        "requester": 4,
+        "target": 4,
+        "seq": 4,
+        "timestamp": 4,
+        "tag": tag,
+    }
+    got, idx, rejected = codec.decode_requests(payloads)
+    assert idx.tolist() == [0, 1, 2] and not rejected
+    for name in ("sender", "seq", "time_ms", "target"):
+        assert getattr(got, name).tolist() == getattr(asked, name).tolist()
+    # a request is no state message, and a state message no request
+    assert codec.decode(payloads)[2] == {"format": 3}
+    state = codec.encode_one(
+        Message(7, 0, 0, np.zeros(3), np.zeros(32, int), np.zeros(2048), np.zeros((0, 2)))
+    )
+    assert codec.decode_requests([state, payloads[0][:-1] if tag else payloads[0] + b"x"])[2] == {
+        "format": 1,
+        "length": 1,
+    }
+    if ring is not None:  # signed with another run's keys, or altered: refused
+        forged = Codec(LatentFormat(), Keyring(auth)).encode_requests(asked)[:1]
+        altered = [payloads[0][:5] + bytes([12]) + payloads[0][6:]]  # another target
+        assert codec.decode_requests(forged + altered)[2] == {"tag": 2}

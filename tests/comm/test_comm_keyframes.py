@@ -5,10 +5,12 @@ import pytest
 import torch
 
 from callwm.bev.frame import CHANNELS, BevFrame
+from callwm.comm.auth import Keyring
+from callwm.comm.codec import Codec
 from callwm.comm.keyframes import KeyframeSchedule
 from callwm.comm.latent_view import roll
 from callwm.comm.link import V2VLink
-from callwm.comm.message import LatentFormat
+from callwm.comm.message import LatentFormat, Requests
 from callwm.comm.senders import SenderStates
 from callwm.config import CommConfig
 
@@ -35,10 +37,11 @@ class Lose:
 
 class Run:
     """A sender vehicle (id 11) driving past agent 10 (and agent 12 with ``receivers=2``),
-    its h from the world model; the keyframe wire format unless told otherwise."""
+    its h from the world model; the keyframe wire format without resync requests unless
+    told otherwise."""
 
     def __init__(self, world_model, state_factory, receivers=1, **cfg):
-        cfg = dataclasses.replace(CommConfig(h_wire="keyframe"), **cfg)
+        cfg = dataclasses.replace(CommConfig(h_wire="keyframe", resync=False), **cfg)
         self.link = V2VLink(cfg, FRAME, FMT, np.random.default_rng(0), True, roll=roll(world_model))
         self.senders, self.state_factory = SenderStates(world_model), state_factory
         self.receivers = receivers
@@ -300,6 +303,93 @@ def test_bytes_per_message_are_exact(world_model, state_factory, auth, tag, hist
     }
 
 
+@pytest.mark.parametrize("resync", [True, False])
+@pytest.mark.parametrize("lost", [0, 2])
+def test_a_receiver_that_lost_its_chain_asks_for_a_keyframe(
+    world_model, state_factory, lost, resync
+):
+    """The receiver loses the message of step ``lost`` (at 0 the first keyframe), hears
+    the delta of the step after, cannot decode it and asks: the sender's next message is
+    a keyframe, which it decodes, and so every step after. Without resync it waits for
+    the next periodic keyframe (none here)."""
+    run = Run(world_model, state_factory, keyframe_every=1000, resync=resync)
+    sent = {}
+    for t in range(7):
+        s, (sent[t],) = run.send(t, lose=[0] if t == lost else [])
+        run.fuse(s)
+    kinds = [t for t, p in sent.items() if run.link.codec.kind(p) == "keyframe"]
+    meter = run.link.meter
+    if resync:
+        assert kinds == [0, lost + 2]
+        assert sorted(run.decoded) == [t for t in range(7) if t not in (lost, lost + 1)]
+        assert run.link.rejected == {"chain": 1}
+        assert meter.kind_messages["request"] == 1
+        assert meter.kind_bytes["request"] == 17 + 64  # Ed25519
+        for t in run.decoded:
+            assert np.abs(run.decoded[t] - run.sent[t]).max() <= TOLERANCE
+    else:
+        assert kinds == [0] and run.link.requests is None
+        assert sorted(run.decoded) == list(range(lost))
+        assert run.link.rejected == {"chain": 6 - lost}
+        assert "request" not in meter.kind_messages
+
+
+@pytest.mark.parametrize("auth", ["ed25519", "hmac"])
+def test_forged_and_replayed_requests_trigger_no_keyframe(world_model, state_factory, auth):
+    run = Run(world_model, state_factory, keyframe_every=1000, resync=True, auth=auth)
+    asked = []
+    encode = run.link.codec.encode_requests
+    run.link.codec.encode_requests = lambda r: asked.extend(encode(r)) or asked[-len(r) :]
+    sent = {}
+    for t in range(8):
+        s, (sent[t],) = run.send(t, lose=[0] if t == 2 else [])
+        run.fuse(s)
+        if t == 5:  # a replay of the request of step 3, and one with another run's key
+            forged = Codec(FMT, Keyring(auth)).encode_requests(
+                Requests(
+                    sender=np.array([10]),
+                    seq=np.array([7]),
+                    time_ms=np.array([run.link.clock_ms(s)]),
+                    target=np.array([11]),
+                )
+            )
+            pos = s.pos[[0, 0]], s.pos[[1, 1]]
+            run.link.requests.send(
+                5,
+                [asked[0], *forged],
+                np.array([10, 10]),
+                pos[0],
+                np.array([11, 11]),
+                pos[1],
+                np.full(2, 20.0),
+            )
+    kinds = [t for t, p in sent.items() if run.link.codec.kind(p) == "keyframe"]
+    assert len(asked) == 1  # asked once, at 3
+    assert kinds == [0, 4]  # nothing at 6
+    assert run.link.rejected == {"chain": 1, "request_replay": 1, "request_tag": 1}
+    assert sorted(run.decoded) == [0, 1, 4, 5, 6, 7]
+
+
+def test_without_loss_resync_sends_no_request_and_the_same_bytes(world_model, state_factory):
+    """Two receivers, periodic keyframes and histories: the same messages either way."""
+    runs = [
+        Run(world_model, state_factory, 2, keyframe_every=4, delta_history=2, resync=r)
+        for r in (False, True)
+    ]
+    payloads = [[], []]
+    for t in range(10):
+        for run, out in zip(runs, payloads, strict=True):
+            s, sent = run.send(t)
+            out.append(sent[0])
+            run.fuse(s)
+    # the same messages; only the tags differ, as each run draws its own keys
+    assert [p[:-64] for p in payloads[0]] == [p[:-64] for p in payloads[1]]
+    for run in runs:
+        assert "request" not in run.link.meter.kind_messages and not run.link.rejected
+    assert runs[0].link.meter.on_air == runs[1].link.meter.on_air
+    assert sorted(runs[0].decoded) == sorted(runs[1].decoded) == list(range(10))
+
+
 def test_keyframes_on_restart_join_and_period():
     sched = KeyframeSchedule(every=3)
     rx = np.array([1, 2])
@@ -311,6 +401,9 @@ def test_keyframes_on_restart_join_and_period():
     # 8 skips a step: its chain restarts
     assert sched.due(np.array([7]), np.array([5]), rx, one[:, :1]).tolist() == [False]
     assert sched.due(np.array([7, 8]), np.array([6, 6]), rx, one).tolist() == [False, True]
+    # 8 was asked for a keyframe (a resync request); 7 was not
+    asked = sched.due(np.array([7, 8]), np.array([5, 7]), rx, one, np.array([8]))
+    assert asked.tolist() == [False, True]
     sched.reset()  # a new episode
     assert sched.due(np.array([7]), np.array([7]), rx, one[:, :1]).tolist() == [True]
 
