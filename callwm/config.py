@@ -110,8 +110,8 @@ class CommConfig:
     # that do not restart the sender's chain) still rolls h forward
     delta_history: int = 1
     # keyframe: a receiver that hears a delta it cannot decode asks its sender for a
-    # keyframe, which the sender sends at its next message
-    resync: bool = False
+    # keyframe, which the sender sends at its next message (no request without loss)
+    resync: bool = True
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"
     tag_bytes: int = 16  # hmac: truncated tag length (4-32)

@@ -315,6 +315,39 @@ def _keyframe_history(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _keyframe_resync(data: dict) -> str:
+    """One row per ``bench comm --h-wire keyframe --[no-]resync`` run, by range, loss, K
+    and resync: keyframes and requests per step, their bytes, and the links that decode."""
+    rows = []
+    order = ("range_m", "drop")
+    for r in sorted(
+        data["runs"],
+        key=lambda r: (
+            *(r["result"][k] for k in order),
+            r["result"]["keyframes"]["delta_history"],
+            r["result"]["keyframes"]["resync"],
+        ),
+    ):
+        res = r["result"]
+        k = res["keyframes"]
+        rows.append(
+            [
+                f"{res['range_m']:g} m",
+                f"{res['drop']:g}",
+                k["delta_history"],
+                "yes" if k["resync"] else "no",
+                _fmt(k["keyframes_per_step"]),
+                _fmt(k["requests_per_step"]),
+                _fmt(k["request_bytes_per_step"], 0),
+                _fmt(res["lsi"]["mb_per_step"], 4),
+                _fmt(k["decodable_share"], 2),
+            ]
+        )
+    header = ["range", "loss", "delta history K", "resync", "keyframes / step"]
+    header += ["requests / step", "request bytes / step", "MB / step", "decodable links"]
+    return _table(header, rows) + _source(data)
+
+
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
 
 
@@ -413,6 +446,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "compare": _compare,
     "keyframes": _keyframes,
     "keyframe_history": _keyframe_history,
+    "keyframe_resync": _keyframe_resync,
     "roads": _roads,
     "sim": _sim,
     "bev": _bev,
