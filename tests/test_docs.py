@@ -90,4 +90,5 @@ def test_performance_tables_are_rendered_from_results_json():
         if path.stem not in rendered:
             continue  # a study's own record (e.g. the range error measurements)
         assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
-        assert all(re.match(r"callwm (-q )?(bench|compare) ", r["command"]) for r in data["runs"])
+        command = r"callwm (-q )?(bench|compare) |python results/measure_\w+\.py "
+        assert all(re.match(command, r["command"]) for r in data["runs"])
