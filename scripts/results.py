@@ -242,30 +242,36 @@ def _learn(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _keyframe_table(data: dict, header: list[str], cells: Callable, key=None) -> str:
+    """One row per ``bench comm --h-wire keyframe`` run (sorted by ``key`` of its result,
+    if given): its range and loss, then ``cells(result, result["keyframes"])``."""
+    results = [r["result"] for r in data["runs"]]
+    rows = [
+        [f"{res['range_m']:g} m", f"{res['drop']:g}", *cells(res, res["keyframes"])]
+        for res in (sorted(results, key=key) if key else results)
+    ]
+    return _table(["range", "loss", *header], rows) + _source(data)
+
+
 def _keyframes(data: dict) -> str:
-    """One row per ``bench comm --h-wire keyframe`` run: bytes, decoding and drift."""
-    rows = []
-    for r in data["runs"]:
-        res = r["result"]
-        k = res["keyframes"]
-        rows.append(
-            [
-                f"{res['range_m']:g} m",
-                f"{res['drop']:g}",
-                res["h_dtype"],
-                _fmt(res["lsi"]["messages_per_step"]),
-                _fmt(k["keyframes_per_step"]),
-                _fmt(res["lsi"]["mb_per_step"], 4),
-                _fmt(k["full_mb_per_step"], 4),
-                _fmt(k["decodable_share"], 2),
-                f"{100 * k.get('decoded_px_differ_share', float('nan')):.2f}",
-                f"{k['h_max_abs_error_vs_sender']:.1e}",
-            ]
-        )
-    header = ["range", "loss", "h", "messages / step", "keyframes / step", "MB / step"]
+    """Per ``bench comm --h-wire keyframe`` run: bytes, decoding and drift."""
+    header = ["h", "messages / step", "keyframes / step", "MB / step"]
     header += ["MB / step, h every step", "decodable links", "decoded px differ %"]
     header += ["max abs h error"]
-    return _table(header, rows) + _source(data)
+    return _keyframe_table(
+        data,
+        header,
+        lambda res, k: [
+            res["h_dtype"],
+            _fmt(res["lsi"]["messages_per_step"]),
+            _fmt(k["keyframes_per_step"]),
+            _fmt(res["lsi"]["mb_per_step"], 4),
+            _fmt(k["full_mb_per_step"], 4),
+            _fmt(k["decodable_share"], 2),
+            f"{100 * k.get('decoded_px_differ_share', float('nan')):.2f}",
+            f"{k['h_max_abs_error_vs_sender']:.1e}",
+        ],
+    )
 
 
 def _route_reward(data: dict) -> str:
@@ -292,60 +298,49 @@ def _route_reward(data: dict) -> str:
 
 
 def _keyframe_history(data: dict) -> str:
-    """One row per ``bench comm --h-wire keyframe --delta-history K`` run, by range, loss
-    and K: bytes per delta, per keyframe and per step, and the share of links that decode."""
-    rows = []
-    for r in sorted(data["runs"], key=lambda r: (r["result"]["range_m"], r["result"]["drop"])):
-        res = r["result"]
-        k = res["keyframes"]
-        rows.append(
-            [
-                f"{res['range_m']:g} m",
-                f"{res['drop']:g}",
-                k["delta_history"],
-                _fmt(k["delta_bytes"], 1),
-                _fmt(1e6 * k["keyframe_mb_per_step"] / k["keyframes_per_step"], 1),
-                _fmt(res["lsi"]["mb_per_step"], 4),
-                _fmt(k["decodable_share"], 2),
-                _fmt(k["rssm_steps_per_agent_step"], 1),
-            ]
-        )
-    header = ["range", "loss", "delta history K", "bytes / delta", "bytes / keyframe"]
+    """Per ``bench comm --h-wire keyframe --delta-history K`` run, by range, loss and K:
+    bytes per delta, per keyframe and per step, and the share of links that decode."""
+    header = ["delta history K", "bytes / delta", "bytes / keyframe"]
     header += ["MB / step", "decodable links", "RSSM steps / agent step"]
-    return _table(header, rows) + _source(data)
+    return _keyframe_table(
+        data,
+        header,
+        lambda res, k: [
+            k["delta_history"],
+            _fmt(k["delta_bytes"], 1),
+            _fmt(1e6 * k["keyframe_mb_per_step"] / k["keyframes_per_step"], 1),
+            _fmt(res["lsi"]["mb_per_step"], 4),
+            _fmt(k["decodable_share"], 2),
+            _fmt(k["rssm_steps_per_agent_step"], 1),
+        ],
+        key=lambda res: (res["range_m"], res["drop"]),
+    )
 
 
 def _keyframe_resync(data: dict) -> str:
-    """One row per ``bench comm --h-wire keyframe --[no-]resync`` run, by range, loss, K
-    and resync: keyframes and requests per step, their bytes, and the links that decode."""
-    rows = []
-    order = ("range_m", "drop")
-    for r in sorted(
-        data["runs"],
-        key=lambda r: (
-            *(r["result"][k] for k in order),
-            r["result"]["keyframes"]["delta_history"],
-            r["result"]["keyframes"]["resync"],
-        ),
-    ):
-        res = r["result"]
-        k = res["keyframes"]
-        rows.append(
-            [
-                f"{res['range_m']:g} m",
-                f"{res['drop']:g}",
-                k["delta_history"],
-                "yes" if k["resync"] else "no",
-                _fmt(k["keyframes_per_step"]),
-                _fmt(k["requests_per_step"]),
-                _fmt(k["request_bytes_per_step"], 0),
-                _fmt(res["lsi"]["mb_per_step"], 4),
-                _fmt(k["decodable_share"], 2),
-            ]
-        )
-    header = ["range", "loss", "delta history K", "resync", "keyframes / step"]
+    """Per ``bench comm --h-wire keyframe --[no-]resync`` run, by range, loss, K and
+    resync: keyframes and requests per step, their bytes, and the links that decode."""
+    header = ["delta history K", "resync", "keyframes / step"]
     header += ["requests / step", "request bytes / step", "MB / step", "decodable links"]
-    return _table(header, rows) + _source(data)
+    return _keyframe_table(
+        data,
+        header,
+        lambda res, k: [
+            k["delta_history"],
+            "yes" if k["resync"] else "no",
+            _fmt(k["keyframes_per_step"]),
+            _fmt(k["requests_per_step"]),
+            _fmt(k["request_bytes_per_step"], 0),
+            _fmt(res["lsi"]["mb_per_step"], 4),
+            _fmt(k["decodable_share"], 2),
+        ],
+        key=lambda res: (
+            res["range_m"],
+            res["drop"],
+            res["keyframes"]["delta_history"],
+            res["keyframes"]["resync"],
+        ),  # fmt: skip
+    )
 
 
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
