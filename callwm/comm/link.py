@@ -85,8 +85,8 @@ class V2VLink:
         # (plus the latency), subject to the same loss, checked for age and replay apart
         resync = keyframes and cfg.resync
         self.requests = Channel(rng, cfg.latency_steps + 1, cfg.drop_prob) if resync else None
-        self.request_admission = Admission(max_age_ms)
-        self._request_seq = KeyTable()  # requester id -> last request sequence number
+        self.request_admission = Admission(max_age_ms) if resync else None
+        self._request_seq = KeyTable() if resync else None  # requester id -> last request seq
         self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
