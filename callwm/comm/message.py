@@ -136,6 +136,7 @@ class Messages:
 
     @staticmethod
     def concat(parts: list[Messages], fmt: LatentFormat) -> Messages:
+        parts = [p for p in parts if len(p)]  # an empty batch has no history slots
         if not parts:
             return Messages.of([], fmt)
         return Messages(

@@ -247,6 +247,15 @@ def _delta(history: int) -> Messages:
     )
 
 
+def test_an_empty_batch_joins_batches_with_history():
+    """A step's decoded batches concatenate when one is empty (it has no history slots)."""
+    codec = Codec(FMT, delta_history=3)
+    empty, _, _ = codec.decode([])
+    full, _, _ = codec.decode(codec.encode(_delta(3)))
+    both = Messages.concat([empty, full, empty], FMT)
+    assert len(both) == 1 and np.array_equal(both.past_z, full.past_z)
+
+
 def test_a_delta_without_history_keeps_its_bytes():
     m = _delta(1)
     head = bytes([(1 << 2) | 3]) + struct.pack(">III3f", 7, 9, 900, 1.5, -2.0, 0.25)
