@@ -183,6 +183,9 @@ class TrainConfig:
     replay_capacity: int = 500_000  # transitions kept across all agent streams
     log_every: int = 250
     checkpoint_every: int = 2000
+    # env steps between validations of the policy on a validation traffic seed; the run
+    # ends with the best policy validated (0: with the last; callwm.marl.selection)
+    validate_every: int = 0
     workers: int = 0  # 0: in-process rollouts; N>0: N Ray rollout workers
     broadcast_every: int = 10  # learner updates between weight broadcasts to the Ray workers
     chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
@@ -287,6 +290,7 @@ RANGES: dict[str, str] = {
     "train.replay_capacity": "[1, 1000000000]",
     "train.log_every": "[1, 1000000000]",
     "train.checkpoint_every": "[1, 1000000000]",
+    "train.validate_every": "[0, 1000000000]",
     "train.workers": "[0, 1024]",
     "train.broadcast_every": "[1, 1000000]",
     "train.chunk": "[1, 1000000]",

@@ -6,8 +6,12 @@ first. After the first env step (no update yet), every ``--eval-every`` env step
 the end, the current policy is evaluated as ``callwm evaluate`` does (its mode, on the
 held-out traffic seed, listening at the ranges training has reached): success rate,
 collision rate, return, TTC and, unless ``--no-prediction``, prediction IoU. The clock
-counts training only, not the evaluations. Every agent keeping its lane and speed (the
-idle action) on the same seed gives the reference level a policy has to beat.
+counts training only, not the evaluations (a validation that ``train.validate_every``
+asks for is part of training and counts). Every agent keeping its lane and speed (the
+idle action) on the same seed gives the reference level a policy has to beat. With
+``train.validate_every`` the run ends with its best validated policy
+(``callwm.marl.selection``); that policy is evaluated once more at the end, as
+``selected``: what ``callwm evaluate`` of the run reports.
 
 ``learn.json`` (the printed JSON) and ``learn.png`` (the curves against training minutes)
 are written into the run directory.
@@ -16,6 +20,7 @@ are written into the run directory.
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -46,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
-    from callwm.marl.evaluate import PREDICTION_CURVES, idle_metrics, measure
+    from callwm.marl.checkpoints import load_ranges
+    from callwm.marl.evaluate import idle_metrics, load_trainer, measure
     from callwm.marl.learner import Learner
     from callwm.marl.rollout import Rollout
     from callwm.marl.train import train
@@ -90,14 +96,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 reference.update(idle_metrics(cfg, learner.trainer, bar))
             ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
             metrics, _ = measure(cfg, learner.trainer, bar, prediction, ranges)
-        for key in (*PREDICTION_CURVES, "setting", "map", "eval_seed", "steps"):
-            metrics.pop(key, None)
         points.append(
             {
                 "step": learner.step,
                 "updates": learner.trainer.updates,
                 "train_minutes": round(clock["train"] / 60.0, 3),
-                **metrics,
+                **_scalars(metrics),
             }
         )
         clock["evals"] += time.perf_counter() - start
@@ -118,9 +122,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     run_dir = train(cfg, out=args.out, on_step=on_step)
     result["run"] = str(run_dir)
+    summary = json.loads((run_dir / "train_summary.json").read_text())
+    if "selected_step" in summary:
+        with progress_bar(transient=True) as bar:
+            trainer = load_trainer(run_dir, cfg)
+            metrics, _ = measure(cfg, trainer, bar, prediction, load_ranges(run_dir))
+        step, updates = summary["selected_step"], summary["selected_updates"]
+        result["selected"] = {"step": step, "updates": updates, **_scalars(metrics)}
     atomic_write_json(Path(run_dir) / "learn.json", result)
     result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
     return result
+
+
+def _scalars(metrics: dict[str, Any]) -> dict[str, Any]:
+    """A curve point's share of ``measure``'s metrics: the numbers, not the curves or what
+    every point shares (setting, map, seed, steps)."""
+    from callwm.marl.evaluate import PREDICTION_CURVES
+
+    skip = {*PREDICTION_CURVES, "setting", "map", "eval_seed", "steps"}
+    return {k: v for k, v in metrics.items() if k not in skip}
 
 
 def plot_learning(result: dict[str, Any], path: Path) -> Path:
@@ -141,6 +161,8 @@ def plot_learning(result: dict[str, Any], path: Path) -> Path:
         ax.plot(x, [p[key] for p in points], marker="o", label="policy")
         if key in result["idle_reference"]:
             ax.axhline(result["idle_reference"][key], color="gray", ls="--", label="idle")
+        if "selected" in result:
+            ax.plot(x[-1:], [result["selected"][key]], "r*", ms=12, label="selected policy")
         ax.set_title(titles[key])
         ax.set_xlabel("training minutes")
         ax.grid(alpha=0.3)

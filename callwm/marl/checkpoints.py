@@ -26,8 +26,14 @@ KEEP = 2  # complete checkpoints kept on disk
 
 
 def save_checkpoint(
-    run_dir: Path, step: int, trainer: AgentProtocol, replay: Replay, progress: dict[str, Any]
+    run_dir: Path,
+    step: int,
+    trainer: AgentProtocol,
+    replay: Replay,
+    progress: dict[str, Any],
+    files: tuple[Path, ...] = (),
 ) -> Path:
+    """The checkpoint of ``step``; ``files`` are copied into it as they are."""
     root = Path(run_dir) / "checkpoints"
     final = root / f"step-{step:09d}"
     tmp = root / f".step-{step:09d}.tmp"
@@ -36,6 +42,8 @@ def save_checkpoint(
     trainer.save(tmp / "trainer.pt")
     replay.save(tmp / "replay.npz")
     atomic_write_json(tmp / "progress.json", progress)
+    for file in files:
+        shutil.copyfile(file, tmp / file.name)
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     atomic_write_text(root / "latest", final.name + "\n")

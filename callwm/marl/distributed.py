@@ -278,7 +278,7 @@ def _drive(
             learning += time.perf_counter() - t
             agent_steps += out_log.agents
             record = {"dist/restarts": pool.restarts, **curriculum.note(learner.run_dir)}
-            learner.end_step(bar, task, progress, record)
+            learner.end_step(bar, task, progress, record, lambda: pool.ranges[0])
             if trainer.updates - sent_at >= tcfg.broadcast_every:
                 pool.broadcast(trainer)
                 sent_at = trainer.updates

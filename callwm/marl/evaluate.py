@@ -205,12 +205,13 @@ def measure(
     bar,
     prediction: bool = True,
     ranges: dict[str, Any] | None = None,
+    seed: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The testing metrics of ``trainer``'s policy on the held-out traffic seed and (with
-    ``prediction``) its prediction accuracy, the range policy starting from ``ranges``;
-    returns (metrics, the raw prediction record)."""
+    """The testing metrics of ``trainer``'s policy on the held-out traffic seed (or
+    ``seed``) and (with ``prediction``) its prediction accuracy, the range policy starting
+    from ``ranges``; returns (metrics, the raw prediction record)."""
     ecfg = cfg.eval
-    seed = cfg.seed + EVAL_SEED_OFFSET
+    seed = cfg.seed + EVAL_SEED_OFFSET if seed is None else seed
     recorder = MetricsRecorder()
     on_policy = ecfg.prediction_drive == "policy"
     seqs = _drive(

@@ -28,6 +28,7 @@ from callwm.marl.checkpoints import (
     save_checkpoint,
 )
 from callwm.marl.rollout import StepLog
+from callwm.marl.selection import Selection
 from callwm.runs import create_run_dir
 
 log = get_logger(__name__)
@@ -96,6 +97,7 @@ class Learner:
         self.step, self.owed = 0, 0.0
         self.rng = np.random.default_rng(cfg.seed + 1)
         self.progress: dict[str, Any] = {}  # the resumed checkpoint's progress record
+        self.selection = Selection(cfg, run_dir)
         if ckpt is not None:
             load_trainer(trainer, ckpt)
             self.replay = Replay.load(ckpt / "replay.npz")
@@ -108,6 +110,7 @@ class Learner:
             self.progress = load_progress(ckpt)
             self.step, self.owed = self.progress["step"], self.progress["owed"]
             restore_rng(self.rng, self.progress, "rng", ckpt)
+            self.selection.restore(self.progress.get("selection"), ckpt)
             _truncate_curves(run_dir / CURVES, self.step)
             log.info("resuming %s from step %d (%s)", run_dir, self.step, ckpt.name)
         self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=self.step if ckpt else None)
@@ -165,11 +168,17 @@ class Learner:
         task: TaskID,
         progress: Callable[[], dict[str, Any]],
         record: dict[str, float] | None = None,
+        ranges: Callable[[], dict[str, Any] | None] = lambda: None,
     ) -> None:
-        """Write the log line and the checkpoint when due. ``progress``: what the rollout
-        side needs to resume (asked for only when a checkpoint is written); ``record``:
-        values every log line carries as they are."""
+        """Validate, write the log line and the checkpoint when due. ``progress``: what
+        the rollout side needs to resume (asked for only when a checkpoint is written);
+        ``record``: values every log line carries as they are; ``ranges``: the range
+        policy's state a validation listens at (``callwm.marl.selection``)."""
         step, tcfg = self.step, self.tcfg
+        if self.selection.due(step, self.trainer.updates):
+            point = self.selection.validate(self.trainer, step, bar, ranges())
+            for k in ("success_rate", "collision_rate", "avg_return"):
+                self.window.add(f"val/{k}", [point[k]])
         if step % tcfg.log_every == 0 or step == tcfg.steps:
             self.last = {**self.window.means(), **(record or {})}
             line = {"step": step, "updates": self.trainer.updates, **self.last}
@@ -180,13 +189,24 @@ class Learner:
             ret = self.last.get("train/return")
             bar.update(task, status=f"return {ret:.1f}" if ret is not None else "")
         if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
-            own = {"step": step, "owed": self.owed, "rng": self.rng.bit_generator.state}
-            save_checkpoint(self.run_dir, step, self.trainer, self.replay, {**own, **progress()})
+            own = {
+                "step": step,
+                "owed": self.owed,
+                "rng": self.rng.bit_generator.state,
+                "selection": self.selection.state_dict(),
+            }
+            state = {**own, **progress()}
+            files = self.selection.files()
+            save_checkpoint(self.run_dir, step, self.trainer, self.replay, state, files)
         bar.update(task, completed=step)
 
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
-        """The final model and ``train_summary.json``; returns the run directory."""
-        self.trainer.save(self.run_dir / "model.pt")
-        summary = {"steps": self.step, "updates": self.trainer.updates, **self.last}
+        """The final model (the selected one, with ``train.validate_every``) and
+        ``train_summary.json``; returns the run directory."""
+        model = self.run_dir / "model.pt"
+        selected = self.selection.finish(model)
+        if not selected:
+            self.trainer.save(model)
+        summary = {"steps": self.step, "updates": self.trainer.updates, **self.last, **selected}
         atomic_write_json(self.run_dir / "train_summary.json", {**summary, **(extra or {})})
         return self.run_dir

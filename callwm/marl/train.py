@@ -88,7 +88,8 @@ def train(
             while learner.step < total:
                 curriculum.apply(learner.step, rollout)
                 learner.add_step(rollout.step(explore=True, random=learner.prefill))
-                learner.end_step(bar, task, progress, curriculum.note(run_dir))
+                record = curriculum.note(run_dir)
+                learner.end_step(bar, task, progress, record, rollout.ranges.state_dict)
                 if on_step is not None and on_step(learner, rollout):
                     break
             save_ranges(run_dir, rollout.ranges.state_dict())

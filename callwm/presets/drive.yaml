@@ -36,6 +36,8 @@ train:
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000
+  validate_every: 500  # the run ends with its best policy on a validation seed: a short
+  # run's success moves by tens of points between evaluations (callwm.marl.selection)
 comm:
   c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)

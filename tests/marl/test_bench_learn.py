@@ -10,6 +10,7 @@ def test_bench_learn_evaluates_at_the_start_every_interval_and_the_end(capsys, t
     out = tmp_path / "learn"
     args = ["bench", "learn", "--json", "--preset", "smoke", "--setting", "local"]
     args += ["--set", "train.steps=40", "--eval-every", "20", "--out", str(out)]
+    args += ["--set", "train.validate_every=20"]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     assert [p["step"] for p in result["points"]] == [1, 20, 40]
@@ -22,6 +23,11 @@ def test_bench_learn_evaluates_at_the_start_every_interval_and_the_end(capsys, t
     assert 0 <= result["idle_reference"]["success_rate"] <= 100
     assert json.loads((out / "learn.json").read_text())["points"] == result["points"]
     assert (out / "learn.png").stat().st_size > 0 and (out / "model.pt").is_file()
+    # validated at step 40 only (step 20 ends the prefill): the selected policy is the last,
+    # evaluated on the same held-out seed, so it scores as the last point does
+    selected = result["selected"]
+    assert (selected["step"], selected["updates"]) == (40, result["final"]["updates"])
+    assert selected["success_rate"] == result["final"]["success_rate"]
 
 
 def test_bench_learn_bad_budget_is_one_line_error(capsys, tmp_path):
