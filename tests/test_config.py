@@ -25,14 +25,15 @@ def test_presets_ship_and_load():
     assert paper.bev.size == 128 and paper.model.size == "L"
 
 
-def test_drive_is_quick_trained_longer_with_the_route_weighted():
+def test_drive_is_quick_trained_longer_with_the_route_weighted_and_selected():
     quick, drive = load_config("quick"), load_config("drive")
     assert drive.sim == quick.sim and drive.bev == quick.bev and drive.comm == quick.comm
     assert drive.model == dataclasses.replace(quick.model, route_weight=5.0)
     assert quick.model.route_weight == 1.0
     assert quick.train.pretrain > 0 and quick.train.prefill_hold > 1  # the levers that pay
-    assert drive.train == dataclasses.replace(quick.train, steps=drive.train.steps)
-    assert drive.train.steps > quick.train.steps
+    longer = dataclasses.replace(quick.train, steps=drive.train.steps, validate_every=500)
+    assert drive.train == longer
+    assert drive.train.steps > quick.train.steps and quick.train.validate_every == 0
 
 
 def test_override_parses_yaml_values():
