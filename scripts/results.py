@@ -216,7 +216,8 @@ def _train(data: dict) -> str:
 
 
 def _learn(data: dict) -> str:
-    """One row per ``bench learn`` run: its overrides, the last point, the best success."""
+    """One row per ``bench learn`` run: its overrides, the last point, the best success and
+    (with ``train.validate_every``) the selected policy on the held-out seed."""
     rows = []
     for r in data["runs"]:
         res, words = r["result"], shlex.split(r["command"])
@@ -234,12 +235,20 @@ def _learn(data: dict) -> str:
                 _fmt(last["collision_rate"], 2),
                 _fmt(last["avg_return"], 1),
                 f"{_fmt(idle['success_rate'], 1)} / {_fmt(idle['avg_return'], 1)}",
+                _selected(res.get("selected")),
             ]
         )
     header = ["run", "overrides", "env steps", "updates", "train min", "success %"]
     header += ["collision %"]
-    header += ["return", "idle success % / return"]
+    header += ["return", "idle success % / return", "selected: success % / collision %"]
     return _table(header, rows) + _source(data)
+
+
+def _selected(point: dict | None) -> str:
+    if point is None:
+        return "-"
+    rates = f"{_fmt(point['success_rate'], 1)} / {_fmt(point['collision_rate'], 2)}"
+    return f"{rates} (step {point['step']})"
 
 
 def _keyframe_table(data: dict, header: list[str], cells: Callable, key=None) -> str:
