@@ -103,6 +103,7 @@ def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
     keys = [
         "steps",
         "updates",
+        "selected_step",
         "workers",
         "restarts",
         "train/return",
