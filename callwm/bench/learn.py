@@ -123,6 +123,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     run_dir = train(cfg, out=args.out, on_step=on_step)
     result["run"] = str(run_dir)
     summary = json.loads((run_dir / "train_summary.json").read_text())
+    add_validations(result, run_dir)
     if "selected_step" in summary:
         with progress_bar(transient=True) as bar:
             trainer = load_trainer(run_dir, cfg)
@@ -132,6 +133,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     atomic_write_json(Path(run_dir) / "learn.json", result)
     result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
     return result
+
+
+def add_validations(result: dict[str, Any], run_dir: Path) -> None:
+    """The validations of model selection (``selection.json``), if the run made any, as
+    ``result["validations"]``."""
+    from callwm.marl.selection import SELECTION
+
+    path = Path(run_dir) / SELECTION
+    if path.is_file():
+        result["validations"] = json.loads(path.read_text())
 
 
 def _scalars(metrics: dict[str, Any]) -> dict[str, Any]:
@@ -146,6 +157,7 @@ def _scalars(metrics: dict[str, Any]) -> dict[str, Any]:
 def plot_learning(result: dict[str, Any], path: Path) -> Path:
     """Success, collision rate and return against training minutes, with the idle level."""
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from callwm.report.plots import save_figure
 
@@ -158,11 +170,15 @@ def plot_learning(result: dict[str, Any], path: Path) -> Path:
     }
     fig, axes = plt.subplots(1, len(CURVE_KEYS), figsize=(12, 3.4))
     for ax, key in zip(axes, CURVE_KEYS, strict=True):
-        ax.plot(x, [p[key] for p in points], marker="o", label="policy")
+        ax.plot(x, [p[key] for p in points], marker="o", label="evaluation seed")
         if key in result["idle_reference"]:
             ax.axhline(result["idle_reference"][key], color="gray", ls="--", label="idle")
+        if "validations" in result:  # at the minutes of their steps, between the points'
+            val = result["validations"]["points"]
+            vx = np.interp([v["step"] for v in val], [p["step"] for p in points], x)
+            ax.plot(vx, [v[key] for v in val], marker=".", ls=":", label="validation seed")
         if "selected" in result:
-            ax.plot(x[-1:], [result["selected"][key]], "r*", ms=12, label="selected policy")
+            ax.plot(x[-1:], [result["selected"][key]], "r*", ms=12, label="selected")
         ax.set_title(titles[key])
         ax.set_xlabel("training minutes")
         ax.grid(alpha=0.3)

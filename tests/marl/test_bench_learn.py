@@ -28,6 +28,7 @@ def test_bench_learn_evaluates_at_the_start_every_interval_and_the_end(capsys, t
     selected = result["selected"]
     assert (selected["step"], selected["updates"]) == (40, result["final"]["updates"])
     assert selected["success_rate"] == result["final"]["success_rate"]
+    assert [v["step"] for v in result["validations"]["points"]] == [40]
 
 
 def test_bench_learn_bad_budget_is_one_line_error(capsys, tmp_path):
