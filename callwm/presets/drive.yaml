@@ -1,8 +1,8 @@
 # drive: quick trained three times longer, with its route weighted in the image loss, for
 # learning to drive (callwm bench learn --preset drive; docs/training.md, "What a CPU
-# budget learns"). On the empty road a local run of it reaches 88-94 % success within 20
-# minutes on both cores; without the route weight it levels off at 72 % (lane keeping, no
-# lane change).
+# budget learns"). On the empty road a local run of it reaches 88-94 % success within 10
+# minutes on both cores and levels off at 84-88 %; without the route weight it levels off
+# at 72 % (lane keeping, no lane change).
 seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
 sim:
   map: four_lane
