@@ -144,6 +144,21 @@ def test_distributed_run_resumes_with_its_workers(two_workers, tmp_path):
     assert _final_replay(run_dir).streams == 4
 
 
+@pytest.mark.slow
+def test_the_driver_validates_and_ends_with_the_selected_policy(ray, smoke_cfg, tmp_path):
+    """Model selection with Ray workers: the learner validates in the driver, listening at
+    worker 0's ranges (lsi), and the run's model is the best validated one."""
+    cfg = with_overrides(
+        smoke_cfg, ["setting=lsi", "train.workers=2", "train.validate_every=20", *SMALL]
+    )
+    run_dir = train_on_ray(cfg, out=tmp_path / "run")
+    record = json.loads((run_dir / "selection.json").read_text())
+    assert [p["step"] for p in record["points"]] == [40, 60]  # step 20 ends the prefill
+    summary = json.loads((run_dir / "train_summary.json").read_text())
+    assert summary["selected_step"] == record["best"]["step"]
+    assert (run_dir / "model.pt").read_bytes() == (run_dir / "best.pt").read_bytes()
+
+
 def test_resume_with_another_worker_count_is_a_clear_error(two_workers, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(two_workers[0], run_dir)
