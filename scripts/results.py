@@ -251,6 +251,33 @@ def _selected(point: dict | None) -> str:
     return f"{rates} (step {point['step']})"
 
 
+def _policy_misses(data: dict) -> str:
+    """Per ``results/measure_policy_misses.py`` run: success overall, by the lane changes on
+    the route and by how the episode ended (episodes in brackets)."""
+    ends = {"offroad": "off-road", "None": "time limit or still driving"}
+
+    def cells(groups: dict, names: dict) -> str:
+        return "<br>".join(
+            f"{names.get(k, k)}: {_fmt(g['success_rate'], 1)} ({g['episodes']})"
+            for k, g in groups.items()
+        )
+
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append(
+            [
+                f"`{r['command']}`",
+                res["updates"],
+                f"{_fmt(res['success_rate'], 1)} ({res['episodes']})",
+                cells(res["by_lane_changes"], {}),
+                cells(res["by_end"], ends),
+            ]
+        )
+    header = ["run", "updates", "success % (episodes)", "by lane changes on the route"]
+    return _table([*header, "by how the episode ended"], rows) + _source(data)
+
+
 def _keyframe_table(data: dict, header: list[str], cells: Callable, key=None) -> str:
     """One row per ``bench comm --h-wire keyframe`` run (sorted by ``key`` of its result,
     if given): its range and loss, then ``cells(result, result["keyframes"])``."""
@@ -461,6 +488,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "train": _train,
     "learn": _learn,
     "route_reward": _route_reward,
+    "policy_misses": _policy_misses,
 }
 
 

@@ -1,0 +1,79 @@
+"""Which waypoints a trained run's policy misses: by the lane changes on the route, and how
+its episodes end.
+
+    python results/measure_policy_misses.py RUN_DIR [--steps 400]
+
+Drives the run's policy mode (its ``model.pt``, the selected policy where the run
+selected one) on the evaluation traffic seed, as ``callwm evaluate`` does. Prints JSON:
+the success rate (waypoints reached / due, as ``callwm evaluate`` scores it) over every
+agent episode, the same split by the number of lane changes on the episode's route and
+by how the episode ended (destination, collision, offroad, or null: at the time limit or
+still driving when the measurement ends), with the episodes of each group.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import pathlib
+
+from callwm.config import load_config
+from callwm.marl.evaluate import EVAL_SEED_OFFSET, load_trainer
+from callwm.marl.runtime import build_runtime
+from callwm.sim.env import agent_name
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=pathlib.Path)
+    parser.add_argument("--steps", type=int, default=400)
+    args = parser.parse_args()
+    cfg = load_config(None, str(args.run / "config.yaml"), [])
+    rt = build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=load_trainer(args.run, cfg))
+    env_step = rt.env.step
+    live: dict[str, dict] = {}  # agent name -> its episode so far
+    episodes: list[dict] = []
+
+    def step(actions):
+        fleet = rt.env.world.fleet
+        for vid, route in zip(fleet.ids.tolist(), fleet.routes, strict=True):
+            live.setdefault(agent_name(vid), {"changes": route.lane_changes, "reached": 0})
+        out = env_step(actions)
+        _, _, term, trunc, info = out
+        for name, i in info.items():
+            if name in live and "waypoints_due" in i:
+                live[name]["reached"] += i["waypoints_reached"]
+                # an episode that ended (not cut) is scored on its whole route
+                live[name]["due"] = i["waypoints_total" if term[name] else "waypoints_due"]
+                if term[name] or trunc[name]:
+                    episodes.append({**live.pop(name), "end": i["end"]})
+        return out
+
+    rt.env.step = step
+    for _ in range(args.steps):
+        rt.rollout.step(explore=False)
+    rt.close()
+    episodes += [{**e, "end": None} for e in live.values() if "due" in e]
+
+    def split(key) -> dict[str, dict]:
+        groups = collections.defaultdict(list)
+        for e in episodes:
+            groups[str(e[key])].append(e)
+        return {k: rate(es) for k, es in sorted(groups.items())}
+
+    def rate(es) -> dict:
+        reached = sum(min(e["reached"], max(e["due"], 1)) for e in es)
+        due = sum(max(e["due"], 1) for e in es)
+        return {"episodes": len(es), "success_rate": round(100.0 * reached / max(due, 1), 1)}
+
+    summary = json.loads((args.run / "train_summary.json").read_text())
+    print(json.dumps({
+        "run": str(args.run), "updates": summary.get("selected_updates", summary["updates"]),
+        "steps": args.steps, **rate(episodes),
+        "by_lane_changes": split("changes"), "by_end": split("end"),
+    }, indent=2))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
