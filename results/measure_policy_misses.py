@@ -18,9 +18,7 @@ import collections
 import json
 import pathlib
 
-from callwm.config import load_config
-from callwm.marl.evaluate import EVAL_SEED_OFFSET, load_trainer
-from callwm.marl.runtime import build_runtime
+from callwm.marl.evaluate import evaluation_runtime
 from callwm.sim.env import agent_name
 
 
@@ -29,8 +27,7 @@ def main() -> None:
     parser.add_argument("run", type=pathlib.Path)
     parser.add_argument("--steps", type=int, default=400)
     args = parser.parse_args()
-    cfg = load_config(None, str(args.run / "config.yaml"), [])
-    rt = build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=load_trainer(args.run, cfg))
+    _, rt = evaluation_runtime(args.run)
     env_step = rt.env.step
     live: dict[str, dict] = {}  # agent name -> its episode so far
     episodes: list[dict] = []

@@ -22,9 +22,7 @@ import numpy as np
 import torch
 
 from callwm.bev.frame import CHANNEL_INDEX
-from callwm.config import load_config
-from callwm.marl.evaluate import EVAL_SEED_OFFSET, load_trainer
-from callwm.marl.runtime import build_runtime
+from callwm.marl.evaluate import evaluation_runtime
 from callwm.sim.env import agent_name
 
 BINS = ((0.0, 0.5), (0.5, 1.5), (1.5, 2.5), (2.5, 5.0), (5.0, np.inf))  # m from the route
@@ -43,9 +41,8 @@ def main() -> None:
     parser.add_argument("run", type=pathlib.Path)
     parser.add_argument("--steps", type=int, default=400)
     args = parser.parse_args()
-    cfg = load_config(None, str(args.run / "config.yaml"), [])
-    trainer = load_trainer(args.run, cfg)
-    rt = build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=trainer)
+    cfg, rt = evaluation_runtime(args.run)
+    trainer = rt.trainer
     rollout, wm, env_step = rt.rollout, trainer.wm, rt.env.step
     paid: dict[int, tuple[float, float, float]] = {}  # slot -> reward, distance, target term
 

@@ -52,7 +52,7 @@ from callwm.marl.metrics import (
     score_counts,
 )
 from callwm.marl.rollout import model_view
-from callwm.marl.runtime import build_runtime, make_trainer
+from callwm.marl.runtime import Runtime, build_runtime, make_trainer
 from callwm.progress import progress_bar
 from callwm.sim.dynamics import IDLE
 from callwm.sim.env import vehicle_id
@@ -79,6 +79,14 @@ def load_trainer(run_dir: Path, cfg: Config) -> AgentProtocol:
     trainer = make_trainer(cfg, seed=cfg.seed)
     trainer.load(model)
     return trainer
+
+
+def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
+    """A trained run's config and its policy in the evaluation traffic, for measurements
+    that drive it step by step (``results/measure_*.py``)."""
+    cfg = load_run_config(run_dir)
+    trainer = load_trainer(run_dir, cfg)
+    return cfg, build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=trainer)
 
 
 def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
