@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import argparse
 
-from callwm.config import Config, load_config
+from callwm.config import Config, load_config, preset_names
 
 
 def config_arguments(parser: argparse.ArgumentParser) -> None:
     """The options every config-driven command takes."""
     group = parser.add_argument_group("configuration")
-    group.add_argument("--preset", default="quick", help="named preset (smoke, quick, paper)")
+    group.add_argument(
+        "--preset", default="quick", help=f"named preset ({', '.join(preset_names())})"
+    )
     group.add_argument("--config", metavar="FILE", help="YAML file of config overrides")
     group.add_argument(
         "--set",

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from callwm.cli import COMMANDS, main
+from callwm.config import preset_names
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,6 +42,14 @@ def test_every_command_has_help(capsys):
             main([name, "--help"])
         assert info.value.code == 0
         assert name in capsys.readouterr().out
+
+
+def test_help_names_every_preset(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps the help text
+    assert f"named preset ({', '.join(preset_names())})" in out
+    assert "drive" in preset_names()
 
 
 def test_doctor_passes_here(tmp_path):
