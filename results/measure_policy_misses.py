@@ -8,7 +8,9 @@ selected one) on the evaluation traffic seed, as ``callwm evaluate`` does. Print
 the success rate (waypoints reached / due, as ``callwm evaluate`` scores it) over every
 agent episode, the same split by the number of lane changes on the episode's route and
 by how the episode ended (destination, collision, offroad, or null: at the time limit or
-still driving when the measurement ends), with the episodes of each group.
+still driving when the measurement ends), with the episodes of each group, and every
+collision: what the agent hit (another learning agent or a background vehicle), where it
+was in the agent's frame the step before (metres ahead and to the left) and both speeds.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ import collections
 import json
 import pathlib
 
+import numpy as np
+
 from callwm.marl.evaluate import evaluation_runtime
-from callwm.sim.env import agent_name
+from callwm.sim.env import agent_name, vehicle_id
 
 
 def main() -> None:
@@ -31,9 +35,10 @@ def main() -> None:
     env_step = rt.env.step
     live: dict[str, dict] = {}  # agent name -> its episode so far
     episodes: list[dict] = []
+    collisions: list[dict] = []
 
     def step(actions):
-        fleet = rt.env.world.fleet
+        fleet, before = rt.env.world.fleet, rt.env.world.state
         for vid, route in zip(fleet.ids.tolist(), fleet.routes, strict=True):
             live.setdefault(agent_name(vid), {"changes": route.lane_changes, "reached": 0})
         out = env_step(actions)
@@ -45,6 +50,8 @@ def main() -> None:
                 live[name]["due"] = i["waypoints_total" if term[name] else "waypoints_due"]
                 if term[name] or trunc[name]:
                     episodes.append({**live.pop(name), "end": i["end"]})
+                if i.get("end") == "collision":
+                    collisions.append(nearest(before, vehicle_id(name)))
         return out
 
     rt.env.step = step
@@ -68,8 +75,25 @@ def main() -> None:
     print(json.dumps({
         "run": str(args.run), "updates": summary.get("selected_updates", summary["updates"]),
         "steps": args.steps, **rate(episodes),
-        "by_lane_changes": split("changes"), "by_end": split("end"),
+        "by_lane_changes": split("changes"), "by_end": split("end"), "collisions": collisions,
     }, indent=2))  # fmt: skip
+
+
+def nearest(state, vid: int) -> dict:
+    """The vehicle nearest to agent ``vid`` in ``state`` (the step before its collision):
+    a learning agent or not, its position in the agent's frame, and both speeds."""
+    k = int(np.flatnonzero(state.ids == vid)[0])
+    d = state.pos - state.pos[k]
+    c, s = np.cos(state.yaw[k]), np.sin(state.yaw[k])
+    ahead, left = d @ [c, s], d @ [-s, c]
+    dist = np.hypot(ahead, left)
+    dist[k] = np.inf
+    j = int(np.argmin(dist))
+    return {
+        "with": "agent" if state.is_agent[j] else "vehicle",
+        "ahead_m": round(float(ahead[j]), 1), "left_m": round(float(left[j]), 1),
+        "speed": round(float(state.speed[k]), 1), "other_speed": round(float(state.speed[j]), 1),
+    }  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -253,7 +253,7 @@ def _selected(point: dict | None) -> str:
 
 def _policy_misses(data: dict) -> str:
     """Per ``results/measure_policy_misses.py`` run: success overall, by the lane changes on
-    the route and by how the episode ended (episodes in brackets)."""
+    the route and by how the episode ended (episodes in brackets), and each collision."""
     ends = {"offroad": "off-road", "None": "time limit or still driving"}
 
     def cells(groups: dict, names: dict) -> str:
@@ -272,10 +272,21 @@ def _policy_misses(data: dict) -> str:
                 f"{_fmt(res['success_rate'], 1)} ({res['episodes']})",
                 cells(res["by_lane_changes"], {}),
                 cells(res["by_end"], ends),
+                "<br>".join(map(_collision, res.get("collisions", []))) or "-",
             ]
         )
     header = ["run", "updates", "success % (episodes)", "by lane changes on the route"]
-    return _table([*header, "by how the episode ended"], rows) + _source(data)
+    header += ["by how the episode ended", "each collision: what was hit, where, speeds"]
+    return _table(header, rows) + _source(data)
+
+
+def _collision(c: dict) -> str:
+    """One agent's collision: what it hit, that vehicle's place in the agent's frame the
+    step before (m ahead, m to the left) and both speeds."""
+    return (
+        f"{c['with']} at {c['ahead_m']:+g} / {c['left_m']:+g} m, "
+        f"{c['speed']:g} and {c['other_speed']:g} m/s"
+    )
 
 
 def _keyframe_table(data: dict, header: list[str], cells: Callable, key=None) -> str:
