@@ -393,9 +393,10 @@ def _keyframe_resync(data: dict) -> str:
 COMPARE_KEYS = ("success_rate", "collision_rate", "avg_return", "avg_ttc_closing", "bandwidth_mb")
 
 
-def compare(name: str, note: str, out_dir: str, minutes: float | None) -> Path:
+def compare(name: str, note: str, out_dir: str, minutes: float | None, command: str | None) -> Path:
     """``results/NAME.json`` from a ``callwm compare`` directory: per run its setting,
-    seed and scalar metrics, on the training road and on each road of ``eval.maps``."""
+    seed and scalar metrics, on the training road and on each road of ``eval.maps``;
+    ``command`` is the compare's command line (default: ``callwm compare --preset P``)."""
     import yaml
 
     runs = []
@@ -418,8 +419,8 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None) -> Path:
     meta |= {"map": first["sim"]["map"], "eval_maps": first["eval"]["maps"]}
     meta |= {"horizons": first["eval"]["horizons"], "wall_minutes": minutes}
     load = os.getloadavg()[0]
-    return _write(name, note, [{"command": f"callwm compare --preset {meta['preset']}",
-                                "meta": meta, "runs": runs}], [load, load])  # fmt: skip
+    command = command or f"callwm compare --preset {meta['preset']}"
+    return _write(name, note, [{"command": command, "meta": meta, "runs": runs}], [load, load])
 
 
 def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
@@ -535,6 +536,7 @@ def main(argv: list[str] | None = None) -> int:
     cmp.add_argument("name")
     cmp.add_argument("--note", required=True, help="how the machine was used meanwhile")
     cmp.add_argument("--minutes", type=float, help="the compare's wall time")
+    cmp.add_argument("--command", help="its command line (default: callwm compare --preset P)")
     cmp.add_argument("dir", help="the compare's --out directory")
     ren = sub.add_parser("render", help="rewrite the results tables in README.md and docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
@@ -557,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
         print(add(args.name, args.note, args.files))
         return 0
     if args.action == "compare":
-        print(compare(args.name, args.note, args.dir, args.minutes))
+        print(compare(args.name, args.note, args.dir, args.minutes, args.command))
         return 0
     stale = []
     for path in [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]:
