@@ -26,6 +26,7 @@ import os
 import platform
 import re
 import shlex
+import statistics
 import subprocess
 import sys
 from collections.abc import Callable
@@ -407,6 +408,9 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         entry = {"run": run.name, "setting": cfg["setting"], "seed": cfg["seed"]}
         entry["vehicles"] = cfg["sim"]["vehicles"]
+        entry["training"] = _fifths(run / "curves.jsonl", cfg["train"]["steps"])
+        summary = json.loads((run / "train_summary.json").read_text())
+        entry["selected_step"] = summary.get("selected_step")
         for folder in [run, *sorted(run.glob("eval-*"))]:
             m = json.loads((folder / "metrics.json").read_text())
             scalars = {k: v for k, v in m.items() if isinstance(v, int | float) or v is None}
@@ -421,6 +425,20 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
     load = os.getloadavg()[0]
     command = command or f"callwm compare --preset {meta['preset']}"
     return _write(name, note, [{"command": command, "meta": meta, "runs": runs}], [load, load])
+
+
+def _fifths(curves: Path, steps: int) -> dict[str, dict[str, float | None]]:
+    """The training episodes' success rate and return, averaged over the curve points of
+    the first and of the last fifth of ``steps``: whether a run's learning curve rose."""
+    points = [json.loads(line) for line in curves.read_text().splitlines() if line.strip()]
+    out = {}
+    for part, keep in (("first", lambda t: t <= steps / 5), ("last", lambda t: t > steps * 0.8)):
+        chosen = [p for p in points if keep(p["step"])]
+        out[part] = {
+            key: (statistics.fmean(v) if (v := [p[k] for p in chosen if k in p]) else None)
+            for key, k in (("success_rate", "train/success_rate"), ("return", "train/return"))
+        }
+    return out
 
 
 def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
@@ -460,6 +478,28 @@ def _compare(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
+def _rise(data: dict) -> str:
+    """Per run of a compare, its training episodes in the first and the last fifth of its
+    steps (success rate, return) and the step of the policy it selected."""
+    meta, settings = _per_setting(data)
+    header = ["setting", "seed", "training success %, first / last fifth"]
+    header += ["training return, first / last fifth", "selected step", "success % (evaluation)"]
+    rows = []
+    for s, runs in settings.items():
+        for r in runs:
+            t = r["training"]
+            rows.append(
+                [s, r["seed"]]
+                + [
+                    f"{_fmt(t['first'][k], 1)} / {_fmt(t['last'][k], 1)}"
+                    for k in ("success_rate", "return")
+                ]
+                + [r["selected_step"] if r["selected_step"] is not None else "-"]
+                + [_fmt(r["roads"][meta["map"]]["success_rate"], 1)]
+            )
+    return _table(header, rows) + _source(data)
+
+
 def _roads(data: dict) -> str:
     """Per setting and road (training road first), success and latent accuracy."""
     from callwm.tables import mean_std
@@ -491,6 +531,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "keyframe_history": _keyframe_history,
     "keyframe_resync": _keyframe_resync,
     "roads": _roads,
+    "rise": _rise,
     "sim": _sim,
     "bev": _bev,
     "comm": _comm,
