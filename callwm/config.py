@@ -46,6 +46,9 @@ class RewardConfig:
     target_speed: float = 8.0  # m/s: progress at this speed earns target term 1 per step
     route_tolerance: float = 2.0  # m from the route at which the distance cost reaches 1
     ttc_max: float = 10.0  # s: TTC cap (no vehicle closing in)
+    # corridor: vehicles ahead in the agent's lane-wide path; motion: also cars beside it
+    # and lane changes, from both velocities (docs/simulation.md, "Time-to-collision")
+    ttc: Literal["corridor", "motion"] = "corridor"
 
 
 @dataclass

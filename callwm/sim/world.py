@@ -227,7 +227,7 @@ class World:
         collided = agents_hit(view, size[:n], yaw, size, own)
         ttc, closing, leader_gap = ttc_in_view(
             view, yaw_a, f.v, size[:n], yaw, np.concatenate([f.v, bg.speed]), size, own,
-            self.cfg.reward.ttc_max,
+            self.cfg.reward.ttc_max, self.cfg.reward.ttc,
         )  # fmt: skip
         near = np.zeros(len(bg.ids), bool)
         if n:
