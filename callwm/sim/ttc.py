@@ -47,9 +47,7 @@ def time_to_collision(
     the N vehicles (excluded). Returns (TTC (A,), closing (A,) bool, leader gap (A,), inf
     without a leader)."""
     view = agent_view(pos_a, yaw_a, pos)
-    return ttc_in_view(
-        view, yaw_a, speed_a, size_a, yaw, speed, size, self_index, ttc_max, model
-    )
+    return ttc_in_view(view, yaw_a, speed_a, size_a, yaw, speed, size, self_index, ttc_max, model)
 
 
 def ttc_in_view(
