@@ -1,7 +1,7 @@
 """Which waypoints a trained run's policy misses: by the lane changes on the route, and how
 its episodes end.
 
-    python results/measure_policy_misses.py RUN_DIR [--steps 400]
+    python results/measure_policy_misses.py RUN_DIR [--steps 400] [--idle]
 
 Drives the run's policy mode (its ``model.pt``, the selected policy where the run
 selected one) on the evaluation traffic seed, as ``callwm evaluate`` does. Prints JSON:
@@ -10,7 +10,10 @@ agent episode, the same split by the number of lane changes on the episode's rou
 by how the episode ended (destination, collision, offroad, or null: at the time limit or
 still driving when the measurement ends), with the episodes of each group, and every
 collision: what the agent hit (another learning agent or a background vehicle), where it
-was in the agent's frame the step before (metres ahead and to the left) and both speeds.
+was in the agent's frame the step before (metres ahead and to the left), whether the
+agent's own sensor saw it then (range, field of view, occlusion) and both speeds.
+With ``--idle`` every agent keeps its lane and speed instead (the idle action): the level
+the policy has to beat, with the same seed, steps and scoring.
 """
 
 from __future__ import annotations
@@ -22,16 +25,21 @@ import pathlib
 
 import numpy as np
 
+from callwm.bev.visibility import Sensor, visible
 from callwm.marl.evaluate import evaluation_runtime
+from callwm.sim.dynamics import IDLE
 from callwm.sim.env import agent_name, vehicle_id
+from callwm.sim.pairs import agent_view
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=pathlib.Path)
     parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--idle", action="store_true", help="drive the idle action")
     args = parser.parse_args()
-    _, rt = evaluation_runtime(args.run)
+    cfg, rt = evaluation_runtime(args.run)
+    sensor = Sensor.from_config(cfg.bev)
     env_step = rt.env.step
     live: dict[str, dict] = {}  # agent name -> its episode so far
     episodes: list[dict] = []
@@ -51,12 +59,12 @@ def main() -> None:
                 if term[name] or trunc[name]:
                     episodes.append({**live.pop(name), "end": i["end"]})
                 if i.get("end") == "collision":
-                    collisions.append(nearest(before, vehicle_id(name)))
+                    collisions.append(nearest(before, vehicle_id(name), sensor))
         return out
 
     rt.env.step = step
     for _ in range(args.steps):
-        rt.rollout.step(explore=False)
+        rt.rollout.step(explore=False, fixed=IDLE if args.idle else None)
     rt.close()
     episodes += [{**e, "end": None} for e in live.values() if "due" in e]
 
@@ -74,24 +82,25 @@ def main() -> None:
     summary = json.loads((args.run / "train_summary.json").read_text())
     print(json.dumps({
         "run": str(args.run), "updates": summary.get("selected_updates", summary["updates"]),
-        "steps": args.steps, **rate(episodes),
+        "steps": args.steps, "policy": "idle" if args.idle else "model", **rate(episodes),
         "by_lane_changes": split("changes"), "by_end": split("end"), "collisions": collisions,
     }, indent=2))  # fmt: skip
 
 
-def nearest(state, vid: int) -> dict:
+def nearest(state, vid: int, sensor: Sensor) -> dict:
     """The vehicle nearest to agent ``vid`` in ``state`` (the step before its collision):
-    a learning agent or not, its position in the agent's frame, and both speeds."""
+    a learning agent or not, its position in the agent's frame, whether the agent's own
+    ``sensor`` sees it, and both speeds."""
     k = int(np.flatnonzero(state.ids == vid)[0])
-    d = state.pos - state.pos[k]
-    c, s = np.cos(state.yaw[k]), np.sin(state.yaw[k])
-    ahead, left = d @ [c, s], d @ [-s, c]
-    dist = np.hypot(ahead, left)
+    view = agent_view(state.pos[k : k + 1], state.yaw[k : k + 1], state.pos)
+    ahead, left = view.ahead[0], view.lateral[0]
+    dist = np.sqrt(view.dist2[0])
     dist[k] = np.inf
     j = int(np.argmin(dist))
     return {
         "with": "agent" if state.is_agent[j] else "vehicle",
         "ahead_m": round(float(ahead[j]), 1), "left_m": round(float(left[j]), 1),
+        "seen": bool(visible(state, np.array([k]), sensor)[0, j]),
         "speed": round(float(state.speed[k]), 1), "other_speed": round(float(state.speed[j]), 1),
     }  # fmt: skip
 

@@ -283,9 +283,11 @@ def _policy_misses(data: dict) -> str:
 
 def _collision(c: dict) -> str:
     """One agent's collision: what it hit, that vehicle's place in the agent's frame the
-    step before (m ahead, m to the left) and both speeds."""
+    step before (m ahead, m to the left), whether the agent's sensor saw it then (where
+    the file says) and both speeds."""
+    seen = {True: ", in view", False: ", out of view"}.get(c.get("seen"), "")
     return (
-        f"{c['with']} at {c['ahead_m']:+g} / {c['left_m']:+g} m, "
+        f"{c['with']} at {c['ahead_m']:+g} / {c['left_m']:+g} m{seen}, "
         f"{c['speed']:g} and {c['other_speed']:g} m/s"
     )
 

@@ -82,11 +82,16 @@ def load_trainer(run_dir: Path, cfg: Config) -> AgentProtocol:
 
 
 def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
-    """A trained run's config and its policy in the evaluation traffic, for measurements
-    that drive it step by step (``results/measure_*.py``)."""
+    """A trained run's config and its policy in the evaluation traffic, starting from the
+    ranges training ended with as ``evaluate`` does, for measurements that drive it step by
+    step (``results/measure_*.py``)."""
     cfg = load_run_config(run_dir)
     trainer = load_trainer(run_dir, cfg)
-    return cfg, build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=trainer)
+    rt = build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=trainer)
+    ranges = load_ranges(run_dir)
+    if ranges is not None:
+        rt.rollout.ranges.load_state_dict(ranges)
+    return cfg, rt
 
 
 def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:

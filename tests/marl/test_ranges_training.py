@@ -1,5 +1,5 @@
 """The range belongs to the learner: it survives episodes, checkpoints and resume, and the
-oracle follows the same ranges as lsi."""
+oracle follows the same ranges as lsi; measurements of a trained run start from them."""
 
 import json
 
@@ -8,6 +8,7 @@ import pytest
 
 from callwm.config import load_config
 from callwm.marl.checkpoints import load_ranges
+from callwm.marl.evaluate import evaluation_runtime
 from callwm.marl.runtime import build_runtime
 from callwm.marl.train import train
 from callwm.sim.env import vehicle_id
@@ -26,6 +27,12 @@ def test_c_zero_reaches_range_max_and_a_huge_c_stays_at_range_init(tmp_path, c, 
     assert load_ranges(run)["ranges"] == [expected, expected]
     curves = [json.loads(line) for line in (run / "curves.jsonl").read_text().splitlines()]
     assert curves[-1]["comm/range_min"] == curves[-1]["comm/range_max"] == expected
+    # measurements that drive the trained policy start where training ended, as evaluate
+    _, rt = evaluation_runtime(run)
+    try:
+        assert list(rt.rollout.ranges.ranges()) == [expected, expected]
+    finally:
+        rt.close()
 
 
 def test_resume_continues_from_the_checkpointed_ranges(tmp_path):
