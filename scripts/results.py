@@ -269,7 +269,7 @@ def _policy_misses(data: dict) -> str:
         rows.append(
             [
                 f"`{r['command']}`",
-                res["updates"],
+                "- (idle action)" if res.get("policy") == "idle" else res["updates"],
                 f"{_fmt(res['success_rate'], 1)} ({res['episodes']})",
                 cells(res["by_lane_changes"], {}),
                 cells(res["by_end"], ends),
