@@ -1,9 +1,10 @@
 # drive: quick trained three times longer, with its route weighted in the image loss, for
 # learning to drive (callwm bench learn --preset drive; docs/training.md, "What a CPU
 # budget learns"). On the empty road a local run of it reaches 88-94 % success within 10
-# minutes on both cores and levels off at 84-88 %; without the route weight it levels off
-# at 72 % (lane keeping, no lane change). At 150 vehicles it passes keeping lane and speed
-# (61.5 %) at 9 minutes; its selected policy after an hour: 84 %, 0.19 % collisions.
+# minutes on both cores, and the policy it selects in 20 scores 88.7 % over 169
+# evaluation episodes; without the route weight it levels off at 72 % (lane keeping, no
+# lane change). At 150 vehicles it passes keeping lane and speed (61.5 %) at 9 minutes;
+# its selected policy after an hour: 84 %, 0.19 % collisions.
 seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
 sim:
   map: four_lane
