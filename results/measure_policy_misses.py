@@ -94,9 +94,9 @@ def nearest(state, vid: int, sensor: Sensor) -> dict:
     k = int(np.flatnonzero(state.ids == vid)[0])
     view = agent_view(state.pos[k : k + 1], state.yaw[k : k + 1], state.pos)
     ahead, left = view.ahead[0], view.lateral[0]
-    dist = np.sqrt(view.dist2[0])
-    dist[k] = np.inf
-    j = int(np.argmin(dist))
+    dist2 = view.dist2[0]
+    dist2[k] = np.inf
+    j = int(np.argmin(dist2))
     return {
         "with": "agent" if state.is_agent[j] else "vehicle",
         "ahead_m": round(float(ahead[j]), 1), "left_m": round(float(left[j]), 1),

@@ -410,7 +410,7 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         entry = {"run": run.name, "setting": cfg["setting"], "seed": cfg["seed"]}
         entry["vehicles"] = cfg["sim"]["vehicles"]
-        entry["training"] = _fifths(run / "curves.jsonl", cfg["train"]["steps"])
+        entry["training"] = _fifths(run, cfg["train"]["steps"])
         summary = json.loads((run / "train_summary.json").read_text())
         entry["selected_step"] = summary.get("selected_step")
         for folder in [run, *sorted(run.glob("eval-*"))]:
@@ -429,10 +429,12 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
     return _write(name, note, [{"command": command, "meta": meta, "runs": runs}], [load, load])
 
 
-def _fifths(curves: Path, steps: int) -> dict[str, dict[str, float | None]]:
+def _fifths(run: Path, steps: int) -> dict[str, dict[str, float | None]]:
     """The training episodes' success rate and return, averaged over the curve points of
     the first and of the last fifth of ``steps``: whether a run's learning curve rose."""
-    points = [json.loads(line) for line in curves.read_text().splitlines() if line.strip()]
+    from callwm.report.experiment import read_curves
+
+    points = read_curves(run)
     out = {}
     for part, keep in (("first", lambda t: t <= steps / 5), ("last", lambda t: t > steps * 0.8)):
         chosen = [p for p in points if keep(p["step"])]

@@ -87,11 +87,18 @@ def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
     step (``results/measure_*.py``)."""
     cfg = load_run_config(run_dir)
     trainer = load_trainer(run_dir, cfg)
-    rt = build_runtime(cfg, seed=cfg.seed + EVAL_SEED_OFFSET, trainer=trainer)
-    ranges = load_ranges(run_dir)
-    if ranges is not None:
+    return cfg, _runtime(cfg, cfg.seed + EVAL_SEED_OFFSET, trainer, load_ranges(run_dir))
+
+
+def _runtime(
+    cfg: Config, seed: int, trainer: AgentProtocol, ranges: dict[str, Any] | None
+) -> Runtime:
+    """The policy in traffic ``seed``, its range policy starting from ``ranges`` (the state
+    training ended with; None: from ``comm.range_init``)."""
+    rt = build_runtime(cfg, seed=seed, trainer=trainer)
+    if ranges is not None:  # start from the ranges training ended with; call adapts on
         rt.rollout.ranges.load_state_dict(ranges)
-    return cfg, rt
+    return rt
 
 
 def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
@@ -168,10 +175,8 @@ def _drive(
     keeping its lane; ``recorder`` gets the testing metrics, and with ``record`` each
     agent's observations, actions and full-observation truth are returned, one sequence
     per agent and episode. ``ranges``: the range policy's state to start from."""
-    rt = build_runtime(cfg, seed=seed, trainer=trainer)
+    rt = _runtime(cfg, seed, trainer, ranges)
     rt.rollout.recorder = recorder
-    if ranges is not None:  # start from the ranges training ended with; call adapts on
-        rt.rollout.ranges.load_state_dict(ranges)
     seqs: list[Sequence] = []
     open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
