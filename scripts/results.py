@@ -236,7 +236,7 @@ def _learn(data: dict) -> str:
                 _fmt(last["collision_rate"], 2),
                 _fmt(last["avg_return"], 1),
                 f"{_fmt(idle['success_rate'], 1)} / {_fmt(idle['avg_return'], 1)}",
-                _selected(res.get("selected")),
+                _selected(res.get("selected"), res.get("selected_idle")),
             ]
         )
     header = ["run", "overrides", "env steps", "updates", "train min", "success %"]
@@ -245,11 +245,16 @@ def _learn(data: dict) -> str:
     return _table(header, rows) + _source(data)
 
 
-def _selected(point: dict | None) -> str:
+def _selected(point: dict | None, idle: dict | None) -> str:
+    """The selected policy's success and collisions, its step and (in files written since
+    ``bench learn`` took ``--selected-steps``) the steps it was driven and idle's success."""
     if point is None:
         return "-"
     rates = f"{_fmt(point['success_rate'], 1)} / {_fmt(point['collision_rate'], 2)}"
-    return f"{rates} (step {point['step']})"
+    if "steps" not in point:
+        return f"{rates} (step {point['step']})"
+    over = f"{point['steps']} steps, idle {_fmt(idle['success_rate'], 1)}"
+    return f"{rates} (step {point['step']}; {over})"
 
 
 def _policy_misses(data: dict) -> str:

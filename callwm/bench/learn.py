@@ -11,7 +11,10 @@ asks for is part of training and counts). Every agent keeping its lane and speed
 idle action) on the same seed gives the reference level a policy has to beat. With
 ``train.validate_every`` the run ends with its best validated policy
 (``callwm.marl.selection``); that policy is evaluated once more at the end, as
-``selected``: what ``callwm evaluate`` of the run reports.
+``selected``: what ``callwm evaluate`` of the run reports, over ``--selected-steps`` env
+steps (3,200 by default: a 400-step point holds 20-odd agent episodes, so one episode
+moves its success by several points), beside the idle action over the same steps
+(``selected_idle``).
 
 ``learn.json`` (the printed JSON) and ``learn.png`` (the curves against training minutes)
 are written into the run directory.
@@ -20,6 +23,7 @@ are written into the run directory.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shlex
 import sys
@@ -46,6 +50,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-prediction", action="store_true", help="skip prediction accuracy (faster)"
     )
+    parser.add_argument(
+        "--selected-steps",
+        type=int,
+        default=3200,
+        metavar="STEPS",
+        help="env steps the selected policy is evaluated over at the end (default 3200)",
+    )
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new one in runs/)")
 
 
@@ -62,6 +73,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise UserError(f"--minutes takes a positive number, got {args.minutes}")
     if args.eval_every < 1:
         raise UserError(f"--eval-every takes env steps >= 1, got {args.eval_every}")
+    if args.selected_steps < 1:
+        raise UserError(f"--selected-steps takes env steps >= 1, got {args.selected_steps}")
     overrides = list(args.overrides)
     if args.setting:
         overrides.append(f"setting={args.setting}")
@@ -125,11 +138,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     summary = json.loads((run_dir / "train_summary.json").read_text())
     add_validations(result, run_dir)
     if "selected_step" in summary:
+        long = dataclasses.replace(
+            cfg, eval=dataclasses.replace(cfg.eval, steps=args.selected_steps)
+        )
         with progress_bar(transient=True) as bar:
             trainer = load_trainer(run_dir, cfg)
-            metrics, _ = measure(cfg, trainer, bar, prediction, load_ranges(run_dir))
+            metrics, _ = measure(long, trainer, bar, prediction, load_ranges(run_dir))
+            result["selected_idle"] = idle_metrics(long, trainer, bar)
         step, updates = summary["selected_step"], summary["selected_updates"]
-        result["selected"] = {"step": step, "updates": updates, **_scalars(metrics)}
+        result["selected"] = {
+            "step": step,
+            "updates": updates,
+            "steps": args.selected_steps,
+            **_scalars(metrics),
+        }
     atomic_write_json(Path(run_dir) / "learn.json", result)
     result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
     return result
@@ -178,7 +200,8 @@ def plot_learning(result: dict[str, Any], path: Path) -> Path:
             vx = np.interp([v["step"] for v in val], [p["step"] for p in points], x)
             ax.plot(vx, [v[key] for v in val], marker=".", ls=":", label="validation seed")
         if "selected" in result:
-            ax.plot(x[-1:], [result["selected"][key]], "r*", ms=12, label="selected")
+            sel = result["selected"]
+            ax.plot(x[-1:], [sel[key]], "r*", ms=12, label=f"selected, {sel['steps']} steps")
         ax.set_title(titles[key])
         ax.set_xlabel("training minutes")
         ax.grid(alpha=0.3)

@@ -10,7 +10,7 @@ def test_bench_learn_evaluates_at_the_start_every_interval_and_the_end(capsys, t
     out = tmp_path / "learn"
     args = ["bench", "learn", "--json", "--preset", "smoke", "--setting", "local"]
     args += ["--set", "train.steps=40", "--eval-every", "20", "--out", str(out)]
-    args += ["--set", "train.validate_every=20"]
+    args += ["--set", "train.validate_every=20", "--selected-steps", "40"]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     assert [p["step"] for p in result["points"]] == [1, 20, 40]
@@ -24,17 +24,22 @@ def test_bench_learn_evaluates_at_the_start_every_interval_and_the_end(capsys, t
     assert json.loads((out / "learn.json").read_text())["points"] == result["points"]
     assert (out / "learn.png").stat().st_size > 0 and (out / "model.pt").is_file()
     # validated at step 40 only (step 20 ends the prefill): the selected policy is the last,
-    # evaluated on the same held-out seed, so it scores as the last point does
+    # evaluated on the same held-out seed over the smoke preset's 40 evaluation steps, so it
+    # scores as the last point does, and the idle action over those steps as the reference
     selected = result["selected"]
     assert (selected["step"], selected["updates"]) == (40, result["final"]["updates"])
+    assert selected["steps"] == 40
     assert selected["success_rate"] == result["final"]["success_rate"]
+    assert result["selected_idle"] == result["idle_reference"]
     assert [v["step"] for v in result["validations"]["points"]] == [40]
 
 
-def test_bench_learn_bad_budget_is_one_line_error(capsys, tmp_path):
+@pytest.mark.parametrize("flag", ["--minutes", "--eval-every", "--selected-steps"])
+def test_bench_learn_bad_budget_is_one_line_error(capsys, tmp_path, flag):
     out = tmp_path / "never"
-    assert main(["bench", "learn", "--minutes", "0", "--out", str(out)]) == 2
-    assert "--minutes" in capsys.readouterr().err and not out.exists()
+    assert main(["bench", "learn", flag, "0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert flag in err and len(err.strip().splitlines()) == 1 and not out.exists()
 
 
 # The standstill task: the smoke world with an empty road, no lane changes and agents
