@@ -106,6 +106,8 @@ class Rollout:
         self.prev_action = np.zeros(self.n, np.int64)
         self.is_first = np.ones(self.n, bool)
         self.live = np.zeros(self.n, bool)
+        self.running = False  # the env's episode runs: it may hold no agent while a busy
+        # road has no free start point (sim.respawn), and agents join as room appears
         self.ep_return = np.zeros(self.n)
         self.ep_reached = np.zeros(self.n, np.int64)
         self.ep_planned = np.zeros(self.n, np.int64)
@@ -125,6 +127,7 @@ class Rollout:
         self.live[:] = False
         self._share_ranges()
         obs, _ = self.env.reset(seed=self.episode_seed)
+        self.running = True
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self._join(obs, list(obs))
 
@@ -132,6 +135,7 @@ class Rollout:
         """End the open episodes here (cut, like a time limit: nothing terminal enters the
         replay); the next step starts a new episode, whose first steps are ``is_first``."""
         self.live[:] = False
+        self.running = False
 
     def _join(self, obs: dict[str, np.ndarray], names: list[str]) -> None:
         if not names:
@@ -172,9 +176,10 @@ class Rollout:
             self.obs, self.state, self.prev_action, self.is_first, sample=explore
         )
         live = np.flatnonzero(self.live)
-        errors[live] = prediction_errors(
-            self.trainer.wm, self.state.index(live), self.obs[live], self.cfg.comm.error
-        )
+        if len(live):
+            errors[live] = prediction_errors(
+                self.trainer.wm, self.state.index(live), self.obs[live], self.cfg.comm.error
+            )
         errors[self.is_first] = np.nan  # nothing was predicted for a first step
         self.errors = errors
         self.ranges.observe(errors)
@@ -184,7 +189,7 @@ class Rollout:
 
     def step(self, explore: bool = True, random: bool = False, fixed: int | None = None) -> StepLog:
         """One env step for all live agents (actions: see ``choose``); returns what it produced."""
-        if not self.live.any():
+        if not self.running:
             self.reset()
         chosen = self.choose(explore, random, fixed)
         self.is_first[:] = False
@@ -193,6 +198,7 @@ class Rollout:
         self.metering.set_actions({vehicle_id(n): a for n, a in actions.items()})
         self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
+        self.running = bool(self.env.agents)
         log = StepLog(agents=len(names), sent_bytes=self.metering.step_bytes(self.env.world_state))
         log.comm = {**self.metering.metrics(), **self._comm_metrics()}
 

@@ -74,3 +74,23 @@ def test_prefill_holds_each_random_action_for_prefill_hold_steps(smoke_cfg):
     chosen = np.array(chosen)  # (20, A): the agents never step, so no slot is renewed
     assert (chosen.reshape(4, 5, -1) == chosen[::5][:, None]).all()  # held 5 steps
     assert len({tuple(row) for row in chosen[::5]}) > 1  # then drawn anew
+
+
+def test_an_episode_that_starts_without_agents_steps_on(smoke_cfg):
+    """On a busy road every start point can be taken at reset (sim.respawn): the episode
+    runs with no agent, the policy step predicts for nobody, and the next episode starts
+    when it ends. Measured: episode seed 8 of this two-lane road starts with 0 of 4 agents."""
+    cfg = dataclasses.replace(
+        smoke_cfg, sim=dataclasses.replace(smoke_cfg.sim, map="two_lane", vehicles=150, agents=4)
+    )
+    rt = build_runtime(cfg, seed=0)
+    rt.rollout.episode_seed = 8
+    live = []
+    try:
+        for _ in range(5):
+            rt.rollout.step(explore=False)
+            live.append(int(rt.rollout.live.sum()))
+    finally:
+        rt.close()
+    assert live[0] == 0  # the first episode: no agent joined
+    assert max(live) > 0  # a later one has agents: the rollout did not stall
