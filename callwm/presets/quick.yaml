@@ -1,8 +1,8 @@
-# quick: the paper's system end to end on a 2-core CPU in about an hour
-# (callwm compare --preset quick). Small model and resolution, chosen by measurement:
-# an XS update (world model + actor-critic) at 32x32 with batch 8x16 costs ~0.3 s here,
-# a 64x64 S one several seconds.
-seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
+# quick: the paper's system end to end on a 2-core CPU in about half an hour
+# (callwm compare --preset quick: 28 minutes, docs/experiments.md). Small model and
+# resolution, chosen by measurement: an XS update (world model + actor-critic) at 32x32
+# with batch 8x16 costs ~0.3 s here, a 64x64 S one several seconds.
+seeds: [0]  # each seed adds as much time again: --set 'seeds=[0,1]' takes about an hour
 sim:
   map: four_lane
   vehicles: 150  # the paper's density: ~3 vehicles in every 32 m window
