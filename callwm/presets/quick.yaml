@@ -2,7 +2,7 @@
 # (callwm compare --preset quick: 28 minutes, docs/experiments.md). Small model and
 # resolution, chosen by measurement: an XS update (world model + actor-critic) at 32x32
 # with batch 8x16 costs ~0.3 s here, a 64x64 S one several seconds.
-seeds: [0]  # each seed adds as much time again: --set 'seeds=[0,1]' takes about an hour
+seeds: [0]  # five runs in three rounds of two; seeds=[0,1]: ten runs in five rounds
 sim:
   map: four_lane
   vehicles: 150  # the paper's density: ~3 vehicles in every 32 m window
