@@ -20,6 +20,7 @@ TARGETS: dict[str, str] = {
     "comm": "message sizes and bandwidth per information setting",
     "train": "distributed rollout and training throughput by worker count",
     "learn": "a learning curve: one run evaluated at fixed intervals (success, return, ...)",
+    "information": "the value of information: a scripted driver in local, oracle and full",
 }
 
 

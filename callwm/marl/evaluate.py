@@ -247,6 +247,7 @@ def measure(
         "eval_seed": seed,
         "steps": ecfg.steps,
         **recorder.summary().as_dict(),
+        "per_episode": recorder.episode_records(),
     }
     pred: dict[str, Any] = {}
     if prediction:
@@ -325,6 +326,8 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
         ["agent-steps", m["agent_steps"]],
         ["agent episodes", m["episodes"]],
     ]
+    if m.get("collapsed"):
+        rows.append(["evaluates as one action (collapsed)", f"{m['action_share']:.1f} %"])
     for name, key in (
         ("latent accuracy (% of the 32 latents)", "latent_accuracy"),
         ("vehicle-occupancy IoU", "iou"),

@@ -19,6 +19,14 @@ of evaluation steps (agents that join and leave contribute the steps they were p
 Agent episodes still running when the evaluation ends count too, with the return and
 the waypoints reached so far.
 - bandwidth: mean bytes sent per 0.1 s step over the whole scene, in MB (1e6 bytes).
+- action share and entropy: the share (%) of agent-steps that took the most frequent
+  action, and the entropy (nats) of the evaluated actions' frequencies. A policy whose
+  share is over ``COLLAPSE_SHARE`` or whose entropy is under ``COLLAPSE_ENTROPY`` nats
+  evaluates as one action (``collapsed``): most likely keeping its lane, whatever it sees.
+
+Each agent episode is also kept as a record (``episode_records``: waypoints reached and
+planned, return, agent-steps, whether it ended in a collision), so that intervals can be
+drawn over episodes (``callwm.report.intervals``).
 """
 
 from __future__ import annotations
@@ -26,6 +34,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+COLLAPSE_SHARE = 90.0  # %: a policy taking one action more often than this has collapsed
+COLLAPSE_ENTROPY = 0.3  # nats: or one whose evaluated actions are less spread than this
 
 
 @dataclass
@@ -38,6 +49,9 @@ class TestingMetrics:
     bandwidth_mb: float
     agent_steps: int
     episodes: int
+    action_share: float | None = None  # % of agent-steps taking the most frequent action
+    action_entropy: float | None = None  # nats, of the evaluated actions' frequencies
+    collapsed: bool = False  # the policy evaluates as one action (see the module doc)
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -51,30 +65,55 @@ class MetricsRecorder:
     closing: list[np.ndarray] = field(default_factory=list)  # per step: (A,) bool
     collided: list[np.ndarray] = field(default_factory=list)  # per step: (A,) bool
     step_bytes: list[float] = field(default_factory=list)  # per step: scene bytes sent
+    actions: list[np.ndarray] = field(default_factory=list)  # per step: (A,) actions taken
     returns: list[float] = field(default_factory=list)  # per finished agent episode
     reached: list[int] = field(default_factory=list)  # waypoints reached, per episode
     planned: list[int] = field(default_factory=list)  # waypoints planned, per episode
+    episode_steps: list[int] = field(default_factory=list)  # agent-steps, per episode
+    episode_hit: list[bool] = field(default_factory=list)  # ended in a collision, per episode
 
     def add_step(
-        self, ttc: np.ndarray, closing: np.ndarray, collided: np.ndarray, sent_bytes: float
+        self,
+        ttc: np.ndarray,
+        closing: np.ndarray,
+        collided: np.ndarray,
+        sent_bytes: float,
+        actions: np.ndarray | None = None,
     ) -> None:
         self.ttc.append(np.asarray(ttc, dtype=np.float64).reshape(-1))
         self.closing.append(np.asarray(closing, dtype=bool).reshape(-1))
         self.collided.append(np.asarray(collided, dtype=bool).reshape(-1))
         self.step_bytes.append(float(sent_bytes))
+        if actions is not None:
+            self.actions.append(np.asarray(actions, dtype=np.int64).reshape(-1))
 
-    def add_episode(self, ret: float, reached: int, planned: int) -> None:
+    def add_episode(
+        self, ret: float, reached: int, planned: int, steps: int = 0, collided: bool = False
+    ) -> None:
         if planned <= 0 or not 0 <= reached <= planned:
             raise ValueError(f"waypoints reached {reached} of {planned} is impossible")
         self.returns.append(float(ret))
         self.reached.append(int(reached))
         self.planned.append(int(planned))
+        self.episode_steps.append(int(steps))
+        self.episode_hit.append(bool(collided))
+
+    def episode_records(self) -> dict[str, list]:
+        """Every agent episode, as parallel lists (``metrics.json``'s ``per_episode``)."""
+        return {
+            "reached": list(self.reached),
+            "planned": list(self.planned),
+            "returns": list(self.returns),
+            "steps": list(self.episode_steps),
+            "collided": list(self.episode_hit),
+        }
 
     def summary(self) -> TestingMetrics:
         ttc = np.concatenate(self.ttc) if self.ttc else np.zeros(0)
         closing = np.concatenate(self.closing) if self.closing else np.zeros(0, bool)
         hit = np.concatenate(self.collided) if self.collided else np.zeros(0, bool)
         steps = int(hit.size)
+        share, entropy = action_spread(np.concatenate(self.actions) if self.actions else [])
         return TestingMetrics(
             success_rate=100.0 * sum(self.reached) / sum(self.planned) if self.planned else 0.0,
             collision_rate=100.0 * float(hit.mean()) if steps else 0.0,
@@ -84,7 +123,27 @@ class MetricsRecorder:
             bandwidth_mb=float(np.mean(self.step_bytes)) / 1e6 if self.step_bytes else 0.0,
             agent_steps=steps,
             episodes=len(self.returns),
+            action_share=share,
+            action_entropy=entropy,
+            collapsed=share is not None and is_collapsed(share, entropy),
         )
+
+
+def action_spread(actions) -> tuple[float | None, float | None]:
+    """(share %, entropy in nats) of the actions taken: the share of the most frequent
+    one and the entropy of their frequencies; (None, None) without any action."""
+    actions = np.asarray(actions, np.int64).reshape(-1)
+    if not actions.size:
+        return None, None
+    p = np.bincount(actions) / actions.size
+    p = p[p > 0]
+    return 100.0 * float(p.max()), float(-(p * np.log(p)).sum())
+
+
+def is_collapsed(share: float, entropy: float) -> bool:
+    """A policy evaluates as one action: its most frequent action over ``COLLAPSE_SHARE``
+    % of the agent-steps, or its actions' entropy under ``COLLAPSE_ENTROPY`` nats."""
+    return share > COLLAPSE_SHARE or entropy < COLLAPSE_ENTROPY
 
 
 def occupancy_overlap(

@@ -112,6 +112,8 @@ class Rollout:
         self.ep_reached = np.zeros(self.n, np.int64)
         self.ep_planned = np.zeros(self.n, np.int64)
         self.ep_due = np.zeros(self.n, np.int64)
+        self.ep_steps = np.zeros(self.n, np.int64)
+        self.ep_hit = np.zeros(self.n, bool)
         self.held = np.zeros(self.n, np.int64)  # the random prefill action of each slot
         self.hold_left = np.zeros(self.n, np.int64)  # steps it is still held
         self.state = None  # recurrent model state of every slot
@@ -150,6 +152,8 @@ class Rollout:
         self.ep_reached[slots] = 0
         self.ep_planned[slots] = 0
         self.ep_due[slots] = 0
+        self.ep_steps[slots] = 0
+        self.ep_hit[slots] = False
         self.hold_left[slots] = 0
         k = len(slots)
         no_action, first = np.zeros(k, np.int64), np.ones(k, bool)
@@ -231,9 +235,11 @@ class Rollout:
                     log.reward_terms.setdefault(k, []).append(v)
             log.rewards = rew.tolist()
             log.collisions = int(np.sum(hit))
+            self.ep_steps[slots] += 1
+            self.ep_hit[slots] |= np.array(hit, bool)
             if self.recorder is not None:
                 self.recorder.add_step(
-                    np.array(ttc), np.array(closing), np.array(hit), log.sent_bytes
+                    np.array(ttc), np.array(closing), np.array(hit), log.sent_bytes, act
                 )
 
         # agents whose episode ended leave their slot
@@ -281,7 +287,9 @@ class Rollout:
             log.episode_returns.append(float(self.ep_return[slot]))
             log.episode_success.append(100.0 * reached / planned)
         if self.recorder is not None:
-            self.recorder.add_episode(self.ep_return[slot], reached, planned)
+            self.recorder.add_episode(
+                self.ep_return[slot], reached, planned, self.ep_steps[slot], self.ep_hit[slot]
+            )
 
     def close_open_episodes(self) -> None:
         """Record the agents still driving as episodes (evaluation over a fixed number of
