@@ -1,9 +1,9 @@
 """The README and docs/: commands that parse, links that resolve, tables that match results/."""
 
-import importlib.util
 import json
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +11,9 @@ import pytest
 from callwm.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # scripts/, the programs beside the package
+from scripts import renderers  # noqa: E402
+
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.S | re.M)
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
@@ -69,20 +72,12 @@ def test_relative_links_resolve_to_files(page):
         assert path.is_file() and path.is_relative_to(ROOT), f"{page.name}: broken link {target}"
 
 
-def _results_script():
-    spec = importlib.util.spec_from_file_location("results", ROOT / "scripts" / "results.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_performance_tables_are_rendered_from_results_json():
-    results = _results_script()
     rendered = set()  # the results files a page's table is rendered from
     for page in PAGES:
         text = page.read_text()
-        rendered |= {m.group(2) for m in results.BLOCK.finditer(text)}
-        assert results.render(text) == text, f"{page.name}: run python scripts/results.py render"
+        rendered |= {n for m in renderers.BLOCK.finditer(text) for n in renderers.names(m)}
+        assert renderers.render(text) == text, f"{page.name}: run python scripts/results.py render"
     assert len(rendered) >= 5
     for path in sorted((ROOT / "results").glob("*.json")):
         data = json.loads(path.read_text())
@@ -90,5 +85,5 @@ def test_performance_tables_are_rendered_from_results_json():
         if path.stem not in rendered:
             continue  # a study's own record (e.g. the range error measurements)
         assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
-        command = r"callwm (-q )?(bench|compare) |python results/measure_\w+\.py "
+        command = r"callwm (-q )?(bench|compare) |python -m scripts\.measure\.\w+ "
         assert all(re.match(command, r["command"]) for r in data["runs"])

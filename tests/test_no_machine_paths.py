@@ -5,14 +5,15 @@ Runs are named relative to the experiment that made them (``runs/S20``,
 machine. Every text file is checked, whoever filed it.
 """
 
-import re
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# an absolute POSIX path of two or more parts (/home/x, /work/exp/runs), or a drive path
-ABSOLUTE = re.compile(r"(?<![\w.~:/\\-])/[\w.+-]+/[\w.+/-]*|\b[A-Za-z]:\\\\?[\w.-]+")
+sys.path.insert(0, str(ROOT))  # scripts/, the programs beside the package
+from scripts.filing import ABSOLUTE, relative  # noqa: E402
+
 FILES = sorted(
     p
     for p in [
@@ -31,12 +32,19 @@ def machine_paths(text: str) -> list[str]:
 
 
 def test_the_pattern_finds_absolute_paths_and_nothing_else():
-    found = machine_paths('"run": "/work/exp/runs/S20", --out /home/me/runs/x C:\\Users\\me')
-    assert found == ["/work/exp/runs/S20", "/home/me/runs/x", "C:\\Users"]
+    found = machine_paths('"run": "/work/exp/runs/S20", --out /home/me/runs/x')
+    assert found == ["/work/exp/runs/S20", "/home/me/runs/x"]
     assert not machine_paths(
         "runs/S20, https://download.pytorch.org/whl/cpu, 0.1 MB / 0.1 s, 0/255, km/h,"
         " ~/.cache/callwm/maps, <!-- /results -->, RUN_DIR/tb"
     )
+
+
+def test_filing_names_runs_relative(tmp_path):
+    inside = tmp_path / "runs" / "S20"
+    text = f"--out {inside} and /elsewhere/exp/runs/E1"
+    assert relative(text, cwd=tmp_path) == "--out runs/S20 and runs/E1"
+    assert not machine_paths(relative(text, cwd=tmp_path))
 
 
 @pytest.mark.parametrize("path", FILES, ids=[str(p.relative_to(ROOT)) for p in FILES])

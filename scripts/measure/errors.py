@@ -1,14 +1,17 @@
 """Distribution of the one-step prediction error behind comm.c, per measure.
 
-Drives the ``quick`` lsi setting on policy with exploration (as training does) for
-STEPS steps and records every live agent's error each step under three measures:
+Drives the lsi setting of ``--preset`` (``quick``) on policy with exploration (as
+training does) for ``--steps`` steps and records every live agent's error each step under three measures:
 ``kl`` (KL(posterior || prior), nats), ``latent`` (||prior - one-hot posterior mode||)
 and ``latent_sampled`` (the same norm against the sampled z training acts on).
 Window means are over ``comm.eval_every`` consecutive steps of one slot.
 
-    python results/measure_errors.py [RUN_DIR] > out.json   # no RUN_DIR: untrained model
+    python -m scripts.measure.errors [RUN_DIR] [--preset quick] [--steps 300] > out.json
+
+Without RUN_DIR the model is untrained.
 """
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -21,19 +24,22 @@ from callwm.config import load_config, load_run_config
 from callwm.marl.metering import prediction_errors
 from callwm.marl.runtime import build_runtime
 
-STEPS = 300
-
 
 def main() -> None:
-    run = Path(sys.argv[1]) if len(sys.argv) > 1 else None
-    cfg = load_run_config(run) if run else load_config("quick", overrides=["setting=lsi"])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, nargs="?", help="a trained run (default: untrained)")
+    parser.add_argument("--preset", default="quick", help="without a run: the preset (lsi)")
+    parser.add_argument("--steps", type=int, default=300)
+    args = parser.parse_args()
+    run = args.run
+    cfg = load_run_config(run) if run else load_config(args.preset, overrides=["setting=lsi"])
     rt = build_runtime(cfg, seed=cfg.seed + 20_000)
     if run:
         rt.trainer.load(run / "model.pt")
     rollout, wm = rt.rollout, rt.trainer.wm
     rows = {"kl": [], "latent": [], "latent_sampled": []}
     try:
-        for _ in range(STEPS):
+        for _ in range(args.steps):
             rollout.step(explore=True)
             live = np.flatnonzero(rollout.live & ~rollout.is_first)
             if rollout.state is None or not len(live):
@@ -56,7 +62,7 @@ def main() -> None:
     finally:
         rt.close()
     q = [5, 25, 50, 75, 95]
-    out = {"model": str(run) if run else "untrained", "steps": STEPS, "measures": {}}
+    out = {"model": str(run) if run else "untrained", "steps": args.steps, "measures": {}}
     w = cfg.comm.eval_every
     for k, v in rows.items():
         a = np.array(v)  # (T, A)

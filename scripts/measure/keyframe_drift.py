@@ -10,9 +10,10 @@ float32 h): max |h_rx - h_tx| and the relative error ||h_rx - h_tx|| / ||h_tx|| 
 h), and the decoded vehicle-layer pixels (at 0.5) that differ from decoding the sender's
 own h. The BEVs are local views of the smoke map's traffic (SUMO), looped.
 
-    python results/measure_keyframe_drift.py [STEPS] > out.json
+    python -m scripts.measure.keyframe_drift [--steps 1000] [--sizes S,L] > out.json
 """
 
+import argparse
 import json
 import platform
 import sys
@@ -119,23 +120,28 @@ def pixels_differ(model: WorldModel, z: np.ndarray, h: np.ndarray, err: np.ndarr
 
 
 def main() -> None:
-    steps = int(sys.argv[1]) if len(sys.argv) > 1 else STEPS
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=STEPS, help="steps rolled after the keyframe")
+    parser.add_argument("--sizes", default="S,L", help="model sizes, comma-separated")
+    args = parser.parse_args()
+    steps = args.steps
     cfg = load_config("smoke")
     torch.manual_seed(0)
-    views = local_views(200, SENDERS)
+    views = local_views(min(200, steps + 1), SENDERS)
     report = {
         "what": "drift of the receivers' rolled h from the senders' h, comm.h_wire keyframe",
-        "command": "python results/measure_keyframe_drift.py",
+        "command": "python -m scripts.measure.keyframe_drift",
         "cpu": platform.processor() or platform.machine(),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "steps": steps,
         "senders": SENDERS,
-        "obs": "smoke-map SUMO local BEVs (200 frames of 8 agents, looped), random actions",
+        "obs": f"smoke-map SUMO local BEVs ({len(views)} frames of {SENDERS} agents, looped), "
+        "random actions",
         "weights": "initialised (torch seed 0); the smoke config's image size",
         "models": {},
     }
-    for size in ("S", "L"):
+    for size in args.sizes.split(","):
         model = WorldModel(get_size(size), views.shape[2], cfg.model.image, 15).eval()
         report["models"][size] = {
             name: measure(model, views, bf16, steps) for name, bf16 in (("fp32", 0), ("bf16", 1))

@@ -1,7 +1,7 @@
 """Which waypoints a trained run's policy misses: by the lane changes on the route, and how
 its episodes end.
 
-    python results/measure_policy_misses.py RUN_DIR [--steps 400] [--idle]
+    python -m scripts.measure.policy_misses RUN_DIR [--steps 400] [--idle]
 
 Drives the run's policy mode (its ``model.pt``, the selected policy where the run
 selected one) on the evaluation traffic seed, as ``callwm evaluate`` does. Prints JSON:

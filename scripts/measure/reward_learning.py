@@ -1,9 +1,10 @@
 """How fast the world model learns to predict the reward on the empty road (WM updates only).
 
-    python results/measure_reward_learning.py UPDATES [--set KEY=VALUE ...]
+    python -m scripts.measure.reward_learning UPDATES [--set KEY=VALUE ...]
 
 Collects random-policy transitions on an empty straight road whose agents join standing
-still (1,500 env steps to train on, 400 on another seed to test on), trains a fresh world
+still (``--train-steps``, 1,500 env steps, to train on; ``--test-steps``, 400, on another
+seed to test on), trains a fresh world
 model on them for UPDATES world-model-only updates (batch 4 x 16 unless told), and prints the
 correlation and the mean squared error of the predicted reward against the true reward of
 the test transitions after 50, 100, 200, 400, 800 and 1,200 updates. A model that has
@@ -53,10 +54,12 @@ def main() -> None:
     parser.add_argument("updates", type=int)
     parser.add_argument("--batch", type=int, default=4, help="sequences per update")
     parser.add_argument("--length", type=int, default=16, help="steps per sequence")
+    parser.add_argument("--train-steps", type=int, default=1500, help="env steps to train on")
+    parser.add_argument("--test-steps", type=int, default=400, help="env steps to test on")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args()
     cfg = load_config("smoke", overrides=[*EMPTY_ROAD_FROM_STANDSTILL, *args.overrides])
-    train, test = collect(cfg, 0, 1500), collect(cfg, 1, 400)
+    train, test = collect(cfg, 0, args.train_steps), collect(cfg, 1, args.test_steps)
     trainer = make_trainer(cfg, seed=0)
     rng = np.random.default_rng(0)
     held_out = trainer.to_tensors(test.sample(16, 16, np.random.default_rng(5)))

@@ -1,6 +1,6 @@
 """Does a trained run's world model see where its route lies? Reward and route, by distance.
 
-    python results/measure_route_reward.py RUN_DIR [--steps 400]
+    python -m scripts.measure.route_reward RUN_DIR [--steps 400]
 
 Drives the run's policy mode on the evaluation traffic seed, as ``callwm evaluate`` does,
 and pairs every agent step's posterior state with what the env paid for it. Prints JSON,

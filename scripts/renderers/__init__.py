@@ -1,0 +1,50 @@
+"""The docs' results tables. In ``README.md`` and ``docs/*.md`` a table lives between
+``<!-- results NAME TABLE -->`` and ``<!-- /results -->``; ``render`` replaces what is
+between them with ``TABLES[TABLE]`` applied to ``results/NAME.json``, or, for a summary
+(``SUMMARIES``), with it applied to every file of a comma-separated ``NAME,NAME,...``."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+
+from scripts.filing import read
+from scripts.renderers import bench, compare, keyframes, learn, misses
+
+BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", re.S)
+
+TABLES: dict[str, Callable[[dict], str]] = {
+    "compare": compare.compare,
+    "keyframes": keyframes.keyframes,
+    "keyframe_history": keyframes.keyframe_history,
+    "keyframe_resync": keyframes.keyframe_resync,
+    "roads": compare.roads,
+    "rise": compare.rise,
+    "sim": bench.sim,
+    "bev": bench.bev,
+    "comm": bench.comm,
+    "receiver": bench.receiver,
+    "model": bench.model,
+    "params": bench.params,
+    "train": bench.train,
+    "learn": learn.learn,
+    "route_reward": misses.route_reward,
+    "policy_misses": misses.policy_misses,
+}
+SUMMARIES: dict[str, Callable[[list[dict]], str]] = {"budget": learn.budget}
+
+
+def names(match: re.Match) -> list[str]:
+    """The results files a table's block renders from."""
+    return match.group(2).split(",")
+
+
+def render(text: str) -> str:
+    """``text`` with every results block rendered from its files."""
+
+    def one(m: re.Match) -> str:
+        kind, files = m.group(3), [read(n) for n in names(m)]
+        body = SUMMARIES[kind](files) if kind in SUMMARIES else TABLES[kind](*files)
+        return m.group(1) + body + m.group(5)
+
+    return BLOCK.sub(one, text)

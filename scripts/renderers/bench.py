@@ -1,0 +1,105 @@
+"""Tables of ``callwm bench`` speed runs: one renderer per target, one row per command."""
+
+from __future__ import annotations
+
+import shlex
+
+from scripts.renderers.format import fmt, source, table
+
+
+def sim(data: dict) -> str:
+    keys = ["env_steps_per_s", "agent_steps_per_s", "sumo_only_steps_per_s"]
+    keys += ["sumo_read_poses_steps_per_s", "env_over_sumo_only", "collisions", "teleports"]
+    header = ["command", *[f"`{k}`" for k in keys]]
+    rows = [[f"`{r['command']}`", *[fmt(r["result"].get(k)) for k in keys]] for r in data["runs"]]
+    return table(header, rows) + source(data)
+
+
+def bev(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append([f"`{r['command']}`", fmt(res["bev_per_s"]), fmt(res["env_steps_per_s"])])
+    return table(["command", "`bev_per_s`", "`env_steps_per_s`"], rows) + source(data)
+
+
+def comm(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res, cmd = r["result"], shlex.split(r["command"])
+        rng = cmd[cmd.index("--range") + 1] if "--range" in cmd else "30"
+        rows.append(
+            [
+                "all" if rng == "inf" else f"{rng} m",
+                fmt(res["lsi"]["messages_per_step"]),
+                fmt(res["lsi"]["message_bytes"]),
+                fmt(res["lsi"]["mb_per_step"], 3),
+                fmt(res["lss"]["mb_per_step"], 3),
+                f"{fmt(res['full']['mb_per_step'])} / {fmt(res['full_packed']['mb_per_step'])}",
+                fmt(res["lsi"]["received_mb_per_agent_step"], 3),
+                fmt(res["send_ms_per_step"]),
+                fmt(res["fuse_ms_per_step"]),
+            ]
+        )
+    header = ["range", "lsi messages / step", "lsi mean message B", "lsi MB / step"]
+    header += ["lss MB / step", "full MB / step (raw / 1-bit)", "lsi MB received / agent"]
+    header += ["send ms / step", "fuse ms / step"]
+    return table(header, rows) + source(data)
+
+
+def receiver(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        q = res.get("lsi_perfect_decoding", {})
+        rows.append(
+            [
+                f"`{r['command']}`",
+                fmt(res["lsi"]["links_fused_per_step"]),
+                fmt(q.get("shared_recall"), 2),
+                fmt(q.get("shared_precision"), 2),
+                fmt(res.get("decode_ms_per_message")),
+                fmt(res.get("receiver_ms_per_agent_step")),
+            ]
+        )
+    header = ["command", "lsi links fused / step", "shared recall", "shared precision"]
+    header += ["decode ms / message", "receiver ms / agent step"]
+    return table(header, rows) + source(data)
+
+
+def model(data: dict) -> str:
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append(
+            [
+                f"`{r['command']}`",
+                res.get("precision", "?"),
+                fmt(res["s_per_update"]),
+                fmt(res["transitions_per_s"]),
+                fmt(res["policy_step_ms"]),
+            ]
+        )
+    header = ["command", "precision", "s per update", "transitions/s", "policy step ms"]
+    return table(header, rows) + source(data)
+
+
+def params(data: dict) -> str:
+    parts = ["world_model", "actor", "critic", "total"]
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        rows.append(
+            [res["size"], res["image"], *[f"{res[f'params_{p}'] / 1e6:.1f}M" for p in parts]]
+        )
+    return table(["size", "image", *parts], rows) + source(data)
+
+
+def train(data: dict) -> str:
+    keys = ["env_steps_per_s", "agent_transitions_per_s", "updates_per_s", "worker_step_ms"]
+    keys += ["update_ms", "learner_busy"]
+    rows = []
+    for r in data["runs"]:
+        for w in r["result"]["runs"]:
+            rows.append([w["workers"], *[fmt(w[k]) for k in keys]])
+    return table(["workers", *[f"`{k}`" for k in keys]], rows) + source(data)
