@@ -14,12 +14,21 @@ modes (``sim.respawn``):
 In both, at ``sim.max_steps`` every live agent is truncated and the episode ends.
 
 Actions: ``Discrete(15)`` over ``dynamics.ACTIONS``, a Python or numpy integer per live
-agent; a live agent given no action takes ``IDLE``. A value out of range, a float or a
-string, or a name that is not live, raises ``gymnasium.error.InvalidAction`` naming the
-agent. ``step`` before ``reset`` raises ``gymnasium.error.ResetNeeded``, and so does
+agent; a live agent given no action takes ``IDLE``. An action for an agent that has ended
+this episode is ignored, as PettingZoo's own parallel conversions do (tensor libraries send
+one for every agent of a group), and counted in the step's infos (``ignored_actions``). A
+value out of range, a float or a string, or a name that has not been live this episode,
+raises ``gymnasium.error.InvalidAction`` naming the agent. ``step`` before ``reset``
+raises ``gymnasium.error.ResetNeeded``, and so does
 ``step`` with actions once the episode has ended; ``step({})`` then returns five empty
 dicts and simulates nothing (what wrappers that pad ended agents, like SuperSuit's
 ``black_death_v3``, send).
+
+Infos: every agent's info at reset, on joining and at every step holds the same keys
+(``INFO_KEYS``), flat numbers that tensor libraries stack: the reward terms as
+``reward/<term>``, the end reason as its index in ``metadata["end_reasons"]``. With
+``infos="rich"`` (callwm's own loop) the terms are one dict ``reward_terms`` and ``end``
+is the reason or None.
 
 Observations come from an ``Observer`` (default: ``VectorObserver``). ``env.world_state``
 is the current ``WorldState`` (all vehicles, their waypoints, the road geometry);
@@ -38,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import numbers
+from typing import Literal
 
 import gymnasium
 import numpy as np
@@ -49,6 +59,7 @@ from callwm.errors import UserError
 from callwm.sim.draw import MapView, draw_road, draw_window
 from callwm.sim.dynamics import ACTIONS, IDLE
 from callwm.sim.observer import Observer
+from callwm.sim.reward import TERMS
 from callwm.sim.vector_observer import VectorObserver
 from callwm.sim.world import World
 from callwm.sim.world_state import WorldState
@@ -57,6 +68,13 @@ RENDER_SIZE = (300, 600)  # px (height, width) of a rendered frame
 RENDER_PPM = 4.0  # px per metre: a frame shows 150 m x 75 m
 STATE_FEATURES = ("present", "x", "y", "cos_yaw", "sin_yaw", "speed")
 STATE_SPEED_MAX = 100.0  # m/s: the state's speed bound (speeds are clipped to it)
+
+END_REASONS = ("none", "collision", "offroad", "destination")  # the flat info's "end" codes
+INFO_KEYS = (  # every flat info's keys
+    "vehicle_id", "joined", "ignored_actions", "ttc", "closing", "speed", "collision",
+    "offroad", "waypoints_reached", "waypoints_missed", "waypoints_total", "waypoints_due",
+    "success_rate", "end", *(f"reward/{t}" for t in TERMS),
+)  # fmt: skip
 
 _copies = itertools.count(1)  # pickled copies made in this process
 
@@ -69,8 +87,22 @@ def vehicle_id(name: str) -> int:
     return int(name.rsplit("_", 1)[1])
 
 
+def flat_info(info: dict) -> dict[str, int | float | bool]:
+    """A rich info (``reward_terms`` a dict of terms, ``end`` a reason or None) as flat
+    numbers: each term as ``reward/<term>``, the end as its index in ``END_REASONS``."""
+    flat = {k: v for k, v in info.items() if k not in ("reward_terms", "end")}
+    flat.update({f"reward/{k}": v for k, v in info["reward_terms"].items()})
+    flat["end"] = END_REASONS.index(info["end"] or "none")
+    return flat
+
+
 class TrafficEnv(ParallelEnv):
-    metadata = {"name": "callwm_traffic_v0", "render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {
+        "name": "callwm_traffic_v0",
+        "render_modes": ["rgb_array"],
+        "render_fps": 10,
+        "end_reasons": END_REASONS,
+    }
 
     def __init__(
         self,
@@ -78,12 +110,17 @@ class TrafficEnv(ParallelEnv):
         seed: int | list[int] = 0,
         observer: Observer | None = None,
         render_mode: str | None = None,
+        infos: Literal["flat", "rich"] = "flat",
     ):
+        if infos not in ("flat", "rich"):
+            raise UserError(f"infos '{infos}' is not one of: flat, rich")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             modes = ", ".join(self.metadata["render_modes"])
             raise UserError(f"render_mode '{render_mode}' is not supported; use None or {modes}")
         self.cfg = cfg
         self.render_mode = render_mode
+        self.infos = infos
+        self._ended: set[str] = set()  # names whose episode ended (their actions are ignored)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
         self.world = World(cfg)
         self.observer = observer if observer is not None else VectorObserver()
@@ -104,7 +141,7 @@ class TrafficEnv(ParallelEnv):
         """Pickled copies (SuperSuit, SB3 and RLlib copy envs this way) are new envs, each
         seeded with its own stream: ``[seed, k]`` for the k-th copy made in a process."""
         base = self._seed if isinstance(self._seed, list) else [self._seed]
-        return _copy_of, (self.cfg, base, self.observer, self.render_mode)
+        return _copy_of, (self.cfg, base, self.observer, self.render_mode, self.infos)
 
     # ------------------------------------------------------------ spaces
 
@@ -197,22 +234,33 @@ class TrafficEnv(ParallelEnv):
         state = self.world.reset(episode_seed)
         self.observer.reset(state)
         self.agents = [agent_name(i) for i in state.ids[state.agent_rows]]
+        self._ended = set()
         self._running = self._reset_once = True
         obs = self._observe(state)
-        infos = {a: {"vehicle_id": vehicle_id(a)} for a in self.agents}
-        return obs, infos
+        return obs, self._start_infos(self.agents, ignored=0)
+
+    def _start_infos(self, names: list[str], ignored: int) -> dict[str, dict]:
+        """The infos of agents that start now: every field of a step's info, no reward yet."""
+        rich = self.world.start_infos([vehicle_id(n) for n in names])
+        return {agent_name(i["vehicle_id"]): self._info(i, True, ignored) for i in rich}
+
+    def _info(self, rich: dict, joined: bool, ignored: int) -> dict:
+        info = {**rich, "joined": joined, "ignored_actions": ignored}
+        return info if self.infos == "rich" else flat_info(info)
 
     def _observe(self, state: WorldState) -> dict[str, np.ndarray]:
         return {agent_name(k): v for k, v in self.observer.observe(state).items()}
 
-    def _actions(self, actions: dict[str, int]) -> np.ndarray:
-        """(A,) action indices in ``world.fleet.ids`` order, after checking every entry."""
+    def _actions(self, actions: dict[str, int]) -> tuple[np.ndarray, int]:
+        """(A,) action indices in ``world.fleet.ids`` order, after checking every entry, and
+        how many entries were for agents that have ended this episode (ignored)."""
         ids = self.world.fleet.ids.tolist()
         row = {agent_name(i): k for k, i in enumerate(ids)}
         out = np.full(len(ids), IDLE, np.int64)
         n = len(ACTIONS)
+        ignored = 0
         for name, action in actions.items():
-            if name not in row:
+            if name not in row and name not in self._ended:
                 live = ", ".join(self.agents[:4]) + (", ..." if len(self.agents) > 4 else "")
                 raise InvalidAction(
                     f"action for '{name}', which is not a live agent (live: {live}); "
@@ -226,8 +274,11 @@ class TrafficEnv(ParallelEnv):
                 )
             if not 0 <= int(a) < n:
                 raise InvalidAction(f"action for '{name}' is {int(a)}; give one in [0, {n})")
-            out[row[name]] = int(a)
-        return out
+            if name in row:
+                out[row[name]] = int(a)
+            else:
+                ignored += 1
+        return out, ignored
 
     def step(self, actions: dict[str, int]):
         if not self._running:
@@ -239,7 +290,7 @@ class TrafficEnv(ParallelEnv):
                 else "call reset() before step()"
             )
         world = self.world
-        acts = self._actions(actions)
+        acts, ignored = self._actions(actions)
         last = world.steps + 1 >= self.cfg.max_steps
         res = world.step(acts, join=self.cfg.respawn and not last)
         state = world.state  # holds agents that just left (final pose) and that just joined
@@ -247,14 +298,15 @@ class TrafficEnv(ParallelEnv):
         rewards = {n: float(r) for n, r in zip(names, res.reward, strict=True)}
         terminated = {n: bool(t) for n, t in zip(names, res.terminated, strict=True)}
         truncated = {n: last and not terminated[n] for n in names}
-        infos = dict(zip(names, res.info, strict=True))
+        infos = {n: self._info(i, False, ignored) for n, i in zip(names, res.info, strict=True)}
         obs = self._observe(state)
         self.agents = [] if last else [agent_name(i) for i in world.fleet.ids.tolist()]
+        self._ended.update(n for n in names if n not in self.agents)
         self._running = bool(self.agents)
-        for n in self.agents:
-            if n not in rewards:  # joined this step
-                rewards[n], terminated[n], truncated[n] = 0.0, False, False
-                infos[n] = {"vehicle_id": vehicle_id(n), "joined": True}
+        joined = [n for n in self.agents if n not in rewards]
+        for n in joined:
+            rewards[n], terminated[n], truncated[n] = 0.0, False, False
+        infos.update(self._start_infos(joined, ignored))
         return obs, rewards, terminated, truncated, infos
 
     def close(self) -> None:
@@ -262,9 +314,10 @@ class TrafficEnv(ParallelEnv):
 
 
 def _copy_of(
-    cfg: SimConfig, seed: list[int], observer: Observer, render_mode: str | None
+    cfg: SimConfig, seed: list[int], observer: Observer, render_mode: str | None, infos: str
 ) -> TrafficEnv:
-    return TrafficEnv(cfg, seed=[*seed, next(_copies)], observer=observer, render_mode=render_mode)
+    seed = [*seed, next(_copies)]
+    return TrafficEnv(cfg, seed=seed, observer=observer, render_mode=render_mode, infos=infos)
 
 
 def make_env(
@@ -272,11 +325,12 @@ def make_env(
     observer: Observer | None = None,
     seed: int | None = None,
     render_mode: str | None = None,
+    infos: Literal["flat", "rich"] = "flat",
 ) -> TrafficEnv:
-    """The PettingZoo env for ``config`` (a full ``Config`` or its ``sim`` section)."""
+    """The PettingZoo env for ``config`` (a full ``Config`` or its ``sim`` section); its
+    step infos ``infos`` "flat" (numbers only) or "rich" (see the module docstring)."""
     if isinstance(config, Config):
         seed = config.seed if seed is None else seed
         config = config.sim
-    return TrafficEnv(
-        config, seed=0 if seed is None else seed, observer=observer, render_mode=render_mode
-    )
+    seed = 0 if seed is None else seed
+    return TrafficEnv(config, seed=seed, observer=observer, render_mode=render_mode, infos=infos)

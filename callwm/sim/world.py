@@ -32,7 +32,7 @@ from callwm.sim.collision import agents_hit, boxes_overlap
 from callwm.sim.network import read_network
 from callwm.sim.offroad import DrivableMask
 from callwm.sim.pairs import agent_view
-from callwm.sim.reward import reward_terms
+from callwm.sim.reward import TERMS, reward_terms
 from callwm.sim.routes import Route, plan_route
 from callwm.sim.session import SumoSession
 from callwm.sim.traffic import SIZE, Background, Traffic
@@ -44,6 +44,7 @@ SLOT = 8.0  # m of lane per agent start slot (a 5 m car and a 3 m gap)
 FREE_AHEAD, FREE_BEHIND = 3.0, 10.0  # m of free lane a joining agent needs
 JOIN_RETRY = 5  # steps to wait after finding no free start point
 COHORT_ROUNDS = 100  # rounds of start-point draws for a fixed cohort (sim.respawn false)
+START_WAIT = 600  # steps of traffic an episode's start waits at most for a free start point
 
 
 @dataclass
@@ -122,22 +123,37 @@ class World:
         for _ in range(cfg.warmup_steps):
             self._sumo_step()
         self.bg = self.traffic.read()
+        self._place_agents()
         self.bg_intentions = self.traffic.intentions()  # all: agents have not joined yet
-        # the episode starts with its agents where there is room; a fixed cohort
-        # (sim.respawn false) must start complete, so it looks harder
-        for _ in range(10 if cfg.respawn else COHORT_ROUNDS):
-            self._next_join = 0
-            self._join()
-            if len(self.fleet) == cfg.agents:
-                break
-        if not cfg.respawn and len(self.fleet) < cfg.agents:
-            self.close()
-            raise UserError(
-                f"only {len(self.fleet)} of sim.agents={cfg.agents} found a free start point "
-                f"on map '{self.map.name}'; lower sim.agents or sim.vehicles"
-            )
         self._snapshot()
         return self.state
+
+    def _place_agents(self) -> None:
+        """The episode starts with its agents where there is room: at least one (all of a
+        fixed cohort, sim.respawn false, which looks harder). While not one start point is
+        free the traffic runs on, up to START_WAIT steps (``start_wait``: how many it
+        took); a road still full then is a ``UserError`` naming it and its density."""
+        cfg = self.cfg
+        for self.start_wait in range(START_WAIT + 1):
+            for _ in range(10 if cfg.respawn else COHORT_ROUNDS):
+                self._next_join = 0
+                self._join()
+                if len(self.fleet) == cfg.agents:
+                    return
+            if self.fleet or self.start_wait == START_WAIT:
+                break
+            self._sumo_step()
+            self.bg = self.traffic.read()
+        if self.fleet and cfg.respawn:
+            return
+        self.close()
+        found = f"only {len(self.fleet)} of sim.agents={cfg.agents}"
+        if not self.fleet:
+            found = f"no agent in {START_WAIT * cfg.dt:g} s of traffic (sim.agents={cfg.agents})"
+        raise UserError(
+            f"{found} found a free start point on map '{self.map.name}' at "
+            f"sim.vehicles={cfg.vehicles}; lower sim.agents or sim.vehicles"
+        )
 
     def close(self) -> None:
         if self.session is not None:
@@ -202,7 +218,7 @@ class World:
         ]
         self.collisions += int(collided.sum())
         due = f.due_waypoints(cfg.dt * cfg.reward.target_speed)
-        info = _infos(f, terms, ttc, closing, collided, offroad, ev, due, ends)
+        info = _infos(f, terms, ttc, closing, collided, offroad, ev.reached, ev.missed, due, ends)
         result = StepResult(f.ids.copy(), reward, done, ends, info)
         gone = None
         if done.any():
@@ -213,6 +229,20 @@ class World:
             self._join()
         self._snapshot(gone)
         return result
+
+    def start_infos(self, ids: list[int]) -> list[dict]:
+        """The step infos' fields for live agents ``ids`` where they start (at reset or
+        on joining): no reward or waypoint yet, their TTC and contacts as they stand."""
+        f = self.fleet
+        rows = np.flatnonzero(np.isin(f.ids, ids))
+        if not len(rows):
+            return []
+        collided, ttc, closing, _, _ = self._contacts(self.bg)
+        offroad = ~self.drivable.contains(f.pos)
+        zero, none = np.zeros(len(f), np.int64), [None] * len(f)
+        terms = dict.fromkeys(TERMS, zero.astype(np.float64))
+        infos = _infos(f, terms, ttc, closing, collided, offroad, zero, zero, zero, none)
+        return [infos[r] for r in rows.tolist()]
 
     def _contacts(self, bg: Background) -> tuple[np.ndarray, ...]:
         """From one view of every vehicle from every agent: (A,) collided, (A,) TTC, closing
@@ -341,8 +371,9 @@ def _sizes(n: int) -> np.ndarray:
 
 
 def _infos(
-    f: Fleet, terms: dict[str, np.ndarray], ttc, closing, collided, offroad, ev, due, ends
-) -> list:
+    f: Fleet, terms: dict[str, np.ndarray], ttc, closing, collided, offroad, reached, missed,
+    due, ends,
+) -> list:  # fmt: skip
     """Per agent: its id, weighted reward terms, TTC (and whether some vehicle closes in),
     speed, flags and waypoint counts."""
     names = tuple(terms)
@@ -370,8 +401,8 @@ def _infos(
             f.v.tolist(),
             collided.tolist(),
             offroad.tolist(),
-            ev.reached.tolist(),
-            ev.missed.tolist(),
+            reached.tolist(),
+            missed.tolist(),
             f.n_wp.tolist(),
             due.tolist(),
             (f.reached / f.n_wp).tolist(),

@@ -76,10 +76,10 @@ def test_prefill_holds_each_random_action_for_prefill_hold_steps(smoke_cfg):
     assert len({tuple(row) for row in chosen[::5]}) > 1  # then drawn anew
 
 
-def test_an_episode_that_starts_without_agents_steps_on(smoke_cfg):
+def test_an_episode_on_a_busy_road_starts_with_an_agent_and_steps_on(smoke_cfg):
     """On a busy road every start point can be taken at reset (sim.respawn): the episode
-    runs with no agent, the policy step predicts for nobody, and the next episode starts
-    when it ends. Measured: episode seed 8 of this two-lane road starts with 0 of 4 agents."""
+    starts once traffic frees one (episode seed 8 of this two-lane road: after 2.1 s), and
+    fewer than sim.agents drive while the others wait for room."""
     cfg = dataclasses.replace(
         smoke_cfg, sim=dataclasses.replace(smoke_cfg.sim, map="two_lane", vehicles=150, agents=4)
     )
@@ -92,5 +92,4 @@ def test_an_episode_that_starts_without_agents_steps_on(smoke_cfg):
             live.append(int(rt.rollout.live.sum()))
     finally:
         rt.close()
-    assert live[0] == 0  # the first episode: no agent joined
-    assert max(live) > 0  # a later one has agents: the rollout did not stall
+    assert 1 <= min(live) and max(live) < 4  # never empty; fewer than sim.agents

@@ -63,9 +63,9 @@ def test_rewards_equal_the_sum_of_reported_terms_and_obs_match_the_space():
         for _ in range(50):
             obs, rew, term, trunc, info = env.step({n: int(rng.integers(15)) for n in env.agents})
             for n, r in rew.items():
-                if "reward_terms" in info[n]:
-                    assert np.isclose(r, sum(info[n]["reward_terms"].values()))
-                    assert info[n]["vehicle_id"] == int(n.split("_")[1])
+                terms = [v for k, v in info[n].items() if k.startswith("reward/")]
+                assert len(terms) == 8 and np.isclose(r, sum(terms))
+                assert info[n]["vehicle_id"] == int(n.split("_")[1])
             assert set(env.agents) <= set(obs)
             state = env.world_state
             assert set(agent_name(i) for i in state.ids[state.agent_rows]) >= set(env.agents)
@@ -272,3 +272,101 @@ def test_pickled_copies_draw_their_own_episodes():
     finally:
         a.close()
         b.close()
+
+
+def _check_flat(infos: dict, names) -> None:
+    from callwm.sim.env import END_REASONS, INFO_KEYS
+
+    assert set(infos) == set(names)
+    for info in infos.values():
+        assert list(info) and set(info) == set(INFO_KEYS)
+        assert all(isinstance(v, int | float) for v in info.values())  # bools are ints
+        assert 0 <= info["end"] < len(END_REASONS)
+
+
+def test_infos_are_the_same_flat_numbers_at_reset_on_joining_and_at_every_step():
+    env = make_env(CFG)
+    try:
+        obs, infos = env.reset(seed=5)
+        _check_flat(infos, env.agents)
+        assert all(i["joined"] and i["ttc"] > 0 and i["reward/time"] == 0 for i in infos.values())
+        joins, ends = 0, set()
+        while env.agents:
+            _, rew, term, trunc, infos = env.step(dict.fromkeys(env.agents, 12))  # speed up
+            _check_flat(infos, set(rew))
+            joins += sum(i["joined"] for i in infos.values())
+            ends |= {env.metadata["end_reasons"][i["end"]] for i in infos.values()}
+            for n, i in infos.items():
+                assert np.isclose(rew[n], sum(v for k, v in i.items() if k.startswith("reward/")))
+                assert (i["end"] != 0) == term[n]
+        assert joins > 0 and "none" in ends and len(ends) > 1
+    finally:
+        env.close()
+
+
+def test_rich_infos_keep_the_reward_terms_together_and_the_end_reason_named():
+    from callwm.sim.reward import TERMS
+
+    env = make_env(COHORT, infos="rich")
+    try:
+        _, infos = env.reset(seed=2)
+        assert all(i["reward_terms"] == dict.fromkeys(TERMS, 0.0) for i in infos.values())
+        ends = set()
+        while env.agents:
+            _, rew, _, _, infos = env.step(dict.fromkeys(env.agents, 14))
+            for n, i in infos.items():
+                assert np.isclose(rew[n], sum(i["reward_terms"].values()))
+                ends.add(i["end"])
+        assert None in ends and ends - {None} <= {"collision", "offroad", "destination"}
+    finally:
+        env.close()
+
+
+def test_actions_for_agents_that_ended_are_ignored_and_counted():
+    from gymnasium.error import InvalidAction
+
+    env = make_env(COHORT)
+    try:
+        env.reset(seed=2)
+        while env.agents == env.possible_agents:
+            env.step(dict.fromkeys(env.agents, 14))  # brake hard, left: off the road
+        gone = [n for n in env.possible_agents if n not in env.agents]
+        with pytest.raises(InvalidAction, match=f"'{gone[0]}' is 15"):
+            env.step({**dict.fromkeys(env.agents, 7), gone[0]: 15})
+        with pytest.raises(InvalidAction, match="'agent_9', which is not a live agent"):
+            env.step({"agent_9": 7})
+        steps = env.world.steps
+        _, rew, _, _, infos = env.step(dict.fromkeys(env.possible_agents, 7))
+        assert env.world.steps == steps + 1 and set(rew).isdisjoint(gone)
+        assert [i["ignored_actions"] for i in infos.values()] == [len(gone)] * len(infos)
+    finally:
+        env.close()
+
+
+BUSY = SimConfig(map="two_lane", vehicles=150, agents=4, max_steps=100)  # reset seed 8: full
+
+
+def test_an_episode_on_a_busy_road_waits_for_a_free_start_point_and_never_starts_empty():
+    env = make_env(BUSY)
+    try:
+        _, infos = env.reset(seed=8)  # every start point is taken after the warm-up
+        assert env.agents and set(infos) == set(env.agents)
+        assert 0 < env.world.start_wait < 100 and env.world.steps == 0
+        assert env.world_state.step == 0 and env.world.fleet.age.tolist() == [0] * len(env.agents)
+    finally:
+        env.close()
+
+
+def test_a_road_that_frees_no_start_point_in_time_is_a_clear_error(monkeypatch):
+    from callwm.errors import UserError
+    from callwm.sim import world
+
+    monkeypatch.setattr(world, "START_WAIT", 5)
+    env = make_env(BUSY)
+    try:
+        with pytest.raises(UserError, match=r"^no agent in 0.5 s of traffic \(sim.agents=4\) "
+                           r"found a free start point on map 'two_lane' at sim.vehicles=150"):  # fmt: skip
+            env.reset(seed=8)
+        assert env.world.session is None
+    finally:
+        env.close()

@@ -48,7 +48,7 @@ def test_vec_env_slots_keep_the_sb3_vec_env_contract():
                     assert space.contains(infos[i]["terminal_observation"])
                     assert np.isfinite(infos[i]["episode"]["r"]) and infos[i]["episode"]["l"] >= 1
                     truncated = infos[i]["TimeLimit.truncated"]
-                    assert truncated == (infos[i]["end"] is None)
+                    assert truncated == (infos[i]["end"] == 0)  # END_REASONS[0]: "none"
                     cut += truncated
             if t % 60 == 0:  # the time limit: every slot with an agent is cut
                 assert all(d or not i["active"] for d, i in zip(done, infos, strict=True))
