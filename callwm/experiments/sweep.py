@@ -16,6 +16,7 @@ from callwm.errors import UserError
 from callwm.experiments.jobs import default_jobs, run_all
 from callwm.io import atomic_write_json, atomic_write_text
 from callwm.marl.checkpoints import load_ranges
+from callwm.report.intervals import Interval, cell, run_interval
 from callwm.report.plots import save_figure
 from callwm.runs import create_run_dir
 from callwm.tables import markdown_table
@@ -47,22 +48,29 @@ def sweep(
     rows = []
     for value, _ in trials:
         row: dict[str, Any] = {"value": value}
+        runs = []
         for seed in cfg.seeds:
             m = json.loads((run_dir(value, seed) / "metrics.json").read_text())
             ranges = load_ranges(run_dir(value, seed))
-            end = float(np.mean(ranges["ranges"])) if ranges is not None else float("nan")
-            for key, v in (
-                ("returns", m["avg_return"]),
-                ("bandwidth_mb", m["bandwidth_mb"]),
-                (iou, m.get(iou, float("nan"))),
-                ("final_range", end),
-            ):
-                row.setdefault(key, []).append(v)
+            m["final_range"] = float(np.mean(ranges["ranges"])) if ranges is not None else None
+            runs.append(m)
+        for key, metric in SWEEP_KEYS.items():
+            row[key] = [m.get(metric or iou) for m in runs]
+            iv = run_interval([m for m in runs if m.get(metric or iou) is not None], metric or iou)
+            row[f"{key}_interval"] = None if iv is None else iv.as_dict()
         rows.append(row)
     _sweep_report(out_dir, param, rows, cfg, iou)
     return out_dir
 
 
+# sweep.json key -> metrics.json key (None: the prediction IoU at the shortest horizon)
+SWEEP_KEYS = {
+    "success_rate": "success_rate",
+    "returns": "avg_return",
+    "bandwidth_mb": "bandwidth_mb",
+    "iou": None,
+    "final_range": "final_range",
+}
 SWEEP_PANELS = (  # sweep.json key, axis label
     ("returns", "average return"),
     ("bandwidth_mb", "MB per 0.1 s"),
@@ -76,30 +84,38 @@ def _sweep_report(out_dir: Path, param: str, rows: list[dict], cfg: Config, iou:
         x = [float(r["value"]) for r in rows]
     except ValueError:  # non-numeric values: evenly spaced, labelled
         x = list(range(len(rows)))
-    panels = (*SWEEP_PANELS, (iou, f"prediction IoU at {iou[4:]} steps"))
+    panels = (*SWEEP_PANELS, ("iou", f"prediction IoU at {iou[4:]} steps"))
     fig, axes = plt.subplots(1, len(panels), figsize=(13, 3.4))
     for ax, (key, label) in zip(axes, panels, strict=True):
-        mean = np.array([np.mean(r[key]) for r in rows])
-        std = np.array([np.std(r[key]) for r in rows])
-        ax.errorbar(x, mean, yerr=std, marker="o", capsize=3)
+        ivs = [
+            r[f"{key}_interval"] or {"mean": np.nan, "low": np.nan, "high": np.nan} for r in rows
+        ]
+        mean = np.array([iv["mean"] for iv in ivs])
+        err = np.array([[iv["mean"] - iv["low"], iv["high"] - iv["mean"]] for iv in ivs]).T
+        ax.errorbar(x, mean, yerr=err, marker="o", capsize=3)
         ax.set_xlabel(param)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     fig.suptitle(f"Return, bandwidth and prediction accuracy against {param} ({cfg.setting})")
     save_figure(fig, out_dir / "sweep.png")
-    keys = ("returns", "bandwidth_mb", iou, "final_range")
+    header = [param, "success rate (%)", "avg return", "bandwidth (MB / 0.1 s)"]
+    header += [f"IoU @{iou[4:]}", "final range (m)"]
     table = markdown_table(
-        [param, "avg return", "bandwidth (MB / 0.1 s)", f"IoU @{iou[4:]}", "final range (m)"],
-        [[r["value"], *(float(np.mean(r[k])) for k in keys)] for r in rows],
-        digits=4,
+        header, [[r["value"], *(_cell(r[f"{k}_interval"]) for k in SWEEP_KEYS)] for r in rows]
     )
     atomic_write_json(out_dir / "sweep.json", rows)
     atomic_write_text(
         out_dir / "report.md",
         f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`, "
         f"{cfg.train.steps} training steps; final range: the mean over the agent slots "
-        f"of the ranges training ended with\n\n{table}\n![sweep](sweep.png)\n",
+        f"of the ranges training ended with. Every cell: the mean over seeds and its 95 % "
+        f"interval [low, high], over seeds and each seed's agent episodes for success and "
+        f"return (`callwm.report.intervals`)\n\n{table}\n![sweep](sweep.png)\n",
     )
+
+
+def _cell(iv: dict[str, float] | None) -> str:
+    return cell(None if iv is None else Interval(**iv), digits=4)
 
 
 def parse_values(text: str) -> list[str]:

@@ -22,6 +22,7 @@ from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
 from callwm.marl.evaluate import map_eval_dir  # noqa: E402
 from callwm.marl.learner import CURVES  # noqa: E402
+from callwm.report.intervals import cell, paired_difference, run_interval  # noqa: E402
 from callwm.report.paper import (  # noqa: E402
     ACCURACY_DIFFERENCE,
     TESTING_DIFFERENCE,
@@ -30,7 +31,7 @@ from callwm.report.paper import (  # noqa: E402
 )
 from callwm.report.plots import curves_with_spread, plot_spread, save_figure  # noqa: E402
 from callwm.settings import SETTINGS  # noqa: E402
-from callwm.tables import markdown_table, mean_std  # noqa: E402
+from callwm.tables import markdown_table  # noqa: E402
 
 
 def label(setting: str) -> str:
@@ -83,6 +84,11 @@ def _prediction_strip(example: dict[str, np.ndarray], path: Path, title: str) ->
     return save_figure(fig, path)
 
 
+INTERVAL_NOTE = (
+    "Every cell: the mean over seeds and its 95 % interval [low, high], drawn over seeds"
+    " and, for success, collisions and return, over each seed's agent episodes; a value"
+    " alone is one seed of a metric without episode records."
+)
 TTC_NOTE = (
     "Avg TTC, every step: the mean over all agent-steps, a step with nobody closing in"
     " counting at the TTC cap (`sim.reward.ttc_max`). Avg TTC, closing in: the mean over"
@@ -105,9 +111,10 @@ BEV_ERROR_NOTE = (
 )
 
 
-def _values(ms: list[dict[str, Any]], key: str) -> list[float]:
-    """The runs' values of ``key``, where a run has one (None: undefined there)."""
-    return [m[key] for m in ms if m.get(key) is not None]
+def _cell(ms: list[dict[str, Any]], key: str) -> str:
+    """A table cell: the runs' mean of ``key`` and its 95 % interval over seeds and
+    episodes (``callwm.report.intervals``); runs where it is undefined are left out."""
+    return cell(run_interval([m for m in ms if m.get(key) is not None], key))
 
 
 def _horizon_curves(
@@ -206,19 +213,23 @@ def write_report(
     keys = ("success_rate", "avg_ttc", "avg_ttc_closing", "collision_rate", "avg_return")
     rows = [
         [label(s)]
-        + [mean_std(_values(ms, k)) for k in keys]
+        + [_cell(ms, k) for k in keys]
         + [paper_cell(s, ("success_rate", "avg_ttc", "collision_rate"))]
         for s, ms in metrics.items()
     ]
-    lines += ["## Testing results", "", markdown_table(header, rows), TTC_NOTE, ""]
+    lines += ["## Testing results", "", markdown_table(header, rows), INTERVAL_NOTE, TTC_NOTE]
+    collapsed = collapsed_runs(metrics)
+    if collapsed:
+        lines.append("Evaluates as one action: " + "; ".join(collapsed) + ".")
+    lines.append("")
     lines += [TESTING_DIFFERENCE + " " + budget_difference(meta), ""]
     accuracy = tuple(f"latent_accuracy@{h}" for h in horizons)
     header = ["setting", "bandwidth (MB / 0.1 s)"]
     header += [f"latent accuracy @{h} (%)" for h in horizons]
     header.append("paper: bandwidth / " + " / ".join(f"@{h}" for h in horizons))
     rows = [
-        [label(s), mean_std(_values(ms, "bandwidth_mb"))]
-        + [mean_std(_values(ms, k)) for k in accuracy]
+        [label(s), _cell(ms, "bandwidth_mb")]
+        + [_cell(ms, k) for k in accuracy]
         + [paper_cell(s, ("bandwidth_mb", *accuracy))]
         for s, ms in metrics.items()
     ]
@@ -231,8 +242,7 @@ def write_report(
         lines += _scale(scale, horizons)
     header = ["setting"] + [f"IoU @{h}" for h in horizons] + [f"AP @{h}" for h in horizons]
     rows = [
-        [label(s)]
-        + [mean_std(_values(ms, f"{key}@{h}")) for key in ("iou", "occupancy_ap") for h in horizons]
+        [label(s)] + [_cell(ms, f"{key}@{h}") for key in ("iou", "occupancy_ap") for h in horizons]
         for s, ms in metrics.items()
     ]
     lines += ["## Vehicle-occupancy prediction", "", markdown_table(header, rows)]
@@ -320,7 +330,7 @@ def _generalisation(runs, meta, horizons) -> list[str]:
             )
             ms = read_metrics({s: runs[s]}, folder).get(s, [])
             rows.append([label(s), f"`{road}`" + (" (trained)" if road == meta["map"] else "")]
-                        + [mean_std(_values(ms, k)) for k in keys])  # fmt: skip
+                        + [_cell(ms, k) for k in keys])  # fmt: skip
     return [
         "## Generalisation to other roads",
         "",
@@ -340,68 +350,76 @@ def _scale(scale: dict[int, dict[str, list[Path]]], horizons) -> list[str]:
     rows = []
     for n, runs in scale.items():
         for s, ms in read_metrics(runs).items():
-            rows.append([label(s), str(n)] + [mean_std(_values(ms, k)) for k in keys])
+            rows.append([label(s), str(n)] + [_cell(ms, k) for k in keys])
     rows.sort(key=lambda r: r[0])  # a setting's counts side by side, in the order given
     return ["## Scale", "", markdown_table(header, rows), ""]
 
 
-def _paired(lsi: dict, local: dict, key: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """LSI's and local's values of ``key`` on the evaluation seeds both have, (n,) each."""
-    pairs = [
-        (lsi[s][key], local[s][key])
-        for s in sorted(lsi)
-        if key in lsi[s] and key in local.get(s, {})
-    ]
-    return tuple(np.array(pairs, np.float64).T) if pairs else None
-
-
-def _versus(name: str, a: np.ndarray, b: np.ndarray) -> str:
-    diffs = a - b
-    gain = diffs.mean()
-    if abs(gain) < 0.0005:  # prints as +0.000: no verdict at the precision shown
-        verdict = "LSI level with local"
+def _claim(a: list[dict], b: list[dict], key: str, name: str, digits: int) -> str | None:
+    """One pairwise claim: a minus b on ``key``, paired by seed, with its interval."""
+    res = paired_difference(a, b, key)
+    if res is None:
+        return None
+    iv, _ = res
+    if iv.low == iv.high:
+        verdict = "one seed and no episode records: no interval"
+    elif iv.excludes(0.0):
+        verdict = "LSI ahead" if iv.mean > 0 else "LSI behind"
     else:
-        verdict = "LSI better" if gain > 0 else "LSI not better"
-    per_seed = ", ".join(f"{d:+.3f}" for d in diffs)
-    return (
-        f"{name} LSI {a.mean():.3f} vs local {b.mean():.3f} ({verdict}, {gain:+.3f}; "
-        f"LSI ahead in {int((diffs > 0).sum())} of {len(diffs)} seeds: {per_seed})"
-    )
+        verdict = "not resolved: the interval holds 0"
+    d = digits
+    return f"{name} {iv.mean:+.{d}f} [{iv.low:+.{d}f}, {iv.high:+.{d}f}] ({verdict})"
+
+
+def collapsed_runs(metrics: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """Each run that evaluates as one action (``collapsed`` in its metrics.json)."""
+    return [
+        f"{label(s)} (evaluation seed {m['eval_seed']}: one action in "
+        f"{m['action_share']:.1f} % of the agent-steps, entropy {m['action_entropy']:.2f} nats)"
+        for s, ms in metrics.items()
+        for m in ms
+        if m.get("collapsed")
+    ]
 
 
 def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
-    """One paragraph: does LSI beat local on prediction accuracy (and return), by how much
-    (per seed, runs paired by their evaluation traffic seed), at what bandwidth."""
+    """One paragraph: LSI against local and against full on success, return and
+    prediction IoU, each a difference paired by evaluation seed with its 95 % interval
+    (``callwm.report.intervals``), at what bandwidth, and which policies collapsed."""
     if "lsi" not in metrics or "local" not in metrics:
         return "LSI and local were not both run; no comparison."
-    lsi = {m["eval_seed"]: m for m in metrics["lsi"]}
-    local = {m["eval_seed"]: m for m in metrics["local"]}
-    parts, best = [], 0.0
-    for h in horizons:
-        pair = _paired(lsi, local, f"iou@{h}")
-        if pair is not None:
-            best = max(best, float(pair[0].max()), float(pair[1].max()))
-            parts.append(_versus(f"at {h} steps", *pair))
+    claims = [("success_rate", "success", 1), ("avg_return", "return", 1)]
+    claims += [(f"iou@{h}", f"vehicle-occupancy IoU at {h} steps", 3) for h in horizons]
+    parts = []
+    for other in ("local", "full"):
+        if other not in metrics:
+            continue
+        said = [_claim(metrics["lsi"], metrics[other], *c) for c in claims]
+        said = [c for c in said if c is not None]
+        if said:
+            parts.append(f"LSI against {label(other)}: " + "; ".join(said))
+    seeds = sorted({m["eval_seed"] for m in metrics["lsi"]})
+    text = (
+        "Differences paired by evaluation seed (mean [95 % interval] over seeds and "
+        f"episodes, evaluation seeds {seeds}). " + ". ".join(parts) + "."
+    )
     bw = np.mean([m["bandwidth_mb"] for m in metrics["lsi"]])
     full_bw = [m["bandwidth_mb"] for m in metrics.get("full", [])]
-    cost = f"LSI sends {bw:.4f} MB per 0.1 s"
-    if full_bw:
-        cost += f" against {np.mean(full_bw):.4f} MB with full sharing"
-    if not parts:
-        return cost + "; no prediction-accuracy numbers were available."
-    seeds = sorted(set(lsi) & set(local))
-    text = (
-        "Vehicle-occupancy prediction IoU, mean over seeds: "
-        + "; ".join(parts)
-        + f". {cost} (evaluation traffic seeds {seeds})."
+    text += f" LSI sends {bw:.4f} MB per 0.1 s"
+    if full_bw and np.mean(full_bw) > 0:
+        text += f", {100 * bw / np.mean(full_bw):.0f} % of full sharing's {np.mean(full_bw):.4f} MB"
+    text += "."
+    best = max(
+        (m.get(f"iou@{h}") or 0.0 for ms in metrics.values() for m in ms for h in horizons),
+        default=0.0,
     )
-    returns = _paired(lsi, local, "avg_return")
-    if returns is not None:
-        text += " Average return: " + _versus("", *returns).lstrip() + "."
     if best == 0.0:
         text += (
             " Neither world model predicts any vehicle pixel at this training budget, so"
             " this run cannot tell the settings apart on prediction; train longer"
             " (train.steps) or with a larger model."
         )
+    collapsed = collapsed_runs(metrics)
+    if collapsed:
+        text += " Evaluates as one action, whatever it sees: " + "; ".join(collapsed) + "."
     return text

@@ -30,7 +30,8 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     for column in ("avg TTC, every step (s)", "avg TTC, closing in (s)", "latent accuracy @5 (%)"):
         assert column in report
     assert "| Local obs. |" in report and "| LSI (CALL) |" in report
-    assert any(f"LSI {v}" in report for v in ("better", "not better", "level with local"))
+    assert "LSI against Local obs.: success " in report  # a paired difference, with interval
+    assert "95 % interval" in report
     figures = ("learning_curves.png", "prediction_error.png", "bev_pixel_error.png")
     for fig in (*figures, "prediction_strip_lsi.png"):
         assert (out / "figures" / fig).read_bytes()[:4] == b"\x89PNG"
@@ -38,6 +39,9 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
         run = out / "runs" / f"{setting}-seed0"
         m = json.loads((run / "metrics.json").read_text())
         assert m["setting"] == setting
+        per = m["per_episode"]  # the episodes the report's intervals are drawn over
+        assert len(per["reached"]) == m["episodes"] and sum(per["steps"]) == m["agent_steps"]
+        assert isinstance(m["collapsed"], bool) and 0.0 < m["action_share"] <= 100.0
         for h in smoke_cfg.eval.horizons:
             assert 0.0 <= m[f"iou@{h}"] <= 1.0 and 0.0 <= m[f"occupancy_ap@{h}"] <= 1.0
             assert 0.0 <= m[f"latent_accuracy@{h}"] <= 100.0

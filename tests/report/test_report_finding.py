@@ -1,37 +1,61 @@
-"""The report's one-paragraph finding on LSI against local."""
+"""The report's one-paragraph finding: LSI against local and against full, each claim a
+difference paired by seed with its interval, and the policies that collapsed."""
 
 from callwm.report.experiment import finding
 
 
-def _m(seed, iou5, bw=0.01, ret=-10.0):
-    return {"eval_seed": seed, "iou@5": iou5, "bandwidth_mb": bw, "avg_return": ret}
+def _episodes(success: int, n: int = 40) -> dict:
+    """n episodes of 10 waypoints, ``success`` of every 10 episodes reaching all."""
+    reached = [10 if i % 10 < success else 0 for i in range(n)]
+    return {
+        "reached": reached,
+        "planned": [10] * n,
+        "returns": [float(r) for r in reached],
+        "steps": [50] * n,
+        "collided": [r == 0 for r in reached],
+    }
 
 
-def test_finding_pairs_runs_by_seed_and_counts_wins():
+def _m(seed, success, iou5=0.2, bw=0.01, **kw):
+    per = _episodes(success)
+    return {
+        "eval_seed": seed,
+        "iou@5": iou5,
+        "bandwidth_mb": bw,
+        "success_rate": 10.0 * success,
+        "avg_return": sum(per["returns"]) / len(per["returns"]),
+        "per_episode": per,
+        **kw,
+    }
+
+
+def test_finding_states_each_claim_as_a_paired_difference_with_its_interval():
     metrics = {
-        "lsi": [_m(10001, 0.30, ret=-5.0), _m(10000, 0.25, ret=-7.0)],  # out of order
-        "local": [_m(10000, 0.20, ret=-9.0), _m(10001, 0.32, ret=-8.0)],
-        "full": [_m(10000, 0.5, bw=2.0)],
+        "lsi": [_m(10001, 9, 0.30), _m(10000, 8, 0.25)],  # out of order: paired by seed
+        "local": [_m(10000, 2, 0.20), _m(10001, 3, 0.32)],
+        "full": [_m(10000, 8, 0.5, bw=0.1), _m(10001, 9, 0.5, bw=0.1)],
     }
     text = finding(metrics, [5])
-    # means 0.275 vs 0.260; seed 10000 +0.050, seed 10001 -0.020
-    assert "LSI 0.275 vs local 0.260 (LSI better, +0.015" in text
-    assert "LSI ahead in 1 of 2 seeds: +0.050, -0.020" in text
-    assert "against 2.0000 MB with full sharing" in text
-    assert "Neither world model" not in text
-    # returns -6.0 vs -8.5: seed 10000 +2.0, seed 10001 +3.0
+    # success: seed 10000 80 - 20, seed 10001 90 - 30: +60 points, far from zero
+    assert "LSI against Local obs.: success +60.0 [" in text
+    claim = text.split("LSI against Local obs.: success ")[1].split(")")[0]
+    low = float(claim.split("[")[1].split(",")[0])
+    assert 30 < low < 60 and "(LSI ahead" in text.split("; return")[0]
+    # IoU has no episode records: drawn over the two seeds' differences (+0.05, -0.02)
+    assert "IoU at 5 steps +0.015 [-0.020, +0.050] (not resolved: the interval holds 0)" in text
+    # against full: the same success in both seeds, so the interval is [0, 0]
+    assert "LSI against Full obs.: success +0.0" in text
+    assert "10 % of full sharing's 0.1000 MB" in text
+    assert "Neither world model" not in text and "one action" not in text
+
+
+def test_finding_flags_collapsed_policies_and_empty_predictions():
+    still = {"collapsed": True, "action_share": 97.5, "action_entropy": 0.12}
+    metrics = {"lsi": [_m(1, 5, 0.0, **still)], "local": [_m(1, 5, 0.0)]}
+    text = finding(metrics, [5])
+    assert "Neither world model predicts" in text
     assert (
-        "Average return: LSI -6.000 vs local -8.500 (LSI better, +2.500; LSI ahead in 2 of 2"
-        in text
+        "one action, whatever it sees: LSI (CALL) (evaluation seed 1: one action in 97.5 %" in text
     )
-
-
-def test_finding_says_when_no_model_predicts_vehicles():
-    text = finding({"lsi": [_m(1, 0.0)], "local": [_m(1, 0.0)]}, [5])
-    assert "LSI level with local, +0.000" in text and "Neither world model predicts" in text
-    # a gain that rounds to +0.000 at the precision shown gets no verdict either way
-    tiny = finding({"lsi": [_m(1, 0.1002)], "local": [_m(1, 0.1)]}, [5])
-    assert "(LSI level with local, +0.000; LSI ahead in 1 of 1" in tiny
-    worse = finding({"lsi": [_m(1, 0.09)], "local": [_m(1, 0.1)]}, [5])
-    assert "(LSI not better, -0.010;" in worse
-    assert finding({"lsi": [_m(1, 0.1)]}, [5]).startswith("LSI and local were not both run")
+    assert "one seed and no episode records: no interval" in text  # IoU with one seed
+    assert finding({"lsi": [_m(1, 1)]}, [5]).startswith("LSI and local were not both run")
