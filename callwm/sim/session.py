@@ -14,6 +14,7 @@ import itertools
 import os
 import subprocess
 import warnings
+import weakref
 from pathlib import Path
 from typing import Literal
 
@@ -116,6 +117,9 @@ class SumoSession:
         self.simulation = self.api.simulation
         self.route = self.api.route
         self.closed = False
+        # a session never closed ends with its process (or its last reference) quietly: a
+        # traci one left open makes sumo print a socket error when the process exits
+        self._finalizer = weakref.finalize(self, _close_quietly, self.api, backend)
 
     def compiled(self, name: str):
         """``vehicle.<name>``: libsumo's compiled function without its Python wrapper (half
@@ -127,12 +131,22 @@ class SumoSession:
         self.api.simulationStep()
 
     def close(self) -> None:
-        global _libsumo_busy
         if self.closed:
             return
         self.closed = True
-        try:
-            self.api.close()
-        finally:
-            if self.backend == "libsumo":
-                _libsumo_busy = False
+        self._finalizer.detach()
+        _close(self.api, self.backend)
+
+
+def _close(api, backend: Backend) -> None:
+    global _libsumo_busy
+    try:
+        api.close()
+    finally:
+        if backend == "libsumo":
+            _libsumo_busy = False
+
+
+def _close_quietly(api, backend: Backend) -> None:
+    with contextlib.suppress(Exception):  # at exit sumo may be gone already
+        _close(api, backend)

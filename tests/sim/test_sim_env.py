@@ -370,3 +370,37 @@ def test_a_road_that_frees_no_start_point_in_time_is_a_clear_error(monkeypatch):
         assert env.world.session is None
     finally:
         env.close()
+
+
+def test_a_process_that_never_closes_its_envs_exits_without_a_sumo_message():
+    import subprocess
+    import sys
+
+    code = (
+        "import warnings; warnings.simplefilter('ignore')\n"
+        "from callwm.config import SimConfig\n"
+        "from callwm.sim.env import make_env\n"
+        "a, b = make_env(SimConfig(vehicles=20, agents=2)), make_env(SimConfig(vehicles=20, agents=2))\n"
+        "a.reset(seed=0); b.reset(seed=0)  # b on traci: a sumo subprocess\n"
+        "b.step(dict.fromkeys(b.agents, 7)); print(b.world.session.backend)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (proc.stdout, proc.stderr) == ("traci\n", "")
+
+
+def test_an_env_dropped_without_close_frees_libsumo_for_the_next():
+    import gc
+
+    env = make_env(COHORT)
+    env.reset(seed=0)
+    del env
+    gc.collect()
+    env = make_env(COHORT)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no traci fallback
+            env.reset(seed=0)
+        assert env.world.session.backend == "libsumo"
+    finally:
+        env.close()
