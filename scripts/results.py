@@ -5,6 +5,7 @@
     python scripts/results.py compare NAME --note TEXT [--minutes M] COMPARE_DIR
     python scripts/results.py render           # rewrite the tables in docs/ from results/
     python scripts/results.py render --check   # exit 1 if a table differs from its JSON
+    python scripts/results.py figures          # redraw the docs' figures from results/
 
 ``add`` files what ``callwm bench learn`` wrote into its run directories (long runs are
 started by hand, not by ``record``) in the same form, ``compare`` the metrics of a
@@ -14,7 +15,8 @@ separates them) under ``nice``, and writes
 and callwm versions), the note, and every command with the JSON object it printed
 (``scripts/filing.py``). In ``README.md`` and ``docs/*.md`` a table lives between
 ``<!-- results NAME TABLE -->`` and ``<!-- /results -->``; ``render`` replaces what is
-between them from ``results/NAME.json`` (``scripts/renderers/``).
+between them from ``results/NAME.json`` (``scripts/renderers/``); ``figures`` draws the
+PNGs of ``scripts/renderers/figures.py`` from theirs.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ if __package__ in (None, ""):  # run as a file: the repository root holds the pa
     sys.path.insert(0, str(ROOT))
 
 from scripts import filing  # noqa: E402
-from scripts.renderers import render  # noqa: E402
+from scripts.renderers import figures, render  # noqa: E402
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
@@ -51,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     cmp.add_argument("dir", help="the compare's --out directory")
     ren = sub.add_parser("render", help="rewrite the results tables in README.md and docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
+    sub.add_parser("figures", help="redraw the docs' figures from results/")
     argv = sys.argv[1:] if argv is None else argv
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parser.parse_args(argv[:cut])
@@ -71,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.action == "compare":
         print(filing.compare(args.name, args.note, args.dir, args.minutes, args.command))
+        return 0
+    if args.action == "figures":
+        for name in figures.FIGURES:
+            print(f"drawn: {figures.draw(name).relative_to(ROOT)}")
         return 0
     stale = []
     for path in PAGES:
