@@ -115,11 +115,9 @@ def budget(files: list[dict]) -> str:
     header = ["run", "setting", "seed", "trained", "selected policy's updates", "steps driven"]
     header += ["success % (95 % interval)", "episodes", "idle success %"]
     dates = sorted({d["date"] for d in files})
+    when = dates[0] if len(dates) == 1 else f"{dates[0]} to {dates[-1]}"
     names = ", ".join(f"`results/{d['name']}.json`" for d in files)
-    return (
-        table(header, rows)
-        + f"\n{dates[0]} to {dates[-1]}. Per-run notes, curves and collisions: {names}.\n"
-    )
+    return table(header, rows) + f"\n{when}. Per-run notes, curves and collisions: {names}.\n"
 
 
 def _budget_row(run: dict, point: dict, updates: int, idle: float | None, steps: int) -> list:
