@@ -34,7 +34,11 @@ Observations come from an ``Observer`` (default: ``VectorObserver``). ``env.worl
 is the current ``WorldState`` (all vehicles, their waypoints, the road geometry);
 ``state()`` a fixed-size vector of it for centralised critics (``state_space``).
 ``render_mode="rgb_array"``: ``render()`` returns a top-down RGB picture that follows the
-agents, (300, 600, 3) uint8 (``RENDER_SIZE``, 150 m x 75 m, north up).
+agents, (300, 600, 3) uint8 (``RENDER_SIZE``, 150 m x 75 m, north up); ``"human"`` shows
+it in a window where there is a display (``callwm.sim.window``).
+
+``callwm.sim.traffic_v0`` holds the PettingZoo-style entry points (``parallel_env``,
+``env``) that PettingZoo's own tests call.
 
 Copies in one process: SUMO's in-process library holds one simulation per process, so a
 second env in the same process runs on traci (a ``sumo`` subprocess, several times
@@ -61,6 +65,7 @@ from callwm.sim.dynamics import ACTIONS, IDLE
 from callwm.sim.observer import Observer
 from callwm.sim.reward import TERMS
 from callwm.sim.vector_observer import VectorObserver
+from callwm.sim.window import Window
 from callwm.sim.world import World
 from callwm.sim.world_state import WorldState
 
@@ -99,7 +104,7 @@ def flat_info(info: dict) -> dict[str, int | float | bool]:
 class TrafficEnv(ParallelEnv):
     metadata = {
         "name": "callwm_traffic_v0",
-        "render_modes": ["rgb_array"],
+        "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
         "end_reasons": END_REASONS,
     }
@@ -122,6 +127,7 @@ class TrafficEnv(ParallelEnv):
         self.infos = infos
         self._ended: set[str] = set()  # names whose episode ended (their actions are ignored)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
+        self._window = Window(self.metadata["render_fps"]) if render_mode == "human" else None
         self.world = World(cfg)
         self.observer = observer if observer is not None else VectorObserver()
         names = cfg.agents if not cfg.respawn else cfg.agents * (cfg.max_steps + 1)
@@ -198,11 +204,14 @@ class TrafficEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         """``rgb_array``: a ``RENDER_SIZE`` (300, 600, 3) uint8 RGB picture, north up at
         ``RENDER_PPM``, centred on the live agents (agents red, background traffic gray);
-        None without a render mode."""
+        None without a render mode. ``human``: the same picture in a window on screen
+        (``callwm.sim.window``; nothing where there is no display), and None."""
         if self.render_mode is None:
             return None
         if not self._reset_once:
             raise ResetNeeded("call reset() before render()")
+        if self._window is not None and not self._window.shows:
+            return None
         s = self.world.state
         if self._map_view is None:
             view = MapView(s.road, RENDER_PPM)
@@ -215,7 +224,11 @@ class TrafficEnv(ParallelEnv):
             pos = s.pos[live]
             self._render_centre = (pos.min(axis=0) + pos.max(axis=0)) / 2
         frame = draw_window(road_img, view, s, self._render_centre, RENDER_SIZE)
-        return np.ascontiguousarray(frame[..., ::-1])
+        frame = np.ascontiguousarray(frame[..., ::-1])
+        if self._window is None:
+            return frame
+        self._window.show(frame)
+        return None
 
     # ------------------------------------------------------------ episodes
 
@@ -311,6 +324,8 @@ class TrafficEnv(ParallelEnv):
 
     def close(self) -> None:
         self.world.close()
+        if self._window is not None:
+            self._window.close()
 
 
 def _copy_of(

@@ -216,12 +216,13 @@ def test_step_before_reset_and_after_the_end_raises_and_empty_steps_simulate_not
 def test_render_gives_the_documented_rgb_frame_and_modes_are_declared():
     from callwm.errors import UserError
 
-    with pytest.raises(UserError, match="render_mode 'human' is not supported"):
-        make_env(COHORT, render_mode="human")
+    with pytest.raises(UserError, match="render_mode 'ansi' is not supported"):
+        make_env(COHORT, render_mode="ansi")
     assert make_env(COHORT).render() is None
     env = make_env(COHORT, render_mode="rgb_array")
     try:
-        assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == 10
+        assert env.metadata["render_modes"] == ["human", "rgb_array"]
+        assert env.metadata["render_fps"] == 10
         env.reset(seed=0)
         frame = env.render()
         assert frame.dtype == np.uint8 and frame.shape == (300, 600, 3)
