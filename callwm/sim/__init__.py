@@ -1,4 +1,5 @@
-"""The SUMO traffic world: roads, vehicles, agents, rewards and the PettingZoo env."""
+"""The SUMO traffic world: roads, vehicles, agents, rewards, the PettingZoo env and its
+single-agent Gymnasium form."""
 
 
 def __getattr__(name: str):
@@ -7,6 +8,10 @@ def __getattr__(name: str):
         from callwm.sim.env import make_env
 
         return make_env
+    if name == "make_gym_env":  # registers the Gymnasium ids too (callwm.sim.gym_env)
+        from callwm.sim.gym_env import make_gym_env
+
+        return make_gym_env
     if name == "make_vec_env":
         try:
             from callwm.sim.vec_env import make_vec_env
