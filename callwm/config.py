@@ -117,7 +117,7 @@ class CommConfig:
     resync: bool = True
     # message tags (callwm.comm.auth): per-vehicle signatures, a shared-secret HMAC or none
     auth: Literal["none", "hmac", "ed25519", "ecdsa-p256"] = "ed25519"
-    tag_bytes: int = 16  # hmac: truncated tag length (4-32)
+    tag_bytes: int = 16  # hmac: truncated tag length (8-32)
     latency_steps: int = 0  # whole steps between send and delivery
     drop_prob: float = 0.0  # independent loss of each received copy
     max_age_steps: int = 5  # messages older than this are stale and dropped
@@ -266,7 +266,7 @@ RANGES: dict[str, str] = {
     "comm.c": "[0, 1000000]",
     "comm.eval_every": "[1, 1000000]",
     "comm.narrow_below": "[0, 1000000]",
-    "comm.tag_bytes": "[4, 32]",
+    "comm.tag_bytes": "[8, 32]",
     "comm.keyframe_every": "[1, 100000]",
     "comm.delta_history": "[1, 16]",
     "comm.latency_steps": "[0, 1000]",

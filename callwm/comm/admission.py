@@ -1,6 +1,7 @@
-"""Receiver-side checks of authentic, well-formed messages: range, age and replay.
+"""Receiver-side checks of authentic, well-formed messages: own, range, age and replay.
 
-A message is refused by a receiver when its claimed pose lies farther from the receiver
+A message is refused by a receiver when it claims the receiver itself as its sender (its
+own message reflected back: ``self``), when its claimed pose lies farther from the receiver
 than the range it arrived over, when it is older than ``max_age_ms`` or from the
 future, or when its sequence number is not newer than the last one accepted from that
 sender (a replay). A resync request (``callwm.comm.message.Requests``) claims no pose:
@@ -82,10 +83,14 @@ class Admission:
 
         Returns accepted (A, M) and the refusals counted by reason.
         """
+        own = receivers[:, None] == msgs.sender[None, :]  # (A, M) reflected back
+        refused = Counter(self=int((mask & own).sum()))
+        mask = mask & ~own
         stale = self._stale(now_ms, msgs)
         dist = np.linalg.norm(receiver_pos[:, None, :] - msgs.pose[None, :, :2], axis=-1)
         far = (dist > ranges[:, None] + POSE_TOLERANCE_M) & ~stale[None, :]  # (A, M)
-        ok, refused = self.timely(now_ms, receivers, msgs, mask & ~far)
+        ok, timely = self.timely(now_ms, receivers, msgs, mask & ~far)
+        refused.update(timely)
         refused["range"] = int((mask & far).sum())
         return ok, +refused
 

@@ -10,15 +10,20 @@ scheme:
   receiver check a message with the claimed sender's public key, as IEEE 1609.2 does with
   ECDSA P-256. A receiver holds no private key but its own, so no vehicle can sign as
   another. The tag is the 64-byte signature (P-256 as fixed-size r and s).
+  A P-256 signature is accepted in its low-s form only (s <= n / 2), so a body has one
+  valid signature, not two.
 - ``hmac``: HMAC-SHA256 under a per-vehicle key derived from a random run secret,
-  truncated to ``comm.tag_bytes``. Cheap, but every receiver must hold the run secret to
+  truncated to ``comm.tag_bytes`` (at least ``MIN_TAG_BYTES``: a guessed tag passes with
+  probability 2^-64 or less). Cheap, but every receiver must hold the run secret to
   check any sender, so it keeps out outsiders only: an insider can sign as anyone.
 - ``none``: no tag.
 
 The ``Keyring`` plays both sides of the simulated radio: ``tag`` signs as a vehicle with
 that vehicle's own credential (enrolling it on its first message); ``verify`` checks
-with what the certificate list says about the claimed sender, caching checked keys in a
-bounded LRU that only grows for certified senders.
+with what the certificate list says about the claimed sender (a certificate counts only
+for the vehicle id it names), caching checked keys in a bounded LRU that only grows for
+certified senders. Neither the authority nor a keyring can be pickled: credentials stay
+in the process that drew them.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ from callwm.errors import UserError
 Scheme = Literal["none", "hmac", "ed25519", "ecdsa-p256"]
 SIGNATURE_BYTES = 64  # Ed25519, and P-256's r and s as 32 bytes each
 KEY_CACHE = 4096  # receivers' checked keys kept (LRU)
+MIN_TAG_BYTES = 8  # hmac: a 64-bit tag, a guess passes with probability 2^-64
+P256_ORDER = 0xFFFFFFFF00000000FFFFFFFFFFFFFFFFBCE6FAADA7179E84F3B9CAC2FC632551
 _RAW = serialization.Encoding.Raw, serialization.PublicFormat.Raw
 _COMPRESSED = serialization.Encoding.X962, serialization.PublicFormat.CompressedPoint
 
@@ -89,12 +96,16 @@ class EcdsaP256:
 
     @classmethod
     def sign(cls, private: Any, data: bytes) -> bytes:
+        """The low-s signature: (r, s) and (r, n - s) both verify; s <= n / 2 is sent."""
         r, s = decode_dss_signature(private.sign(data, cls._ALGORITHM))
+        s = min(s, P256_ORDER - s)
         return r.to_bytes(32, "big") + s.to_bytes(32, "big")
 
     @classmethod
     def verify(cls, public: Any, signature: bytes, data: bytes) -> bool:
         r, s = int.from_bytes(signature[:32], "big"), int.from_bytes(signature[32:], "big")
+        if s > P256_ORDER // 2:  # the high-s twin of a valid signature
+            return False
         try:
             public.verify(encode_dss_signature(r, s), data, cls._ALGORITHM)
         except InvalidSignature:
@@ -107,6 +118,13 @@ SUITES = {"ed25519": Ed25519, "ecdsa-p256": EcdsaP256}
 
 def _vehicle_label(vehicle: int) -> bytes:
     return b"callwm-v2v" + int(vehicle).to_bytes(8, "big", signed=True)
+
+
+def _no_pickle(holder: object) -> None:
+    raise TypeError(
+        f"a {type(holder).__name__} holds this run's credentials and is not pickled; "
+        "a copy builds its own (callwm.comm.latent_fusion.LatentFusion does)"
+    )
 
 
 class Certificate(NamedTuple):
@@ -133,6 +151,9 @@ class RunAuthority:
             self._key = self.suite.generate()
             self.public = self.suite.load_public(self.suite.public_bytes(self._key))
 
+    def __reduce__(self):
+        _no_pickle(self)
+
     def enrol(self, vehicle: int) -> Any:
         """A new vehicle's credential (its private key, or its HMAC key); certified."""
         if self.scheme == "hmac":
@@ -154,13 +175,18 @@ class Keyring:
             raise UserError(
                 f"comm.auth '{scheme}' signs nothing; choose hmac, ed25519 or ecdsa-p256"
             )
-        if scheme == "hmac" and not 4 <= tag_bytes <= 32:
-            raise UserError(f"comm.tag_bytes must be between 4 and 32, got {tag_bytes}")
+        if scheme == "hmac" and not MIN_TAG_BYTES <= tag_bytes <= 32:
+            raise UserError(
+                f"comm.tag_bytes must be between {MIN_TAG_BYTES} and 32, got {tag_bytes}"
+            )
         self.scheme = scheme
         self.tag_bytes = tag_bytes if scheme == "hmac" else SIGNATURE_BYTES
         self.authority = RunAuthority(scheme)
         self._own: dict[int, Any] = {}  # vehicle id -> its credential (sender side)
         self._checked: OrderedDict[int, Any] = OrderedDict()  # receivers' LRU of keys
+
+    def __reduce__(self):
+        _no_pickle(self)
 
     def tag(self, vehicle: int, body: bytes) -> bytes:
         """``body`` signed with ``vehicle``'s own credential."""
@@ -194,6 +220,8 @@ class Keyring:
         else:
             cert = self.authority.certificates[vehicle]
             suite = self.authority.suite
+            if cert.vehicle != vehicle:  # another vehicle's certificate: not this id's key
+                return None
             if not suite.verify(self.authority.public, cert.signature, cert.body()):
                 return None
             key = suite.load_public(cert.public)

@@ -358,10 +358,11 @@ class Codec:
         )
 
     def _impossible(self, m: Messages) -> np.ndarray:
-        """(M,) True where a value cannot come from an honest sender."""
+        """(M,) True where a value cannot come from an honest sender: a non-finite pose,
+        an h beyond ``h_bound`` (NaN and infinities included), an index out of its table."""
         return (
             ~np.isfinite(m.pose).all(axis=1)
-            | ~np.isfinite(m.h).all(axis=1)
+            | ~(np.abs(m.h) <= self.fmt.h_bound).all(axis=1)
             | (m.z >= self.fmt.classes).any(axis=1)
             | (m.action >= self.fmt.actions)
             | (m.past_z >= self.fmt.classes).any(axis=(1, 2))

@@ -19,7 +19,12 @@ so the history reaches across them, and a receiver that lost one rolls over its 
 Receiver side, ``Chains``: one tracked state per sender, advanced in one batch over all
 senders (the weights are shared, so every receiver that followed the chain computes the
 same h), one roll per step, and a record per (receiver, sender) link of the last message
-that receiver took in. A receiver decodes a delta only when the delta's own step and its
+that receiver took in. Only a message some receiver accepted (``callwm.comm.admission``)
+moves a chain; a chain not moved for ``max_age_ms`` is dropped, and at most
+``MAX_CHAINS`` are held (the newest), so a flood of senders costs bounded memory. Every
+rolled h is checked against the format's bound (``LatentFormat.h_bound``): a chain whose
+roll leaves it (or turns non-finite) is dropped and its delta decodes nowhere
+(``broken``). A receiver decodes a delta only when the delta's own step and its
 history hold every step since the last message it took in of that chain, i.e. when it
 could roll its own state forward to the delta from what it holds and what the delta
 carries, whatever the tracked state is (it may have taken a keyframe that receiver
@@ -36,12 +41,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from callwm.comm.admission import POSE_TOLERANCE_M
 from callwm.comm.message import Messages
 from callwm.comm.table import KeyTable, link_keys
 
 # h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
 # (the shared world model's recurrent step: ``callwm.comm.latent_view.roll``)
 Roll = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+MAX_CHAINS = 4096  # tracked sender states at most, as the receivers' key cache
 
 
 class KeyframeSchedule:
@@ -111,13 +118,67 @@ class KeyframeSchedule:
         return dataclasses.replace(msgs, past_z=past_z, past_action=past_action)
 
 
+RESYNC_MARGIN_M = POSE_TOLERANCE_M  # beyond its range a requester cannot hear the keyframe
+
+
+class ResyncGate:
+    """Which resync requests a sender answers with a keyframe: those of a requester that
+    is, as the sender sends, within its own range of the sender (plus
+    ``RESYNC_MARGIN_M``), at most once per keyframe period per (requester, sender) link.
+    A requester farther off could not hear the keyframe it asks for; one that asks more
+    often gets the period's keyframe. So a receiver can add at most one keyframe per
+    period to each sender it hears."""
+
+    def __init__(self, period_ms: int) -> None:
+        self.period_ms = period_ms
+        self._answered = KeyTable()  # (requester, sender) link key -> ms of the answer
+
+    def __len__(self) -> int:
+        """Links answered within the last period."""
+        return len(self._answered.keys)
+
+    def answer(
+        self,
+        now_ms: int,
+        requesters: np.ndarray,
+        targets: np.ndarray,
+        receivers: np.ndarray,
+        senders: np.ndarray,
+        near: np.ndarray,
+    ) -> tuple[np.ndarray, dict[str, int]]:
+        """Requests (R,) of ``requesters`` to ``targets``, authentic and fresh; the agents
+        ``receivers`` (A,) and the ``senders`` (S,) of this step, near (A, S): within the
+        receiver's range plus the margin. Returns the ids of the senders that answer, and
+        the refusals counted by reason."""
+        table = self._answered
+        recent = table.values > now_ms - self.period_ms
+        table.keys, table.values = table.keys[recent], table.values[recent]
+        keys, first = np.unique(link_keys(requesters, targets), return_index=True)
+        requesters, targets = requesters[first], targets[first]
+        rows, cols = KeyTable(), KeyTable()  # agent id -> row, sender id -> column
+        rows.set(receivers, np.arange(len(receivers)))
+        cols.set(senders, np.arange(len(senders)))
+        a, j = rows.get(requesters, -1), cols.get(targets, -1)
+        known = (a >= 0) & (j >= 0)
+        known[known] = near[a[known], j[known]]
+        often = known & (table.get(keys, -(1 << 62)) > now_ms - self.period_ms)
+        ok = known & ~often
+        table.set(keys[ok], np.full(int(ok.sum()), now_ms, np.int64))
+        refused = {"request_range": int((~known).sum()), "request_often": int(often.sum())}
+        return np.unique(targets[ok]), {k: v for k, v in refused.items() if v}
+
+
 class Chains:
     """The receivers' tracked state of each sender and who follows it."""
 
-    def __init__(self, roll_step: Roll, max_age_ms: int, history: int = 1) -> None:
+    def __init__(
+        self, roll_step: Roll, max_age_ms: int, history: int = 1, h_bound: float = np.inf
+    ) -> None:
         self.roll = roll_step
         self.max_age_ms = max_age_ms
         self.history = history  # K: steps a delta carries at most (its own included)
+        self.h_bound = h_bound  # |h| of an honest state (``LatentFormat.h_bound``)
+        self.broken = 0  # deltas whose rolled h left the bound, whole run
         self.rolled = 0  # RSSM steps run on tracked states, whole run (one per step)
         self.rolled_links = 0  # steps rolled per receiving link: each receiver's own rolls
         self.roll_s = 0.0  # seconds spent rolling
@@ -153,8 +214,19 @@ class Chains:
         """Take in authentic messages ``msgs`` (M,) that receivers (A,) accepted (A, M).
 
         Returns the messages with each decodable delta's h filled in from its sender's
-        tracked state, and accepted (A, M) narrowed to the links that can decode.
+        tracked state, and accepted (A, M) narrowed to the links that can decode. Messages
+        no receiver accepted move no chain.
         """
+        taken = np.flatnonzero(accepted.any(axis=0))
+        part, ok = self._follow(now_ms, receivers, msgs.take(taken), accepted[:, taken])
+        h, out = msgs.h.copy(), np.zeros_like(accepted)
+        h[taken], out[:, taken] = part.h, ok
+        return dataclasses.replace(msgs, h=h), out
+
+    def _follow(
+        self, now_ms: int, receivers: np.ndarray, msgs: Messages, accepted: np.ndarray
+    ) -> tuple[Messages, np.ndarray]:
+        """``follow`` on messages every one of which some receiver accepted."""
         m = len(msgs)
         if self._h is None:
             self._h = np.zeros((0, msgs.h.shape[1]), np.float32)
@@ -177,11 +249,15 @@ class Chains:
         sync = head & key & (msgs.seq > held)
         h = msgs.h.copy()
         rows = np.flatnonzero(cont)
+        broken = np.zeros(m, bool)
         if len(rows):
             start = time.perf_counter()
-            h[rows] = self._roll(msgs.take(rows), at[rows], behind[rows])
+            h[rows], broken[rows] = self._roll(msgs.take(rows), at[rows], behind[rows])
             self.roll_s += time.perf_counter() - start
             self.rolled += int(behind[rows].sum())
+            self.broken += int(broken.sum())
+            cont &= ~broken
+            h[broken] = 0.0  # decoded nowhere
         rolled = ~key & (msgs.seq == msgs.seq[same]) & cont[same]  # and copies of those heads
         h[rolled] = h[same[rolled]]
         # a receiver decodes a delta when the delta carries every step since the last
@@ -198,14 +274,18 @@ class Chains:
         # chains move to their new heads; one with a gap its deltas do not fill is no
         # longer held
         moved = np.flatnonzero(cont | sync)
-        gap = head & ~key & (held >= 0) & (behind > steps)
+        gap = (head & ~key & (held >= 0) & (behind > steps)) | broken
         drop = np.isin(self._ids, np.r_[msgs.sender[gap], msgs.sender[moved]])
         drop |= self._when < now_ms - self.max_age_ms  # too old for any delta to continue
         ids = np.r_[self._ids[~drop], msgs.sender[moved]]
+        when = np.r_[self._when[~drop], msgs.time_ms[moved]]
         order = np.argsort(ids)
+        if len(ids) > MAX_CHAINS:  # keep the newest
+            newest = np.sort(np.argsort(-when, kind="stable")[:MAX_CHAINS])
+            order = newest[np.argsort(ids[newest])]
         self._ids = ids[order]
         self._seq = np.r_[self._seq[~drop], msgs.seq[moved]][order]
-        self._when = np.r_[self._when[~drop], msgs.time_ms[moved]][order]
+        self._when = when[order]
         self._h = np.concatenate([self._h[~drop], h[moved]])[order]
         self._z = np.concatenate([self._z[~drop], msgs.z[moved]])[order]
         # links that fell K steps behind their sender's chain can decode nothing until a
@@ -216,15 +296,20 @@ class Chains:
         links.keys, links.values = links.keys[keep], links.values[keep]
         return dataclasses.replace(msgs, h=h), out
 
-    def _roll(self, deltas: Messages, at: np.ndarray, behind: np.ndarray) -> np.ndarray:
+    def _roll(
+        self, deltas: Messages, at: np.ndarray, behind: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """h of ``deltas`` (R,), each ``behind`` (R,) steps after the state of chain row
-        ``at`` (R,): one batched roll per step, oldest first, through the deltas' history."""
+        ``at`` (R,): one batched roll per step, oldest first, through the deltas' history.
+        Also (R,) bool: the rolls that left ``h_bound`` at some step (they roll no further)."""
         h, z = self._h[at], self._z[at]
+        broken = np.zeros(len(at), bool)
         # (R, K) z and action of each step, newest first: the delta's own, then its history
         all_z = np.concatenate([deltas.z[:, None], deltas.past_z], axis=1)
         all_action = np.concatenate([deltas.action[:, None], deltas.past_action], axis=1)
         for back in range(int(behind.max()) - 1, -1, -1):  # the slot of the step rolled to
-            go = np.flatnonzero(behind > back)
+            go = np.flatnonzero((behind > back) & ~broken)
             h[go] = self.roll(h[go], z[go], all_action[go, back])
             z[go] = all_z[go, back]
-        return h
+            broken[go] = ~(np.abs(h[go]) <= self.h_bound).all(axis=1)
+        return h, broken

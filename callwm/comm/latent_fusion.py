@@ -15,6 +15,10 @@ A sender's previous action conditions the h it sends: an agent's is the action i
 (``set_actions``); a background vehicle SUMO drives is given the table action nearest to
 what it did, its acceleration from its speed change and its steering from its yaw rate
 through the bicycle model (``callwm.sim.dynamics.steering_of``).
+
+A pickled copy (what SB3's subprocess vectors and Ray do with an env) is a new fusion
+built from the same config, world model and generator: its own run authority and
+credentials, no message, key or secret of the original.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ class LatentFusion(Fusion):
         model: WorldModelProtocol,
         rng: np.random.Generator,
     ) -> None:
+        self._args = cfg, model, rng  # what a pickled copy is built from
         spec = setting_named(cfg.setting)
         if spec.view != "link":
             raise UserError(
@@ -77,6 +82,9 @@ class LatentFusion(Fusion):
         start = float(make_range_policy(cfg.comm, 1).ranges()[0])  # until a policy sets them
         self.listening = ListeningRanges(start)
         self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))  # ids, speed, yaw
+
+    def __reduce__(self):
+        return LatentFusion, self._args
 
     def set_actions(self, actions: dict[int, int]) -> None:
         """The agents' actions of the last step, by vehicle id."""

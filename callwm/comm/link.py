@@ -10,9 +10,16 @@ BEV (a format without latents, ``groups`` and ``deter`` 0, sends neither) and, w
 and receivers roll it forward from the deltas in between (``callwm.comm.keyframes``);
 with ``comm.resync`` a receiver that hears a delta it cannot decode sends that sender a
 signed resync request over a channel of its own (same loss, one step more latency), and
-the sender's next message is a keyframe. Every receiver decodes an accepted message's latents
+the sender's next message is a keyframe when the requester is within range of it and has
+not had one in the last keyframe period (``keyframes.ResyncGate``). Every receiver decodes
+an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
 for every receiver), and the ``Overlay`` warps it into the receiver's frame and draws it.
+
+The run clock (``clock_ms``) and the senders' sequence numbers only go forward for the
+link's whole life: a state whose step is earlier than the last one seen starts a new
+episode (as ``reset`` does), whether or not anyone called ``reset``, so an env driven
+through any API keeps them monotonic. A link holds its keyring, which cannot be pickled.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from callwm.comm.admission import Admission
 from callwm.comm.auth import Keyring
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
-from callwm.comm.keyframes import Chains, KeyframeSchedule, Roll
+from callwm.comm.keyframes import RESYNC_MARGIN_M, Chains, KeyframeSchedule, ResyncGate, Roll
 from callwm.comm.message import LatentFormat, Messages, Requests, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.overlay import Overlay
@@ -68,6 +75,11 @@ class V2VLink:
         ``comm.h_wire: keyframe`` needs to roll the senders' h forward."""
         if cfg.latency_steps < 0 or cfg.max_age_steps < 0:
             raise UserError("comm.latency_steps and comm.max_age_steps must be >= 0")
+        if cfg.max_age_steps < cfg.latency_steps:
+            raise UserError(
+                f"comm.max_age_steps ({cfg.max_age_steps}) is below comm.latency_steps "
+                f"({cfg.latency_steps}): every message would arrive stale"
+            )
         keyframes = cfg.h_wire == "keyframe" and fmt.deter > 0  # no h: nothing to key
         if keyframes and roll is None:
             raise ValueError("comm.h_wire keyframe needs the shared world model's roll")
@@ -80,12 +92,16 @@ class V2VLink:
         max_age_ms = round(cfg.max_age_steps * dt * 1000)
         self.admission = Admission(max_age_ms)
         self.schedule = KeyframeSchedule(cfg.keyframe_every, history) if keyframes else None
-        self.chains = Chains(roll, max_age_ms, history) if keyframes else None
+        self.chains = Chains(roll, max_age_ms, history, fmt.h_bound) if keyframes else None
         # resync requests, sent while receiving step t, reach their senders for step t + 1
-        # (plus the latency), subject to the same loss, checked for age and replay apart
+        # (plus the latency), subject to the same loss, checked for age (one step more than
+        # messages: their channel is a step slower) and replay apart
         resync = keyframes and cfg.resync
+        self._step_ms = round(dt * 1000)
         self.requests = Channel(rng, cfg.latency_steps + 1, cfg.drop_prob) if resync else None
-        self.request_admission = Admission(max_age_ms) if resync else None
+        self.request_admission = Admission(max_age_ms + self._step_ms) if resync else None
+        period_ms = cfg.keyframe_every * self._step_ms
+        self.resync = ResyncGate(period_ms) if resync else None
         self._request_seq = KeyTable() if resync else None  # requester id -> last request seq
         self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
@@ -97,12 +113,16 @@ class V2VLink:
         # sender and timestamps come from a run clock, so the receivers' replay tables
         # (``Admission``) hold across resets and a recorded message stays a replay
         self._seq = KeyTable()  # vehicle id -> last sequence number sent
-        self._step_ms = round(dt * 1000)
         self._epoch_ms = 0  # run clock at the start of this episode's clock
         self._now_ms = 0  # run clock at the latest step seen
+        self._last_step = -1  # step of the latest state seen; -1: an episode starts
 
     def reset(self) -> None:
         """A new episode: what is in flight is lost; the run clock goes on a step later."""
+        self._new_episode()
+        self._last_step = -1
+
+    def _new_episode(self) -> None:
         self.channel.reset()
         if self.requests is not None:
             self.requests.reset()
@@ -112,7 +132,11 @@ class V2VLink:
         self._epoch_ms = self._now_ms + self._step_ms
 
     def clock_ms(self, state: WorldState) -> int:
-        """The run clock at ``state``: ms since the run started, across episodes."""
+        """The run clock at ``state``: ms since the run started, across episodes; a state
+        earlier than the last one seen begins a new episode."""
+        if state.step < self._last_step:  # the world was reset behind the link's back
+            self._new_episode()
+        self._last_step = state.step
         self._now_ms = self._epoch_ms + round(state.time * 1000)
         return self._now_ms
 
@@ -169,8 +193,15 @@ class V2VLink:
         agents = state.agent_rows
         msgs = self.messages(state, rows, z, h, actions)
         if self.schedule is not None:
-            heard = self.channel.heard(ids, pos, state.ids[agents], state.pos[agents], ranges)
-            key = self.schedule.due(ids, msgs.seq, state.ids[agents], heard, self._asked(state))
+            receivers, where = state.ids[agents], state.pos[agents]
+            heard = self.channel.heard(ids, pos, receivers, where, ranges)
+            asked = np.zeros(0, np.int64)
+            if self.resync is not None:
+                near = self.channel.heard(ids, pos, receivers, where, ranges + RESYNC_MARGIN_M)
+                now = self.clock_ms(state)
+                asked, refused = self.resync.answer(now, *self._asked(state), receivers, ids, near)
+                self.rejected.update(refused)
+            key = self.schedule.due(ids, msgs.seq, receivers, heard, asked)
             msgs = self.schedule.repeat(dataclasses.replace(msgs, keyframe=key))
         payloads = self.codec.encode(msgs)
         if extra:
@@ -244,19 +275,21 @@ class V2VLink:
         # receiver row i is request i's target, listening over its requester's range
         self.requests.send(state.step, payloads, requesters, pos[:n], targets, pos[n:], ranges)
 
-    def _asked(self, state: WorldState) -> np.ndarray:
-        """Ids of the senders that took in an authentic, fresh resync request (each its
-        own target's copy) since their last message."""
-        now, asked = self.clock_ms(state), [np.zeros(0, np.int64)]
-        for d in self.requests.receive(state.step) if self.requests is not None else ():
+    def _asked(self, state: WorldState) -> tuple[np.ndarray, np.ndarray]:
+        """The (requester, sender) ids of the authentic, fresh resync requests (each its
+        own target's copy) the senders took in since their last message."""
+        now, asked = self.clock_ms(state), [np.zeros((2, 0), np.int64)]
+        for d in self.requests.receive(state.step):
             got = np.flatnonzero(np.diagonal(d.mask))
             requests, idx, rejected = self.codec.decode_requests([d.payloads[i] for i in got])
             targets = d.receivers[got[idx]]  # the vehicle that got each copy
             mask = np.diag(requests.target == targets)
             ok, refused = self.request_admission.timely(now, targets, requests, mask)
             self.rejected.update({f"request_{k}": v for k, v in (rejected + refused).items()})
-            asked.append(requests.target[ok.any(axis=0)])
-        return np.concatenate(asked)
+            took = ok.any(axis=0)
+            asked.append(np.stack([requests.sender[took], requests.target[took]]))
+        requesters, targets = np.concatenate(asked, axis=1)
+        return requesters, targets
 
     def deliver(
         self,

@@ -40,6 +40,9 @@ class LatentFormat:
     h_dtype: HDtype = "float16"  # precision h travels in
     max_waypoints: int = 10  # W: waypoints per message at most
     actions: int = 15  # size of the action table a delta's action indexes
+    # |h| an honest sender can send: DreamerV3's h starts at tanh(h0) and each GRU step
+    # mixes it with a tanh output, so it stays within [-1, 1]; the margin is int8 rounding
+    h_bound: float = 1.0 + 1e-3
 
     @classmethod
     def of(cls, model: WorldModelProtocol, h_dtype: HDtype, max_waypoints: int) -> LatentFormat:

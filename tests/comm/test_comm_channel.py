@@ -137,7 +137,8 @@ step_batches = st.lists(
 @settings(max_examples=80, deadline=None)
 @given(step_batches)
 def test_replay_check_matches_a_sequential_reference(batches):
-    """Pairs are taken receiver by receiver, in message order, across calls."""
+    """Pairs are taken receiver by receiver, in message order, across calls; a receiver's
+    own id as sender is refused as ``self``."""
     adm, last = Admission(max_age_ms=10**6), {}
     receivers = np.array([1, 2, 3])
     for items, bits in batches:
@@ -145,12 +146,14 @@ def test_replay_check_matches_a_sequential_reference(batches):
         mask = (bits >> np.arange(3 * len(items)) & 1).reshape(3, len(items)).astype(bool)
         ok, refused = adm.admit(0, receivers, np.zeros((3, 2)), np.full(3, 10.0), m, mask)
         want = np.zeros_like(mask)
-        for a, j in zip(*np.nonzero(mask), strict=True):
+        own = receivers[:, None] == m.sender[None, :]
+        for a, j in zip(*np.nonzero(mask & ~own), strict=True):
             key = (receivers[a], items[j][0])
             if items[j][1] > last.get(key, -1):
                 want[a, j], last[key] = True, items[j][1]
         assert np.array_equal(ok, want)
-        assert refused.get("replay", 0) == int((mask & ~want).sum())
+        assert refused.get("self", 0) == int((mask & own).sum())
+        assert refused.get("replay", 0) == int((mask & ~own & ~want).sum())
 
 
 def test_per_agent_figures_count_only_the_steps_an_agent_listened():

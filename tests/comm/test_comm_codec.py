@@ -26,7 +26,7 @@ def messages(draw, fmt=FMT):
         time_ms=draw(st.integers(0, 2**32 - 1)),
         pose=rng.uniform(-1e4, 1e4, 3).astype(np.float32),
         z=rng.integers(0, fmt.classes, fmt.groups),
-        h=rng.normal(0, draw(st.floats(1e-3, 1e3)), fmt.deter).astype(np.float32),
+        h=rng.uniform(-1, 1, fmt.deter).astype(np.float32) * draw(st.floats(1e-3, 1)),
         waypoints=rng.integers(0, 128, (n, 2)),
     )
 

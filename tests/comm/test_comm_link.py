@@ -9,6 +9,7 @@ from callwm.comm.latent_view import layer_decoder
 from callwm.comm.link import V2VLink, within_reach
 from callwm.comm.message import LatentFormat
 from callwm.config import CommConfig
+from callwm.errors import UserError
 
 FRAME = BevFrame(size=64)
 FMT = LatentFormat(deter=256, max_waypoints=4)
@@ -155,17 +156,21 @@ def test_states_with_fewer_or_more_waypoints_than_the_format(state_factory, worl
         assert link.meter.on_air == link.codec.length(min(planned, FMT.max_waypoints))
 
 
-@pytest.mark.parametrize("max_age,fused", [(1, False), (3, True)])
-def test_latency_delays_fusion_and_old_messages_go_stale(
-    state_factory, world_model, max_age, fused
-):
+@pytest.mark.parametrize("max_age", [2, 3])
+def test_latency_delays_fusion(state_factory, world_model, max_age):
     link = make_link(True, latency_steps=2, max_age_steps=max_age)
     got = []
     for t in range(4):
         s = state_factory([[t, 0], [8 + t, 0]], agents=(0,), step=t)
         got.append(bool(step(link, s, world_model, [20.0])[0, SHARED].any()))
-    assert got == [False, False, fused, fused]
-    assert link.rejected == ({} if fused else {"stale": 2})
+    assert got == [False, False, True, True]
+    assert link.rejected == {}
+
+
+def test_a_max_age_below_the_latency_is_refused():
+    # every message would arrive stale
+    with pytest.raises(UserError, match="comm.max_age_steps"):
+        make_link(True, latency_steps=2, max_age_steps=1)
 
 
 def test_each_message_is_decoded_once_for_all_its_receivers(state_factory, world_model):
