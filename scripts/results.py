@@ -35,7 +35,8 @@ from scripts.renderers import figures, render  # noqa: E402
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The command line and its actions' parsers."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="action", required=True)
     rec = sub.add_parser("record", help="run bench commands and write results/NAME.json")
@@ -54,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     ren = sub.add_parser("render", help="rewrite the results tables in README.md and docs/")
     ren.add_argument("--check", action="store_true", help="only report tables that differ")
     sub.add_parser("figures", help="redraw the docs' figures from results/")
+    return parser, sub.choices
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser, _ = build_parser()
     argv = sys.argv[1:] if argv is None else argv
     cut = argv.index("--") if "--" in argv else len(argv)
     args = parser.parse_args(argv[:cut])

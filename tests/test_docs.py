@@ -15,13 +15,22 @@ sys.path.insert(0, str(ROOT))  # scripts/, the programs beside the package
 from scripts import renderers  # noqa: E402
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+NOTEBOOKS = sorted((ROOT / "examples").glob("*.ipynb"))
 FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.S | re.M)
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
 
+def _text(page: Path) -> str:
+    """A page's Markdown; of a notebook, its Markdown cells."""
+    if page.suffix != ".ipynb":
+        return page.read_text()
+    cells = json.loads(page.read_text())["cells"]
+    return "\n\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+
+
 def _commands(page: Path) -> list[list[str]]:
     """Every ``callwm ...`` command in the page's code blocks, and in the README's inline code."""
-    text = page.read_text()
+    text = _text(page)
     lines = []
     for block in FENCE.findall(text):
         lines += block.replace("\\\n", " ").splitlines()
@@ -39,7 +48,7 @@ def _commands(page: Path) -> list[list[str]]:
     return found
 
 
-COMMANDS = [(p.relative_to(ROOT), c) for p in PAGES for c in _commands(p)]
+COMMANDS = [(p.relative_to(ROOT), c) for p in [*PAGES, *NOTEBOOKS] for c in _commands(p)]
 
 
 def test_the_pages_show_commands():
@@ -63,13 +72,40 @@ def test_a_shown_command_parses_and_its_help_works(page, args, capsys):
     assert "usage: callwm" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+@pytest.mark.parametrize("page", [*PAGES, *NOTEBOOKS], ids=[p.name for p in [*PAGES, *NOTEBOOKS]])
 def test_relative_links_resolve_to_files(page):
-    for target in LINK.findall(page.read_text()):
+    for target in LINK.findall(_text(page)):
         if re.match(r"[a-z]+:", target) or target.startswith("#"):
             continue
         path = (page.parent / target.split("#")[0]).resolve()
         assert path.is_file() and path.is_relative_to(ROOT), f"{page.name}: broken link {target}"
+
+
+SCRIPT = re.compile(r"python (?:-m scripts\.measure\.(\w+)|scripts/results\.py (\w+))([^`\n|]*)")
+
+
+def test_the_notebooks_are_linted_as_pages():
+    assert NOTEBOOKS, "examples/quickstart.ipynb"
+    assert any(LINK.findall(_text(n)) for n in NOTEBOOKS)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+def test_a_shown_script_exists_and_takes_its_flags(page):
+    """``python -m scripts.measure.NAME --flag`` and ``python scripts/results.py ACTION``
+    in a page name a program there is, and flags it takes."""
+    from scripts import results
+
+    _, actions = results.build_parser()
+    for program, action, rest in SCRIPT.findall(_text(page)):
+        if action:
+            assert action in actions, f"{page.name}: no action results.py {action}"
+            for flag in re.findall(r"--[a-z][\w-]*", rest):
+                assert flag in actions[action]._option_string_actions, f"{page.name}: {flag}"
+            continue
+        source = ROOT / "scripts" / "measure" / f"{program}.py"
+        assert source.is_file(), f"{page.name}: no program scripts/measure/{program}.py"
+        for flag in re.findall(r"--[a-z][\w-]*", rest):
+            assert f'"{flag}"' in source.read_text(), f"{page.name}: {program} has no {flag}"
 
 
 def test_performance_tables_are_rendered_from_results_json():

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # each program starts torch and SUMO: seconds each, 40 in all
 ROOT = Path(__file__).resolve().parents[1]
 PROGRAMS = sorted(p.stem for p in (ROOT / "scripts" / "measure").glob("*.py") if p.stem[0] != "_")
 
