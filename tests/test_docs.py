@@ -123,3 +123,14 @@ def test_performance_tables_are_rendered_from_results_json():
         assert {"cpu", "cores", "torch", "sumo"} <= data["machine"].keys() and data["note"]
         command = r"callwm (-q )?(bench|compare) |python -m scripts\.measure\.\w+ "
         assert all(re.match(command, r["command"]) for r in data["runs"])
+
+
+def test_each_figure_drawn_from_results_is_shown_and_draws(tmp_path):
+    from scripts.renderers import figures
+
+    shown = "\n".join(_text(p) for p in PAGES)
+    for name, (_, files) in figures.FIGURES.items():
+        assert f"]({Path(name).name})" in shown, f"no page shows {name}"
+        assert all((ROOT / "results" / f"{f}.json").is_file() for f in files)
+        out = figures.draw(name, tmp_path / Path(name).name)
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

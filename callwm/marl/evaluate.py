@@ -84,7 +84,7 @@ def load_trainer(run_dir: Path, cfg: Config) -> AgentProtocol:
 def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
     """A trained run's config and its policy in the evaluation traffic, starting from the
     ranges training ended with as ``evaluate`` does, for measurements that drive it step by
-    step (``results/measure_*.py``)."""
+    step (``scripts/measure``)."""
     cfg = load_run_config(run_dir)
     trainer = load_trainer(run_dir, cfg)
     return cfg, _runtime(cfg, cfg.seed + EVAL_SEED_OFFSET, trainer, load_ranges(run_dir))
