@@ -88,7 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     stale = []
     for path in PAGES:
         text = path.read_text()
-        new = render(text)
+        try:
+            new = render(text)
+        except (OSError, ValueError) as error:
+            print(f"results: {path.relative_to(ROOT)}: {error}", file=sys.stderr)
+            return 2
         if new != text:
             stale.append(path.relative_to(ROOT))
             if not args.check:

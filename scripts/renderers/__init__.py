@@ -40,11 +40,17 @@ def names(match: re.Match) -> list[str]:
 
 
 def render(text: str) -> str:
-    """``text`` with every results block rendered from its files."""
+    """``text`` with every results block rendered from its files; a block naming a file or a
+    kind there is not raises ``FileNotFoundError`` or ``ValueError``."""
 
     def one(m: re.Match) -> str:
         kind, files = m.group(3), [read(n) for n in names(m)]
-        body = SUMMARIES[kind](files) if kind in SUMMARIES else TABLES[kind](*files)
-        return m.group(1) + body + m.group(5)
+        if kind in SUMMARIES:
+            return m.group(1) + SUMMARIES[kind](files) + m.group(5)
+        if kind not in TABLES:
+            raise ValueError(f"no table kind {kind!r}; there are {', '.join(TABLES)}")
+        if len(files) != 1:
+            raise ValueError(f"a {kind} table renders one results file, not {len(files)}")
+        return m.group(1) + TABLES[kind](files[0]) + m.group(5)
 
     return BLOCK.sub(one, text)

@@ -94,7 +94,10 @@ def budget(files: list[dict]) -> str:
                     }
 
     def info(path: str) -> dict:
-        return runs.get(path) or runs[Path(path).name]
+        found = runs.get(path) or runs.get(Path(path).name)
+        if found is None:
+            raise ValueError(f"{path}: no bench learn or compare run of it in the table's files")
+        return found
 
     for m in measured:
         if m["policy"] == "idle":
