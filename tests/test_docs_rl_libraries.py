@@ -16,9 +16,16 @@ PRINTS = [
     r"[1-9]\d* agent episodes, mean return -?\d+\.\d+",  # SuperSuit + SB3
     r"\{'r': -?\d.*'l': \d+, 't': [\d.]+\}",  # make_vec_env: SB3's last episode record
     r"Box\(0, 255, \(\d+, 64, 64\), uint8\)",  # the BEV space CnnPolicy trains on
+    r"return -?\d+\.\d+, end: (none|collision|offroad|destination)",  # one ego, Gymnasium
+    r"[1-9]\d* agent episodes, mean return -?\d+\.\d+",  # TorchRL: MAPPO's third batch
     r"[4-9]\d\d|\d{4,}",  # RLlib: env steps sampled in one iteration (400 asked)
 ]
-CLIENTS = {"supersuit": "supersuit", "stable_baselines3": "stable-baselines3", "ray.rllib": "RLlib"}
+CLIENTS = {
+    "supersuit": "supersuit",
+    "stable_baselines3": "stable-baselines3",
+    "torchrl": "torchrl",
+    "ray.rllib": "RLlib",
+}
 
 
 def _importable(module: str) -> bool:
@@ -40,13 +47,15 @@ def _missing(code: str) -> list[str]:
 
 
 def test_the_page_has_its_examples():
-    assert len(BLOCKS) == 4
+    assert len(BLOCKS) == 6
     assert sum("ray.rllib" in b for b in BLOCKS) == 1
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("code", "prints"), zip(BLOCKS, PRINTS, strict=True), ids=[f"example{i + 1}" for i in range(4)]
+    ("code", "prints"),
+    list(zip(BLOCKS, PRINTS, strict=True)),
+    ids=[f"example{i + 1}" for i in range(6)],
 )
 def test_example_runs(code, prints, tmp_path):
     missing = _missing(code)
