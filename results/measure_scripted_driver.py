@@ -51,7 +51,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     cfg = load_config(args.preset, overrides=args.set)
-    env = make_env(cfg)
+    env = make_env(cfg, infos="rich")  # end reasons by name
     env.reset(seed=cfg.seed + EVAL_SEED_OFFSET)
     reached: collections.Counter = collections.Counter()
     due, changes, episodes = {}, {}, []
