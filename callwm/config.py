@@ -198,7 +198,12 @@ class TrainConfig:
 
 @dataclass
 class EvalConfig:
-    steps: int = 1000
+    steps: int = 1000  # testing steps of the policy (success, collisions, return, TTC)
+    # steps of the keep-lane drive prediction accuracy is measured on (None: ``steps``);
+    # its open-loop predictions cost several times a testing step
+    prediction_steps: int | None = None
+    # steps of each validation of train.validate_every (None: ``steps``)
+    validation_steps: int | None = None
     horizons: tuple[int, ...] = (5, 30, 60)
     context: int = 5
     # whose driving the prediction accuracy is measured on: "keep" (every agent keeps its

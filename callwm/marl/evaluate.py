@@ -3,7 +3,8 @@
 Testing metrics (see ``callwm.marl.metrics``) come from ``eval.steps`` steps of the
 trained policy (its mode, no exploration) on a held-out traffic seed.
 
-Prediction accuracy is measured on ``eval.steps`` more steps of the same traffic seed in
+Prediction accuracy is measured on ``eval.prediction_steps`` (default ``eval.steps``)
+more steps of the same traffic seed in
 which every agent keeps its lane and speed (``eval.prediction_drive: keep``, the default):
 every setting of a seed then predicts the same trajectories, so their accuracies compare
 pairwise, not through what each trained policy happens to do (a policy that crashes
@@ -170,11 +171,12 @@ def _drive(
     recorder: MetricsRecorder | None = None,
     record: bool = False,
     ranges: dict[str, Any] | None = None,
+    steps: int | None = None,
 ) -> list[Sequence]:
-    """``eval.steps`` steps on traffic ``seed``, by the policy's mode or with every agent
-    keeping its lane; ``recorder`` gets the testing metrics, and with ``record`` each
-    agent's observations, actions and full-observation truth are returned, one sequence
-    per agent and episode. ``ranges``: the range policy's state to start from."""
+    """``steps`` (default ``eval.steps``) steps on traffic ``seed``, by the policy's mode
+    or with every agent keeping its lane; ``recorder`` gets the testing metrics, and with
+    ``record`` each agent's observations, actions and full-observation truth are returned,
+    one sequence per agent and episode. ``ranges``: the range policy's state to start from."""
     rt = _runtime(cfg, seed, trainer, ranges)
     rt.rollout.recorder = recorder
     seqs: list[Sequence] = []
@@ -206,8 +208,9 @@ def _drive(
         rt.rollout.tap = tap
     fixed = None if on_policy else IDLE
     try:
-        task = bar.add_task(what, total=cfg.eval.steps, status="")
-        for _ in range(cfg.eval.steps):
+        steps = cfg.eval.steps if steps is None else steps
+        task = bar.add_task(what, total=steps, status="")
+        for _ in range(steps):
             rt.rollout.step(explore=False, fixed=fixed)
             bar.advance(task)
         if recorder is not None:
@@ -239,7 +242,7 @@ def measure(
     if prediction and not on_policy:
         seqs = _drive(
             cfg, seed, trainer, bar, "predict (keep lane)", on_policy=False, record=True,
-            ranges=ranges,
+            ranges=ranges, steps=ecfg.prediction_steps,
         )  # fmt: skip
     metrics: dict[str, Any] = {
         "setting": cfg.setting,
@@ -294,9 +297,10 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     if map_name is not None:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
     out_dir = run_dir if map_name is None else map_eval_dir(run_dir, map_name)
+    ranges = load_ranges(run_dir)  # a damaged file fails before the model loads
     trainer = load_trainer(run_dir, cfg)
     with progress_bar() as bar:
-        measured, pred = measure(cfg, trainer, bar, ranges=load_ranges(run_dir))
+        measured, pred = measure(cfg, trainer, bar, ranges=ranges)
     metrics: dict[str, Any] = {"run": str(run_dir), **measured}
     if pred:
         atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))

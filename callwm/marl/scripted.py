@@ -19,7 +19,8 @@ Every step, for every agent:
 3. **Gap check.** Where the route ahead changes lane (its lateral offset within
    ``CHANGE_AHEAD`` m passes ``CHANGE_OFFSET``), the target lane from ``GAP_BEHIND`` m
    behind to ``GAP_AHEAD`` m ahead of the agent must hold no vehicle pixel; if it does,
-   the agent keeps its lane (drives parallel to the road at its speed) until it clears.
+   the agent keeps its lane (drives parallel to the road, braking for what is ahead in
+   it and otherwise speeding up to ``CRUISE``) until the target lane clears.
 
 A car behind or beside the agent in the target lane is outside a forward field of view:
 only a setting that shows it (sharing, or the full observation) lets the gap check see
@@ -52,6 +53,8 @@ CHANGE_OFFSET = 1.0  # m of lateral route offset that marks a lane change
 LANE_HALF_WIDTH = 1.6  # m either side of the target lane's line
 GAP_BEHIND, GAP_AHEAD = 15.0, 6.0  # m of the target lane that must be free
 VEHICLE_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
+# (Q, 2) the agent's own lane ahead in its ego frame: the path while a change is blocked
+_LANE_AHEAD = np.stack([np.arange(0.0, ROUTE_AHEAD, 0.5), np.zeros(int(ROUTE_AHEAD / 0.5))], -1)
 
 
 class ScriptedDriver:
@@ -77,9 +80,13 @@ class ScriptedDriver:
             route = self._route_ahead(fleet, i)  # (Q, 2) ego frame
             points = self.vehicles(bev)
             v = float(fleet.v[i])
-            gap = _gap_ahead(route, points)
-            if _change_blocked(route, points):
-                out[i] = _keep_lane(fleet, i, 0.0 if gap > _stop(v) else -BRAKE)
+            blocked = _change_blocked(route, points)
+            gap = _gap_ahead(_LANE_AHEAD if blocked else route, points)
+            if blocked:  # keep the lane, at a speed the gap ahead in it allows
+                accel = -BRAKE if gap <= _stop(v) else 0.0
+                if gap > _stop(v) + HEADWAY * v and v < CRUISE:
+                    accel = BRAKE
+                out[i] = _keep_lane(fleet, i, accel)
                 continue
             if gap <= _stop(v):  # brake
                 cost[i, ACTIONS[:, 0] > -BRAKE] = np.inf

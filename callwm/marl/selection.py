@@ -3,9 +3,10 @@
 A short run's policy does not improve monotonically: its success rate on held-out
 traffic moves by tens of points between evaluations a few hundred updates apart. With
 ``train.validate_every`` > 0 the learner drives the current policy (its mode, as
-``callwm evaluate`` does) for ``eval.steps`` steps on the validation traffic seed every
-that many env steps once updates have begun, and keeps the weights that reached the
-highest success rate (a tie goes to the higher return) as ``best.pt``. The run's final
+``callwm evaluate`` does) for ``eval.validation_steps`` (default ``eval.steps``) steps on
+the validation traffic seed every that many env steps once updates have begun, and keeps
+the weights that reached the highest success rate (a tie goes to the higher return) as
+``best.pt``. The run's final
 ``model.pt`` is then that policy; ``selection.json`` lists every validation and the step
 chosen. The validation seed (``seed + VALIDATION_SEED_OFFSET``) is neither a training
 seed nor the evaluation seed, so what ``callwm evaluate`` reports of the selected policy
@@ -15,6 +16,7 @@ resumed run selects among the same points.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +41,9 @@ class Selection:
     """The validations so far and the best of them; ``state_dict`` goes into checkpoints."""
 
     def __init__(self, cfg: Config, run_dir: Path):
+        steps = cfg.eval.validation_steps
+        if steps is not None:  # validations as long as eval.validation_steps
+            cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, steps=steps))
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.every = cfg.train.validate_every
         self.seed = cfg.seed + VALIDATION_SEED_OFFSET

@@ -45,6 +45,8 @@ comm:
   c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
-  steps: 400
+  steps: 3200  # ~160 agent episodes; the scripted driver's success interval: +-5 points
+  prediction_steps: 400
+  validation_steps: 400  # each of train.validate_every's validations
   horizons: [5, 30, 60]
   context: 5

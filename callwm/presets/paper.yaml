@@ -27,6 +27,7 @@ comm:
   eval_every: 2000  # the paper evaluates the range every 2k steps: of training, so 150
   # decisions in 300k steps whatever the episode length (sim.max_steps)
 eval:
-  steps: 2000
+  steps: 15000  # the paper's evaluation length
+  prediction_steps: 2000
   horizons: [5, 30, 60]
   context: 5

@@ -37,7 +37,10 @@ comm:
   c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
-  steps: 400
+  steps: 3200  # ~160 agent episodes; the scripted driver's success interval: +-5 points
+  prediction_steps: 400  # the keep-lane drive of prediction accuracy: with its open-loop
+  # predictions a step costs about twice a testing step (200 against 98 ms, loaded CPU)
   horizons: [5, 30, 60]
   context: 5
-  maps: [two_lane, crossroad]  # every run is evaluated on these unseen roads too
+  maps: []  # the main road only, so evaluation costs what 400 steps on three roads did;
+  # --set 'eval.maps=[two_lane,crossroad]' adds the generalisation table
