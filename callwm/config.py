@@ -305,6 +305,8 @@ RANGES: dict[str, str] = {
     "train.curriculum.step": "[0, 1000000000]",
     "train.curriculum.vehicles": "[0, 2000]",  # as sim.vehicles
     "eval.steps": "[1, 1000000000]",
+    "eval.prediction_steps": "[1, 1000000000]",  # None: eval.steps
+    "eval.validation_steps": "[1, 1000000000]",
     "eval.horizons": "[1, 10000]",
     "eval.context": "[1, 10000]",
 }
