@@ -46,7 +46,14 @@ import numpy as np
 
 from callwm.comm.auth import Keyring
 from callwm.comm.bits import pack_uint, packed_bytes, unpack_uint
-from callwm.comm.message import WAYPOINT_GRID, LatentFormat, Message, Messages, Requests
+from callwm.comm.message import (
+    WAYPOINT_GRID,
+    LatentFormat,
+    Message,
+    Messages,
+    Requests,
+    within_bound,
+)
 
 VERSION = 1
 H_CODES = {"float32": 0, "float16": 1, "int8": 2}
@@ -362,7 +369,7 @@ class Codec:
         an h beyond ``h_bound`` (NaN and infinities included), an index out of its table."""
         return (
             ~np.isfinite(m.pose).all(axis=1)
-            | ~(np.abs(m.h) <= self.fmt.h_bound).all(axis=1)
+            | ~within_bound(m.h, self.fmt.h_bound)
             | (m.z >= self.fmt.classes).any(axis=1)
             | (m.action >= self.fmt.actions)
             | (m.past_z >= self.fmt.classes).any(axis=(1, 2))

@@ -42,7 +42,7 @@ from collections.abc import Callable
 import numpy as np
 
 from callwm.comm.admission import POSE_TOLERANCE_M
-from callwm.comm.message import Messages
+from callwm.comm.message import Messages, within_bound
 from callwm.comm.table import KeyTable, link_keys
 
 # h (M, D) float32, z (M, G) indices, action (M,) -> h (M, D) float32 one step later
@@ -311,5 +311,5 @@ class Chains:
             go = np.flatnonzero((behind > back) & ~broken)
             h[go] = self.roll(h[go], z[go], all_action[go, back])
             z[go] = all_z[go, back]
-            broken[go] = ~(np.abs(h[go]) <= self.h_bound).all(axis=1)
+            broken[go] = ~within_bound(h[go], self.h_bound)
         return h, broken

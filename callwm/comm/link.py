@@ -89,7 +89,7 @@ class V2VLink:
         self.codec = Codec(fmt, self.keyring, history)
         self.meter = BandwidthMeter(dt, split=self.codec.split, kind=self.codec.kind)
         self.channel = Channel(rng, cfg.latency_steps, cfg.drop_prob, self.meter)
-        max_age_ms = round(cfg.max_age_steps * dt * 1000)
+        max_age_ms = self._max_age_ms = round(cfg.max_age_steps * dt * 1000)
         self.admission = Admission(max_age_ms)
         self.schedule = KeyframeSchedule(cfg.keyframe_every, history) if keyframes else None
         self.chains = Chains(roll, max_age_ms, history, fmt.h_bound) if keyframes else None
@@ -118,7 +118,8 @@ class V2VLink:
         self._last_step = -1  # step of the latest state seen; -1: an episode starts
 
     def reset(self) -> None:
-        """A new episode: what is in flight is lost; the run clock goes on a step later."""
+        """A new episode: what is in flight is lost; the run clock goes on ``max_age`` and
+        a step later."""
         self._new_episode()
         self._last_step = -1
 
@@ -129,7 +130,9 @@ class V2VLink:
         if self.schedule is not None:
             self.schedule.reset()
             self.chains.reset()
-        self._epoch_ms = self._now_ms + self._step_ms
+        # more than max_age after the last step seen: nothing of an earlier episode is
+        # fresh in this one
+        self._epoch_ms = self._now_ms + self._max_age_ms + self._step_ms
 
     def clock_ms(self, state: WorldState) -> int:
         """The run clock at ``state``: ms since the run started, across episodes; a state

@@ -163,6 +163,11 @@ class Requests:
         return int(self.sender.shape[0])
 
 
+def within_bound(h: np.ndarray, bound: float) -> np.ndarray:
+    """(M,) bool: every value of the row of h (M, D) is finite and within [-bound, bound]."""
+    return (np.isfinite(h) & (np.abs(h) <= bound)).all(axis=1)
+
+
 def waypoint_grid(frame: BevFrame) -> BevFrame:
     """The 128x128 grid over the same window as ``frame``, in which waypoints are quantised."""
     return BevFrame(size=WAYPOINT_GRID, meters=frame.meters, ego_offset=frame.ego_offset)

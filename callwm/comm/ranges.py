@@ -54,7 +54,30 @@ class RangePolicy:
     def state_dict(self) -> dict[str, Any]:
         return {"policy": self.name, "ranges": self._ranges.tolist()}
 
+    # the arrays a saved state holds besides "policy", and their element type
+    ARRAYS: ClassVar[dict[str, type]] = {"ranges": float}
+
+    @staticmethod
+    def check_state(state: Any) -> None:
+        """Raise ``UserError`` saying what is wrong unless ``state`` has the shape of a
+        saved ``state_dict`` of the policy it names."""
+        if not isinstance(state, dict):
+            raise UserError(f"it holds {type(state).__name__}, not a range policy's state")
+        name = state.get("policy")
+        if not isinstance(name, str) or name not in POLICIES:
+            raise UserError(f"'policy' is {name!r}, not one of {', '.join(POLICIES)}")
+        for key, kind in POLICIES[name].ARRAYS.items():
+            value = state.get(key)
+            if not isinstance(value, list) or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value
+            ):
+                what = "missing" if key not in state else f"{value!r:.40}"
+                raise UserError(f"'{key}' is {what}, not a list of {kind.__name__}s")
+        if name == "call" and not isinstance(state.get("step"), int):
+            raise UserError(f"'step' is {state.get('step')!r:.40}, not an int")
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.check_state(state)
         ranges = np.asarray(state["ranges"], np.float64)
         if state["policy"] != self.name or ranges.shape != self._ranges.shape:
             raise UserError(
@@ -144,8 +167,12 @@ class CallRange(RangePolicy):
             "count": self._count.tolist(),
         }
 
+    ARRAYS: ClassVar[dict[str, type]] = {"ranges": float, "sum": float, "count": int}
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
+        if len(state["sum"]) != self.keys or len(state["count"]) != self.keys:
+            raise UserError(f"'sum' and 'count' hold other than {self.keys} values")
         self.step = int(state["step"])
         self._sum = np.asarray(state["sum"], np.float64)
         self._count = np.asarray(state["count"], np.int64)

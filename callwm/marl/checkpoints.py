@@ -17,6 +17,7 @@ from typing import Any
 
 from numpy.random import Generator
 
+from callwm.comm.ranges import RangePolicy
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
@@ -120,4 +121,20 @@ def save_ranges(run_dir: Path, state: dict[str, Any]) -> None:
 def load_ranges(run_dir: Path) -> dict[str, Any] | None:
     """The ranges training ended with (None for a run trained before they were saved)."""
     path = run_dir / RANGES
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    try:
+        state = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"'{path}' is unreadable: {exc}") from None
+    return ranges_state(state, path)
+
+
+def ranges_state(state: Any, file: Path) -> dict[str, Any]:
+    """``state`` if it is a saved range policy's state; else a one-line error naming
+    ``file``, where it was read from."""
+    try:
+        RangePolicy.check_state(state)
+    except UserError as exc:
+        raise UserError(f"'{file}' is damaged: {exc}") from None
+    return state

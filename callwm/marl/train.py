@@ -22,6 +22,7 @@ from callwm.errors import UserError
 from callwm.marl.checkpoints import (
     latest_checkpoint,
     progress_value,
+    ranges_state,
     restore_rng,
     save_ranges,
 )
@@ -69,9 +70,8 @@ def train(
             if ckpt is not None:
                 restore_rng(rollout.rng, learner.progress, "rollout_rng", ckpt)
                 rollout.episode_seed = progress_value(learner.progress, "episode_seed", int, ckpt)
-                rollout.ranges.load_state_dict(
-                    progress_value(learner.progress, "ranges", dict, ckpt)
-                )
+                saved = progress_value(learner.progress, "ranges", dict, ckpt)
+                rollout.ranges.load_state_dict(ranges_state(saved, ckpt / "progress.json"))
             total = cfg.train.steps
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""

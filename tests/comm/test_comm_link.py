@@ -204,27 +204,33 @@ def test_senders_out_of_window_reach_are_not_decoded(state_factory, world_model)
     assert calls == [1] and link.accepted == 2 and link.fused == 1
 
 
-def test_a_recorded_message_stays_a_replay_after_an_episode_reset(state_factory, world_model):
+def test_a_recorded_message_is_stale_after_an_episode_reset(state_factory, world_model):
     link = make_link(True, max_age_steps=5)
     none = np.zeros(0, int), np.zeros((0, FMT.groups), int), np.zeros((0, FMT.deter), np.float32)
     s0 = state_factory([[0, 0], [8, 0]], agents=(0,), step=3)
     (recorded,) = link.send(s0, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
     assert link.receive(s0)[1].sum() == 1
-    link.reset()  # the episode's clock and steps restart; the run's do not
+    # the episode's clock and steps restart; the run's clock goes on past max_age
+    link.reset()
     attacker = np.array([3.0, 0.0])
-    s1 = state_factory([[0, 0], [8, 0]], agents=(0,), step=4)  # within max_age of s0
+    s1 = state_factory([[0, 0], [8, 0]], agents=(0,), step=0)
     link.send(s1, *none, np.array([15.0]), [(recorded, attacker)])
     assert not link.receive(s1)[1].any()
-    assert link.rejected == {"replay": 1}
+    assert link.rejected == {"stale": 1}
     # the sender's own next message goes on from its last number and is accepted
     (nxt,) = link.send(s1, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
     assert link.codec.decode_one(nxt).seq == 1
     assert link.receive(s1)[1].sum() == 1
-    # once the recording is older than max_age, the table forgets the pair: stale instead
-    s9 = state_factory([[0, 0], [8, 0]], agents=(0,), step=12)
-    link.send(s9, *none, np.array([15.0]), [(recorded, attacker)])
+    # within the episode a copy of it is a replay; once older than max_age, the table
+    # forgets the pair, and a copy is stale
+    s2 = state_factory([[0, 0], [8, 0]], agents=(0,), step=1)
+    link.send(s2, *none, np.array([15.0]), [(nxt, attacker)])
+    assert not link.receive(s2)[1].any()
+    assert link.rejected == {"stale": 1, "replay": 1}
+    s9 = state_factory([[0, 0], [8, 0]], agents=(0,), step=9)
+    link.send(s9, *none, np.array([15.0]), [(nxt, attacker)])
     assert not link.receive(s9)[1].any()
-    assert link.rejected == {"replay": 1, "stale": 1}
+    assert link.rejected == {"replay": 1, "stale": 2}
     assert len(link.admission) == 0
 
 
