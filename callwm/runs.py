@@ -11,6 +11,7 @@ from typing import Any
 from callwm import __version__
 from callwm.config import Config, to_dict
 from callwm.errors import UserError
+from callwm.host import describe
 from callwm.io import atomic_write_json, atomic_write_yaml
 
 
@@ -61,8 +62,18 @@ def create_run_dir(
     except OSError as exc:
         raise UserError(f"cannot create run directory '{path}': {exc.strerror}") from None
     save_run_config(path, cfg)
-    atomic_write_json(path / "versions.json", versions())
+    host = describe(cfg.model.precision, _device_type(cfg.model.device))
+    atomic_write_json(path / "versions.json", {**versions(), "host": host})
     return path
+
+
+def _device_type(device: str) -> str:
+    """'cuda' or 'cpu' for ``model.device`` ('auto': CUDA where torch sees it)."""
+    if device == "auto":
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device.split(":")[0]
 
 
 def refuse_existing_run(out: str | Path | None) -> None:

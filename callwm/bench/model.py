@@ -1,7 +1,10 @@
 """callwm bench model: DreamerV3 update and policy-step throughput, parameter counts.
 
 The batch is random 0/255 masks of the BEV's shape: the cost of an update does not
-depend on the pixel values.
+depend on the pixel values. Each phase of an update (``callwm.dreamer.phases``) gets its
+time, its FLOPs (counted by torch's FLOP counter, matmuls and convolutions) and the
+GFLOP/s it reaches, against this machine's peak: a timed square matmul in the update's
+precision on the same threads.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import torch
 
 from callwm.bev.frame import CHANNELS as BEV_CHANNELS
 from callwm.config import ModelConfig
+from callwm.dreamer import phases
 from callwm.dreamer.sizes import SIZES
 from callwm.dreamer.trainer import Trainer
 from callwm.sim.dynamics import ACTIONS as ACTION_TABLE
@@ -48,6 +52,48 @@ def _batch(rng: np.random.Generator, b: int, t: int, image: int) -> dict[str, np
     }
 
 
+PEAK_SIDE = 1024  # the square matmul that measures the peak
+
+
+def peak_gflops(precision: str, device: torch.device, reps: int = 5) -> float:
+    """GFLOP/s of a PEAK_SIDE^3 matmul in ``precision`` (best of ``reps``)."""
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    gen = torch.Generator(device).manual_seed(0)
+    a, b = (torch.randn(PEAK_SIDE, PEAK_SIDE, generator=gen, device=device) for _ in "ab")
+    a, b = a.to(dtype), b.to(dtype)
+    best = float("inf")
+    for _ in range(reps + 1):  # the first is a warm-up
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        t0 = time.perf_counter()
+        a @ b
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        best = min(best, time.perf_counter() - t0)
+    return 2 * PEAK_SIDE**3 / best / 1e9
+
+
+def phase_table(trainer: Trainer, batch: dict, updates: int) -> dict[str, dict]:
+    """Seconds per update, share, GFLOP and GFLOP/s of each phase of an update."""
+    with phases.record(trainer.device, flops=True) as counted:  # one update, FLOPs only
+        trainer.update(batch)
+    with phases.record(trainer.device) as timed:
+        for _ in range(updates):
+            trainer.update(batch)
+    total = sum(timed.seconds.values())
+    table = {}
+    for name in phases.PHASES:
+        seconds = timed.seconds.get(name, 0.0) / updates
+        gflop = counted.flop.get(name, 0) / 1e9
+        table[name] = {
+            "s": round(seconds, 5),
+            "share": round(seconds * updates / total, 4) if total else 0.0,
+            "gflop": round(gflop, 4),
+            "gflops": round(gflop / seconds, 2) if seconds else 0.0,
+        }
+    return table
+
+
 def run(args: argparse.Namespace) -> dict:
     cfg = ModelConfig(
         size=args.size, image=args.image, threads=args.threads, precision=args.precision
@@ -72,6 +118,9 @@ def run(args: argparse.Namespace) -> dict:
     for _ in range(args.updates):
         trainer.update(batch)
     per_update = (time.perf_counter() - t0) / args.updates
+    table = phase_table(trainer, batch, args.updates)
+    gflop = sum(p["gflop"] for p in table.values())
+    peak = peak_gflops(trainer.precision, trainer.device)
 
     step = _batch(rng, args.agents, 1, args.image)
     obs, prev, first = step["image"][:, 0], step["action"][:, 0], step["is_first"][:, 0]
@@ -92,6 +141,11 @@ def run(args: argparse.Namespace) -> dict:
             "transitions_per_s": round(args.batch * args.length / per_update, 1),
             "policy_step_ms": round(policy_ms, 3),
             "policy_agents": args.agents,
+            "gflop_per_update": round(gflop, 3),
+            "gflops": round(gflop / per_update, 2),
+            "peak_gflops": round(peak, 2),
+            "peak_share": round(gflop / per_update / peak, 4),
+            "phases": table,
         }
     )
     return out

@@ -17,6 +17,7 @@ from torch import nn
 from callwm.config import ModelConfig
 from callwm.dreamer.dists import TwoHot, sample_onehot, unimix_logits
 from callwm.dreamer.nets import MLP
+from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
 from callwm.dreamer.world_model import WorldModel
 
@@ -57,15 +58,16 @@ class ReturnNorm(nn.Module):
 
 
 class Actor(nn.Module):
-    """Discrete policy: features (N, F) -> (N, A) unimix log-probabilities."""
+    """Discrete policy: (N,) states (or their features (N, F)) -> (N, A) unimix
+    log-probabilities."""
 
     def __init__(self, feat: int, actions: int, units: int, layers: int, unimix: float):
         super().__init__()
         self.net = MLP(feat, actions, units, layers)
         self.unimix = unimix
 
-    def forward(self, feat: torch.Tensor) -> torch.Tensor:
-        return unimix_logits(self.net(feat), self.unimix)
+    def forward(self, state: State | torch.Tensor) -> torch.Tensor:
+        return unimix_logits(self.net(state), self.unimix)
 
 
 class Behavior(nn.Module):
@@ -96,7 +98,7 @@ class Behavior(nn.Module):
         state = start.detach()
         hs, zs, actions, logps = [state.h], [state.z], [], []
         for _ in range(self.horizon):
-            logp = self.actor(state.feat())  # grad flows into the actor only
+            logp = self.actor(state)  # grad flows into the actor only
             with torch.no_grad():
                 action = sample_onehot(logp.detach(), generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
@@ -116,14 +118,28 @@ class Behavior(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
         """start: (N,) posterior states, start_cont (N,) 1 - is_terminal ->
         (actor loss, critic loss, metrics)."""
-        traj, action, logp = self.imagine(wm, start, generator)
-        feat = traj.feat()  # (H+1, N, F), no gradient
-        with torch.no_grad():
-            reward = wm.twohot.mean(wm.reward(feat[1:]))  # (H, N)
-            cont = (wm.cont(feat[1:]).squeeze(-1) > 0).float()  # mode of the Bernoulli
+        with phase("imagination"):
+            traj, action, logp = self.imagine(wm, start, generator)
+        after = traj.index(slice(1, None))  # states 1..H, no gradient
+        with phase("ac_heads"), torch.no_grad():
+            reward = wm.twohot.mean(wm.reward(after))  # (H, N)
+            cont = (wm.cont(after).squeeze(-1) > 0).float()  # mode of the Bernoulli
             cont = torch.cat([start_cont[None].float(), cont])  # (H+1, N)
             weight = torch.cumprod(self.gamma * cont, 0) / self.gamma  # (H+1, N)
-        critic_logits = self.critic(feat)  # (H+1, N, 255)
+        with phase("ac_losses"):
+            return self._losses(traj, action, logp, reward, cont, weight)
+
+    def _losses(
+        self,
+        traj: State,  # (H+1, N) imagined states
+        action: torch.Tensor,  # (H, N, A) one-hot actions taken
+        logp: torch.Tensor,  # (H, N, A) their log-probs, with gradient
+        reward: torch.Tensor,  # (H, N)
+        cont: torch.Tensor,  # (H+1, N)
+        weight: torch.Tensor,  # (H+1, N) discounted continuation weights
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+        """The actor and critic losses of an imagined trajectory (see ``loss``)."""
+        critic_logits = self.critic(traj)  # (H+1, N, 255)
         value = self.twohot.mean(critic_logits.detach())  # (H+1, N)
         ret = lambda_return(reward, value, self.gamma * cont[1:], self.lam)  # (H, N)
         scale = self.retnorm(ret)
@@ -133,7 +149,7 @@ class Behavior(nn.Module):
         w = weight[:-1]
         actor_loss = (w * -(logpi * adv + self.entropy * ent)).mean()
         with torch.no_grad():
-            slow = self.twohot.mean(self.slow_critic(feat[:-1]))
+            slow = self.twohot.mean(self.slow_critic(traj.index(slice(None, -1))))
         lp = critic_logits[:-1]
         critic_loss = -self.twohot.log_prob(lp, ret) - self.critic_reg * self.twohot.log_prob(
             lp, slow
@@ -159,7 +175,7 @@ class Behavior(nn.Module):
         self, state: State, sample: bool = True, generator: torch.Generator | None = None
     ) -> torch.Tensor:
         """(N,) states -> (N,) int actions (a sample, or the mode)."""
-        logp = self.actor(state.feat())
+        logp = self.actor(state)
         if sample:
             return sample_onehot(logp, generator).argmax(-1)
         return logp.argmax(-1)

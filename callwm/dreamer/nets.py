@@ -2,16 +2,25 @@
 
 Every hidden layer is Linear/Conv (no bias) -> LayerNorm -> SiLU, as in DreamerV3.
 Convolutions normalise over channels only (LayerNorm at each pixel).
+
+A layer that reads a model state's features ``concat(h, flatten(z))`` takes the
+``State`` itself (``state_linear``): z is one-hot, so inside ``onehot_lookup`` (an
+update's forward passes) its S*K columns of the weight are looked up (S columns summed
+per row) instead of multiplied, which is the same sum without the S*K-wide matmul
+(1,024 of the XS model's 1,280 inputs).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from callwm.dreamer.protocol import State
 from callwm.errors import UserError
 
 MIN_RES = 4  # the encoder halves the image until it is 4x4
@@ -52,6 +61,98 @@ class ChannelNorm(nn.Module):
         return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 
+# each layer's z columns transposed to (S*K, O) rows, while ``onehot_lookup`` is active
+_rows: dict[tuple, torch.Tensor] | None = None
+_EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_add
+
+
+@contextlib.contextmanager
+def onehot_lookup() -> Iterator[None]:
+    """Within this block the weights must not change: one-hot inputs are looked up in a
+    transposed copy of each layer's z columns, made once per layer. Outside it they are
+    multiplied (a copy per call would cost more than a small batch's matmul)."""
+    global _rows
+    if _rows is not None:  # nested: the outer block's copies stay valid
+        yield
+        return
+    _rows = {}
+    try:
+        yield
+    finally:
+        _rows = None
+
+
+def _rows_of(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
+    """(stop - start, O) contiguous copy of the weight's columns start:stop, no grad."""
+    key = (id(layer), start, stop)
+    rows = _rows.get(key)
+    if rows is None:
+        rows = _rows[key] = layer.weight.detach()[:, start:stop].t().contiguous()
+    return rows
+
+
+class _OneHotLinear(torch.autograd.Function):
+    """z (N, S, K) one-hot, the layer's z columns w (O, S*K) -> (N, O) = flatten(z) @ w.T
+    by lookup (``rows`` is w transposed, from ``_rows_of``).
+
+    The weight's gradient is scattered to the S looked-up columns of each row; z's
+    gradient (the straight-through path of a sampled latent) is the dense
+    ``grad @ w``, computed only when z needs one."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor, w: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        s, k = z.shape[-2:]
+        # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
+        # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
+        classes = (z @ torch.arange(k, dtype=z.dtype, device=z.device)).round_()  # (N, S)
+        cols = classes.long() + torch.arange(0, s * k, k, device=z.device)
+        ctx.save_for_backward(cols, w)
+        ctx.z_dtype = z.dtype
+        return F.embedding_bag(cols, rows, mode="sum")  # (N, O)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        cols, w = ctx.saved_tensors
+        grad = grad.to(w.dtype)
+        grad_z = grad_w = None
+        if ctx.needs_input_grad[0]:
+            grad_z = (grad @ w).view(*cols.shape, -1).to(ctx.z_dtype)  # (N, S, K)
+        if ctx.needs_input_grad[1]:
+            n, s = cols.shape
+            grad_rows = grad.new_zeros(w.shape[1], w.shape[0])  # (S*K, O)
+            if n * s * w.shape[0] <= _EXPANDED_GRAD:
+                expanded = grad.unsqueeze(1).expand(n, s, -1).reshape(n * s, -1)
+                grad_rows.index_add_(0, cols.flatten(), expanded)
+            else:  # one latent at a time: no (N*S, O) copy of the gradient
+                for i in range(s):
+                    grad_rows.index_add_(0, cols[:, i], grad)
+            grad_w = grad_rows.t()
+        return grad_z, grad_w, None
+
+
+def onehot_linear(layer: nn.Linear, z: torch.Tensor, start: int) -> torch.Tensor:
+    """z (..., S, K) one-hot (values; any gradient is straight-through) through the
+    columns ``start:start + S*K`` of ``layer``'s weight -> (..., O), equal to
+    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias)."""
+    stop = start + z.shape[-2] * z.shape[-1]
+    w = layer.weight[:, start:stop]
+    if _rows is None:
+        return F.linear(z.flatten(-2), w)
+    lead = z.shape[:-2]
+    out = _OneHotLinear.apply(z.reshape(-1, *z.shape[-2:]), w, _rows_of(layer, start, stop))
+    return out.reshape(*lead, w.shape[0])
+
+
+def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:
+    """``layer(x)``; for a ``State`` (h (..., D), one-hot z (..., S, K)),
+    ``layer(x.feat())`` with the h columns by matmul and the z columns by lookup."""
+    if not isinstance(x, State):
+        return layer(x)
+    d = x.h.shape[-1]
+    out = F.linear(x.h, layer.weight[:, :d], layer.bias)
+    return out + onehot_linear(layer, x.z, d)
+
+
 def dense(inp: int, out: int) -> nn.Sequential:
     """Linear -> LayerNorm -> SiLU."""
     return nn.Sequential(nn.Linear(inp, out, bias=False), nn.LayerNorm(out, eps=1e-3), nn.SiLU())
@@ -71,8 +172,12 @@ class MLP(nn.Module):
         else:
             init_weights(self.out)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(self.body(x))
+    def forward(self, x: torch.Tensor | State) -> torch.Tensor:
+        """(..., inp) inputs, or a ``State`` whose features are the inputs -> (..., out)."""
+        if not len(self.body):
+            return state_linear(self.out, x)
+        linear, norm, act = self.body[0]  # dense()
+        return self.out(self.body[1:](act(norm(state_linear(linear, x)))))
 
 
 def stages(image: int) -> int:
@@ -123,8 +228,9 @@ class Decoder(nn.Module):
         self.net = nn.Sequential(*layers)
         init_weights(self)
 
-    def forward(self, feat: torch.Tensor) -> torch.Tensor:
-        x = self.inp(feat).view(-1, self.top, MIN_RES, MIN_RES)
+    def forward(self, x: torch.Tensor | State) -> torch.Tensor:
+        """(N, F) features, or (N,) model states -> (N, C, H, W) logits."""
+        x = state_linear(self.inp, x).view(-1, self.top, MIN_RES, MIN_RES)
         return self.net(x.contiguous(memory_format=torch.channels_last))  # (N, C, H, W) logits
 
 

@@ -13,7 +13,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from callwm.dreamer.dists import mode_onehot, sample_onehot, unimix_logits
-from callwm.dreamer.nets import dense, init_weights
+from callwm.dreamer.nets import dense, init_weights, onehot_linear
 from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import Size
 
@@ -62,7 +62,12 @@ class RSSM(nn.Module):
 
     def recurrent(self, prev: State, prev_action: torch.Tensor) -> torch.Tensor:
         """h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); prev_action (B, A) one-hot -> (B, D)."""
-        x = self.img_in(torch.cat([prev.z.flatten(-2), prev_action], -1))
+        # img_in(concat(flatten(z), action)), the one-hot z part by lookup
+        linear, norm, act = self.img_in
+        sk = self.stoch * self.classes
+        x = act(
+            norm(onehot_linear(linear, prev.z, 0) + F.linear(prev_action, linear.weight[:, sk:]))
+        )
         # the gates and h stay float32 under bf16 autocast: h is summed over many steps
         parts = self.gru_norm(self.gru(torch.cat([x, prev.h], -1))).float()
         reset, cand, update = parts.split(self.deter, -1)

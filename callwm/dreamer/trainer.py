@@ -17,10 +17,13 @@ import torch
 from callwm.config import ModelConfig
 from callwm.dreamer import checkpoint
 from callwm.dreamer.behavior import Behavior
+from callwm.dreamer.nets import onehot_lookup
+from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import get_size
 from callwm.dreamer.world_model import WorldModel
 from callwm.errors import UserError
+from callwm.host import resolve_precision
 
 
 def resolve_device(name: str) -> torch.device:
@@ -33,19 +36,6 @@ def resolve_device(name: str) -> torch.device:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise UserError(f"model.device is '{name}' but torch sees no CUDA device; use auto")
     return device
-
-
-def resolve_precision(name: str, device: torch.device) -> str:
-    """'auto' -> 'bf16' where bf16 matmuls run in hardware (CUDA, CPUs with AMX)."""
-    if name != "auto":
-        return name
-    if device.type == "cuda":
-        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return "fp32"
-    return "bf16" if "amx_bf16" in flags else "fp32"
 
 
 def _adam(params, lr: float, eps: float, device: torch.device) -> torch.optim.Adam:
@@ -103,7 +93,7 @@ class Trainer:
         )
         self.generator = torch.Generator(self.device).manual_seed(seed)
         self.updates = 0
-        self.precision = resolve_precision(cfg.precision, self.device)
+        self.precision = resolve_precision(cfg.precision, self.device.type)
         self.bf16 = self.precision == "bf16"
 
     # ------------------------------------------------------------------ helpers
@@ -123,34 +113,39 @@ class Trainer:
         model on prefilled data) one actor-critic update on a replay batch of (B, T)
         slices (see ``world_model`` for the fields)."""
         data = self.to_tensors(batch)
-        with self._autocast():
+        with phase("wm_forward"), self._autocast(), onehot_lookup():
             wm_loss, post, metrics = self.wm.loss(data, self.generator)
-        self.wm_opt.zero_grad(set_to_none=True)
-        wm_loss.backward()
-        metrics["wm/grad_norm"] = float(
-            torch.nn.utils.clip_grad_norm_(self.wm.parameters(), self.cfg.wm_clip, foreach=True)
-        )
-        self.wm_opt.step()
+        with phase("wm_backward"):
+            self.wm_opt.zero_grad(set_to_none=True)
+            wm_loss.backward()
+        with phase("optimiser"):
+            norm = torch.nn.utils.clip_grad_norm_(
+                self.wm.parameters(), self.cfg.wm_clip, foreach=True
+            )
+            metrics["wm/grad_norm"] = float(norm)
+            self.wm_opt.step()
         if not behavior:
             self.updates += 1
             return metrics
 
         start = State(post.h.detach().flatten(0, 1), post.z.detach().flatten(0, 1))  # (B*T,)
         start_cont = 1.0 - data["is_terminal"].flatten().float()
-        with self._autocast():
+        with self._autocast(), onehot_lookup():
             actor_loss, critic_loss, ac = self.behavior.loss(
                 self.wm, start, start_cont, self.generator
             )
-        self.actor_opt.zero_grad(set_to_none=True)
-        self.critic_opt.zero_grad(set_to_none=True)
-        (actor_loss + critic_loss).backward()  # disjoint parameters: one backward
-        for opt, net in (
-            (self.actor_opt, self.behavior.actor),
-            (self.critic_opt, self.behavior.critic),
-        ):
-            torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ac_clip, foreach=True)
-            opt.step()
-        self.behavior.update_slow_critic()
+        with phase("ac_backward"):
+            self.actor_opt.zero_grad(set_to_none=True)
+            self.critic_opt.zero_grad(set_to_none=True)
+            (actor_loss + critic_loss).backward()  # disjoint parameters: one backward
+        with phase("optimiser"):
+            for opt, net in (
+                (self.actor_opt, self.behavior.actor),
+                (self.critic_opt, self.behavior.critic),
+            ):
+                torch.nn.utils.clip_grad_norm_(net.parameters(), self.cfg.ac_clip, foreach=True)
+                opt.step()
+            self.behavior.update_slow_critic()
         self.updates += 1
         metrics.update(ac)
         return metrics

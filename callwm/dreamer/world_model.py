@@ -124,8 +124,8 @@ class WorldModel(nn.Module):
         if not z.is_floating_point():
             z = F.one_hot(z.long(), self.rssm.classes).to(h.dtype)
         lead = h.shape[:-1]
-        feat = State(h.reshape(-1, h.shape[-1]), z.reshape(-1, *z.shape[-2:])).feat()
-        return self.decoder(feat).reshape(*lead, self.channels, self.image, self.image)
+        state = State(h.reshape(-1, h.shape[-1]), z.reshape(-1, *z.shape[-2:]))
+        return self.decoder(state).reshape(*lead, self.channels, self.image, self.image)
 
     @torch.no_grad()
     def open_loop(
@@ -205,12 +205,12 @@ class WorldModel(nn.Module):
             True,
             generator,
         )
-        feat = post.feat().reshape(b * t, -1)  # (B*T, F)
-        recon = bce_sum(self.decoder(feat), image.reshape(b * t, *image.shape[2:]), self.pos_weight)
-        reward = -self.twohot.log_prob(self.reward(feat), batch["reward"].reshape(-1))
+        flat = State(post.h.flatten(0, 1), post.z.flatten(0, 1))  # (B*T,)
+        recon = bce_sum(self.decoder(flat), image.reshape(b * t, *image.shape[2:]), self.pos_weight)
+        reward = -self.twohot.log_prob(self.reward(flat), batch["reward"].reshape(-1))
         cont_target = 1.0 - batch["is_terminal"].reshape(-1).float()
         cont = F.binary_cross_entropy_with_logits(
-            self.cont(feat).squeeze(-1).float(), cont_target, reduction="none"
+            self.cont(flat).squeeze(-1).float(), cont_target, reduction="none"
         )
         post_logp, prior_logp = post_logp.float(), prior_logp.float()
         kl_dyn = categorical_kl(post_logp.detach(), prior_logp).reshape(-1)  # (B*T,)

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from callwm.cli import main
 
 
@@ -28,6 +30,21 @@ def test_bench_model_reports_throughput(capsys):
     rate = 2 * 4 * out["updates_per_s"]  # batch x length transitions per update
     assert abs(out["transitions_per_s"] - rate) <= 0.01 * rate + 0.1
     assert out["policy_agents"] == 3
+    table = out["phases"]
+    assert set(table) == {
+        "wm_forward", "wm_backward", "imagination", "ac_heads", "ac_losses", "ac_backward",
+        "optimiser",
+    }  # fmt: skip
+    assert abs(sum(p["share"] for p in table.values()) - 1.0) < 0.01
+    # matmuls and convolutions in every phase but the optimiser; backward costs more
+    assert all(table[p]["gflop"] > 0 for p in table if p != "optimiser")
+    assert table["wm_backward"]["gflop"] > table["wm_forward"]["gflop"]
+    assert out["gflop_per_update"] == pytest.approx(
+        sum(p["gflop"] for p in table.values()), abs=1e-3
+    )
+    assert out["peak_gflops"] > 0 and 0 < out["peak_share"] == pytest.approx(
+        out["gflops"] / out["peak_gflops"], rel=0.01
+    )
 
 
 def test_bench_model_bad_image_is_one_line_error(capsys):

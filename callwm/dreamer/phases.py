@@ -1,0 +1,72 @@
+"""Named phases of an update, timed (and their FLOPs counted) on request.
+
+``Trainer.update`` and ``Behavior.loss`` mark their parts with ``phase(name)``; outside a
+``record()`` block that is a no-op, so training pays nothing for it. ``callwm bench
+model`` records where an update's time and FLOPs go.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections import defaultdict
+from collections.abc import Iterator
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+PHASES = (
+    "wm_forward",  # encoder, posterior loop, decoder and image loss, heads, KL
+    "wm_backward",
+    "imagination",  # the actor rolled out in the frozen world model
+    "ac_heads",  # reward and continue heads on the imagined states
+    "ac_losses",  # critic, slow critic, returns, actor and critic losses
+    "ac_backward",
+    "optimiser",  # gradient clipping and the optimiser steps
+)
+
+
+class Recorder:
+    """Seconds and (when ``flops``) FLOPs per phase, summed over the marked blocks."""
+
+    def __init__(self, device: torch.device, flops: bool = False):
+        self.device, self.flops = device, flops
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.flop: dict[str, int] = defaultdict(int)
+
+    def _sync(self) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    @contextlib.contextmanager
+    def block(self, name: str) -> Iterator[None]:
+        counter = FlopCounterMode(display=False) if self.flops else contextlib.nullcontext()
+        self._sync()
+        t0 = time.perf_counter()
+        with counter:
+            yield
+        self._sync()
+        self.seconds[name] += time.perf_counter() - t0
+        if self.flops:
+            self.flop[name] += counter.get_total_flops()
+
+
+_active: Recorder | None = None
+
+
+def phase(name: str) -> contextlib.AbstractContextManager:
+    """Mark a block of an update as phase ``name`` (one of ``PHASES``)."""
+    return _active.block(name) if _active is not None else contextlib.nullcontext()
+
+
+@contextlib.contextmanager
+def record(device: torch.device, flops: bool = False) -> Iterator[Recorder]:
+    """Record the phases marked inside this block (not nested, one thread)."""
+    global _active
+    if _active is not None:
+        raise RuntimeError("phases are already being recorded")
+    _active = Recorder(device, flops)
+    try:
+        yield _active
+    finally:
+        _active = None
