@@ -47,7 +47,15 @@ ARGS = {
     "errors": lambda run: [str(run), "--steps", "10"],
     "keyframe_drift": lambda run: ["--steps", "10", "--sizes", "XS"],
     "policy_misses": lambda run: [str(run), "--steps", "40"],
-    "reward_learning": lambda run: ["50", "--train-steps", "60", "--test-steps", "40"],
+    "reward_learning": lambda run: [
+        "50",
+        "--train-steps",
+        "60",
+        "--test-steps",
+        "40",
+        "--batch",
+        "2",
+    ],
     "route_reward": lambda run: [str(run), "--steps", "20"],
 }
 
