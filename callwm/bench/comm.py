@@ -20,6 +20,7 @@ import typing
 import numpy as np
 import torch
 
+from callwm.bench.comm_flood import flood
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
 from callwm.bev.observer import make_observer
 from callwm.bev.visibility import visible
@@ -108,6 +109,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--quality",
         action="store_true",
         help="also score lsi with perfect decoding against the oracle view (at --drop)",
+    )
+    parser.add_argument(
+        "--flood",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time the receive side with N forged messages a step, per scheme",
     )
     parser.add_argument("--seed", type=int, default=0)
 
@@ -449,6 +457,8 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("bench comm --h-wire keyframe checks at most 1024 --vehicles")
     if args.steps < 1 or not 0.0 <= args.drop <= 1.0 or not 0.0 <= args.connected_rate <= 1.0:
         raise UserError("bench comm needs --steps >= 1, --drop and --connected-rate in [0, 1]")
+    if args.flood < 0:
+        raise UserError("bench comm needs --flood >= 0")
     if args.scene == "sumo" and args.agents > 32:
         raise UserError("bench comm --scene sumo takes at most 32 agents (sim.agents)")
     states = scene(args)
@@ -515,6 +525,8 @@ def run(args: argparse.Namespace) -> dict:
     senders = max(1, round(lsi["messages_per_step"]))
     out["auth"] = args.auth
     out["auth_costs"] = _auth_costs(args, fmt, senders, lsi["links_accepted_per_step"] / agents)
+    if args.flood:
+        out["flood"] = flood(args, states, latents, fmt, roll(model), DT)
     if args.quality:
         out["lsi_perfect_decoding"] = _quality(args, states)
     if args.time_decoder:

@@ -40,6 +40,11 @@ class Admission:
         """(receiver, sender) entries held."""
         return len(self._last.keys)
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes the table holds."""
+        return sum(a.nbytes for t in (self._last, self._when) for a in (t.keys, t.values))
+
     def _forget(self, now_ms: int) -> None:
         """Drop the entries no unexpired message can match."""
         keep = self._when.values >= now_ms - self.max_age_ms

@@ -201,6 +201,12 @@ class Chains:
         """(receiver, sender) links that can still follow their sender's chain."""
         return len(self._links.keys)
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes the tracked states and the link records hold."""
+        held = [self._ids, self._seq, self._when, self._links.keys, self._links.values]
+        return sum(a.nbytes for a in held + [a for a in (self._h, self._z) if a is not None])
+
     def _held(self, senders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P,) row of each sender's chain and the seq held (-2 where none is)."""
         if not len(self._ids):

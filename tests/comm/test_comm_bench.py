@@ -89,6 +89,9 @@ def test_bad_arguments_are_one_line_errors(capsys):
     assert main(["bench", "comm", "--vehicles", "5", "--agents", "9"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--agents" in err[0]
+    assert main(["bench", "comm", "--flood", "-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--flood" in err[0]
 
 
 @pytest.mark.parametrize("drop", [0.0, 0.5])
@@ -140,3 +143,19 @@ def test_keyframe_wire_beside_todays_with_the_same_keys():
     deep = bench(**kw, h_wire="keyframe", keyframe_every=3, drop=0.3, delta_history=3)
     assert deep["keyframes"]["delta_bytes"] == lossy["delta_bytes"] + 1 + 2 * 21
     assert deep["keyframes"]["decodable_share"] > lossy["decodable_share"]
+
+
+def test_a_flood_is_refused_under_every_signing_scheme_and_bounded_under_none():
+    out = bench(vehicles=30, agents=3, steps=3, model_size="XS", range=25, flood=20)
+    flood = out["flood"]
+    assert flood["forged_per_step"] == 20
+    for scheme in ("hmac", "ed25519", "ecdsa-p256"):
+        f = flood[scheme]
+        assert f["forged_links_accepted_per_step"] == 0
+        assert f["refused"]["tag"] >= 3 * 20  # each forged message checked once, refused
+        assert f["table_bytes"] == f["unflooded_table_bytes"]  # the flood holds nothing
+        assert f["cached_keys"] <= 30
+    none = flood["none"]
+    assert none["forged_links_accepted_per_step"] >= 20  # no tag: accepted by some agent
+    assert none["table_bytes"] > none["unflooded_table_bytes"]
+    assert none["receive_ms_per_step"] > 0
