@@ -17,14 +17,17 @@ Every step, for every agent:
    agent brakes when the gap is shorter than its stopping distance plus ``MARGIN``,
    holds its speed under a ``HEADWAY``, and otherwise takes the cheapest route action.
 3. **Gap check.** Where the route ahead changes lane (its lateral offset within
-   ``CHANGE_AHEAD`` m passes ``CHANGE_OFFSET``), the target lane from ``GAP_BEHIND`` m
-   behind to ``GAP_AHEAD`` m ahead of the agent must hold no vehicle pixel; if it does,
+   ``CHANGE_AHEAD`` m passes ``CHANGE_OFFSET``), the target lane must be free beside the
+   agent (to ``GAP_AHEAD`` m ahead of its centre) and behind it for ``MIN_BEHIND`` m, and
+   the nearest vehicle behind in it must not close in within ``CHANGE_TTC`` s (its
+   closing speed from how its gap changed over the last ``CLOSING_STEPS`` BEVs; until
+   those are known, nothing within ``GAP_BEHIND`` m). If it is not,
    the agent keeps its lane (drives parallel to the road, braking for what is ahead in
    it and otherwise speeding up to ``CRUISE``) until the target lane clears.
 
 A car behind or beside the agent in the target lane is outside a forward field of view:
 only a setting that shows it (sharing, or the full observation) lets the gap check see
-it, and only a BEV window reaching ``GAP_BEHIND`` m behind the ego can hold it.
+it, and only a BEV window reaching far enough behind the ego can hold it.
 """
 
 from __future__ import annotations
@@ -51,7 +54,12 @@ HEADWAY = 1.5  # s: under this time gap (plus MARGIN) the agent does not speed u
 CHANGE_AHEAD = 20.0  # m ahead in which a lane change of the route is prepared
 CHANGE_OFFSET = 1.0  # m of lateral route offset that marks a lane change
 LANE_HALF_WIDTH = 1.6  # m either side of the target lane's line
-GAP_BEHIND, GAP_AHEAD = 15.0, 6.0  # m of the target lane that must be free
+GAP_AHEAD = 6.0  # m ahead of the agent's centre the target lane must be free
+GAP_BEHIND = 15.0  # m behind its rear a car in the target lane blocks, speed unknown
+MIN_BEHIND = 3.0  # m behind its rear a car in the target lane blocks at any speed
+CHANGE_TTC = 3.0  # s: a car behind closing in sooner than this blocks
+CLOSING_STEPS = 5  # BEV frames over which a car behind's closing speed is measured
+DT = 0.1  # s per step
 VEHICLE_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
 # (Q, 2) the agent's own lane ahead in its ego frame: the path while a change is blocked
 _LANE_AHEAD = np.stack([np.arange(0.0, ROUTE_AHEAD, 0.5), np.zeros(int(ROUTE_AHEAD / 0.5))], -1)
@@ -66,6 +74,7 @@ class ScriptedDriver:
         rows, cols = np.mgrid[0:size, 0:size]
         # (S, S, 2) every pixel centre in the ego frame (forward, left), metres
         self._pixels = frame.pixel_to_ego(np.stack([cols + 0.5, rows + 0.5], axis=-1))
+        self._behind: dict[int, list[float]] = {}  # agent id -> its latest gaps behind
 
     def vehicles(self, bev: np.ndarray) -> np.ndarray:
         """(P, 2) ego-frame points of the vehicle pixels of one BEV (C, S, S)."""
@@ -80,7 +89,7 @@ class ScriptedDriver:
             route = self._route_ahead(fleet, i)  # (Q, 2) ego frame
             points = self.vehicles(bev)
             v = float(fleet.v[i])
-            blocked = _change_blocked(route, points)
+            blocked = self._change_blocked(int(fleet.ids[i]), route, points)
             gap = _gap_ahead(_LANE_AHEAD if blocked else route, points)
             if blocked:  # keep the lane, at a speed the gap ahead in it allows
                 accel = -BRAKE if gap <= _stop(v) else 0.0
@@ -94,6 +103,28 @@ class ScriptedDriver:
                 cost[i, ACTIONS[:, 0] > 0] = np.inf
             out[i] = int(np.argmin(cost[i]))
         return out
+
+    def _change_blocked(self, vid: int, route: np.ndarray, points: np.ndarray) -> bool:
+        """Whether the route of agent ``vid`` changes lane soon and the target lane is
+        taken: a vehicle beside the agent, one behind within ``MIN_BEHIND`` m, or one
+        behind closing in within ``CHANGE_TTC`` s (its speed from the gap's change over
+        the last ``CLOSING_STEPS`` frames; within ``GAP_BEHIND`` m while unknown)."""
+        target = _change_target(route)
+        if target is None:
+            self._behind.pop(vid, None)
+            return False
+        beside, gap = _target_gaps(points, target)
+        history = self._behind.setdefault(vid, [])
+        history.append(gap)
+        del history[:-CLOSING_STEPS]
+        if beside or gap < MIN_BEHIND:
+            return True
+        if not np.isfinite(gap):
+            return False
+        if len(history) < CLOSING_STEPS or not np.isfinite(history[0]):
+            return gap < GAP_BEHIND
+        closing = (history[0] - gap) / (DT * (CLOSING_STEPS - 1))  # m/s
+        return closing > 0 and gap / closing < CHANGE_TTC
 
     def _route_ahead(self, fleet: Fleet, i: int) -> np.ndarray:
         """(Q, 2) the route of agent ``i`` from its progress point ``ROUTE_AHEAD`` m on,
@@ -139,17 +170,23 @@ def _gap_ahead(route: np.ndarray, points: np.ndarray) -> float:
     return float(along[near[ahead]].min() + route[0, 0] - EGO_HALF_LENGTH)
 
 
-def _change_blocked(route: np.ndarray, points: np.ndarray) -> bool:
-    """Whether the route changes lane within ``CHANGE_AHEAD`` m and a vehicle pixel lies
-    in the target lane beside or behind the agent (see the module doc)."""
+def _change_target(route: np.ndarray) -> float | None:
+    """The lateral offset (m, ego frame) of the lane the route changes to within
+    ``CHANGE_AHEAD`` m; None when it keeps its lane there."""
     soon = route[(route[:, 0] > 0) & (route[:, 0] < CHANGE_AHEAD)]
-    if not len(soon) or not len(points):
-        return False
-    target = soon[np.abs(soon[:, 1]).argmax(), 1]  # the lateral offset the route goes to
-    if abs(target) < CHANGE_OFFSET:
-        return False
-    lane = np.abs(points[:, 1] - target) < LANE_HALF_WIDTH
-    return bool((lane & (points[:, 0] > -GAP_BEHIND) & (points[:, 0] < GAP_AHEAD)).any())
+    if not len(soon):
+        return None
+    target = float(soon[np.abs(soon[:, 1]).argmax(), 1])
+    return target if abs(target) >= CHANGE_OFFSET else None
+
+
+def _target_gaps(points: np.ndarray, target: float) -> tuple[bool, float]:
+    """Whether a vehicle pixel lies in the target lane beside the agent (from its rear to
+    ``GAP_AHEAD`` m ahead), and the gap (m) from its rear to the nearest pixel behind."""
+    lane = points[np.abs(points[:, 1] - target) < LANE_HALF_WIDTH, 0]
+    beside = bool(((lane > -EGO_HALF_LENGTH) & (lane < GAP_AHEAD)).any())
+    behind = lane[lane <= -EGO_HALF_LENGTH]
+    return beside, float(-behind.max() - EGO_HALF_LENGTH) if len(behind) else np.inf
 
 
 def _keep_lane(fleet: Fleet, i: int, accel: float) -> int:

@@ -9,7 +9,7 @@ import re
 from collections.abc import Callable
 
 from scripts.filing import read
-from scripts.renderers import bench, compare, keyframes, learn, misses
+from scripts.renderers import bench, compare, flood, information, keyframes, learn, misses
 
 BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", re.S)
 
@@ -23,6 +23,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "sim": bench.sim,
     "bev": bench.bev,
     "comm": bench.comm,
+    "comm_flood": flood.comm_flood,
     "receiver": bench.receiver,
     "model": bench.model,
     "params": bench.params,
@@ -31,7 +32,10 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "route_reward": misses.route_reward,
     "policy_misses": misses.policy_misses,
 }
-SUMMARIES: dict[str, Callable[[list[dict]], str]] = {"budget": learn.budget}
+SUMMARIES: dict[str, Callable[[list[dict]], str]] = {
+    "budget": learn.budget,
+    "information": information.information,
+}
 
 
 def names(match: re.Match) -> list[str]:
