@@ -1,5 +1,8 @@
 """PettingZoo's own tests through the entry points of ``callwm.sim.traffic_v0``."""
 
+import shutil
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -50,3 +53,24 @@ def test_render_test_passes_and_human_mode_without_a_display_says_so(monkeypatch
         assert frame.shape == (300, 600, 3) and frame.dtype == np.uint8 and frame.any()
     finally:
         env.close()
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run for a display")
+def test_human_mode_shows_the_frames_in_a_window_on_a_display():
+    code = (
+        "import warnings; warnings.simplefilter('error', UserWarning)\n"
+        "import matplotlib.pyplot as plt\n"
+        "from callwm.config import SimConfig\n"
+        "import callwm.sim.traffic_v0 as t\n"
+        "env = t.parallel_env(SimConfig(vehicles=20, agents=2, respawn=False), render_mode='human')\n"
+        "env.reset(seed=0)\n"
+        "shown = [env.render() for _ in range(3)]\n"
+        "w = env._window\n"
+        "print(shown == [None] * 3, plt.fignum_exists(w._fig.number), w._image.get_array().shape)\n"
+        "env.close()\n"
+    )
+    proc = subprocess.run(
+        ["xvfb-run", "-a", sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "True True (300, 600, 3)"
