@@ -22,8 +22,9 @@ Every step, for every agent:
    the nearest vehicle behind in it must not close in within ``CHANGE_TTC`` s (its
    closing speed from how its gap changed over the last ``CLOSING_STEPS`` BEVs; until
    those are known, nothing within ``GAP_BEHIND`` m). If it is not,
-   the agent keeps its lane (drives parallel to the road, braking for what is ahead in
-   it and otherwise speeding up to ``CRUISE``) until the target lane clears.
+   the agent keeps to the lane it changes from (``LANE_WIDTH`` short of the target,
+   taking back a change begun), braking for what is ahead in it and otherwise speeding
+   up to ``CRUISE``, until the target lane clears.
 
 A car behind or beside the agent in the target lane is outside a forward field of view:
 only a setting that shows it (sharing, or the full observation) lets the gap check see
@@ -54,6 +55,7 @@ HEADWAY = 1.5  # s: under this time gap (plus MARGIN) the agent does not speed u
 CHANGE_AHEAD = 20.0  # m ahead in which a lane change of the route is prepared
 CHANGE_OFFSET = 1.0  # m of lateral route offset that marks a lane change
 LANE_HALF_WIDTH = 1.6  # m either side of the target lane's line
+LANE_WIDTH = 3.5  # m between lane centres (the built-in roads' and Town04's)
 GAP_AHEAD = 6.0  # m ahead of the agent's centre the target lane must be free
 GAP_BEHIND = 15.0  # m behind its rear a car in the target lane blocks, speed unknown
 MIN_BEHIND = 3.0  # m behind its rear a car in the target lane blocks at any speed
@@ -85,17 +87,20 @@ class ScriptedDriver:
         """(A,) the action of every agent of ``fleet``; ``bevs``: their BEVs, in its order."""
         cost = _route_costs(fleet)  # (A, K)
         out = np.zeros(len(fleet), np.int64)
+        for vid in set(self._behind) - set(fleet.ids.tolist()):  # agents that left
+            del self._behind[vid]
         for i, bev in enumerate(bevs):
             route = self._route_ahead(fleet, i)  # (Q, 2) ego frame
             points = self.vehicles(bev)
             v = float(fleet.v[i])
-            blocked = self._change_blocked(int(fleet.ids[i]), route, points)
+            target = _change_target(route)
+            blocked = target is not None and self._change_blocked(int(fleet.ids[i]), target, points)
             gap = _gap_ahead(_LANE_AHEAD if blocked else route, points)
             if blocked:  # keep the lane, at a speed the gap ahead in it allows
                 accel = -BRAKE if gap <= _stop(v) else 0.0
                 if gap > _stop(v) + HEADWAY * v and v < CRUISE:
                     accel = BRAKE
-                out[i] = _keep_lane(fleet, i, accel)
+                out[i] = _keep_lane(fleet, i, accel, target, self.frame)
                 continue
             if gap <= _stop(v):  # brake
                 cost[i, ACTIONS[:, 0] > -BRAKE] = np.inf
@@ -104,15 +109,11 @@ class ScriptedDriver:
             out[i] = int(np.argmin(cost[i]))
         return out
 
-    def _change_blocked(self, vid: int, route: np.ndarray, points: np.ndarray) -> bool:
-        """Whether the route of agent ``vid`` changes lane soon and the target lane is
+    def _change_blocked(self, vid: int, target: float, points: np.ndarray) -> bool:
+        """Whether the lane agent ``vid`` changes to (at lateral offset ``target``) is
         taken: a vehicle beside the agent, one behind within ``MIN_BEHIND`` m, or one
         behind closing in within ``CHANGE_TTC`` s (its speed from the gap's change over
         the last ``CLOSING_STEPS`` frames; within ``GAP_BEHIND`` m while unknown)."""
-        target = _change_target(route)
-        if target is None:
-            self._behind.pop(vid, None)
-            return False
         beside, gap = _target_gaps(points, target)
         history = self._behind.setdefault(vid, [])
         history.append(gap)
@@ -142,13 +143,20 @@ def _stop(v: float) -> float:
 
 def _route_costs(fleet: Fleet) -> np.ndarray:
     """(A, K) each action's route cost (see the module doc)."""
-    n, k = len(fleet), len(ACTIONS)
-    x, y, yaw, v = (np.repeat(a, k) for a in (fleet.x, fleet.y, fleet.yaw, fleet.v))
+    return _path_costs(fleet, np.arange(len(fleet)), fleet.path_x, fleet.path_y)
+
+
+def _path_costs(fleet: Fleet, rows: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """(R, K) each action's cost for agents ``rows`` against paths (R, Q) ``px``, ``py``:
+    the action held one step, then straight on at that speed for ``LOOKAHEAD`` steps; the
+    summed squared distance to the path plus the shortfall from ``CRUISE``."""
+    n, k = len(rows), len(ACTIONS)
+    x, y, yaw, v = (np.repeat(a[rows], k) for a in (fleet.x, fleet.y, fleet.yaw, fleet.v))
     accel, steer = np.tile(ACTIONS[:, 0], n), np.tile(ACTIONS[:, 1], n)
-    px, py = np.repeat(fleet.path_x, k, axis=0), np.repeat(fleet.path_y, k, axis=0)
+    px, py = np.repeat(px, k, axis=0), np.repeat(py, k, axis=0)
     cost = np.zeros(n * k)
     for step in range(LOOKAHEAD):
-        x, y, yaw, v = dynamics.step(x, y, yaw, v, accel, steer, 0.1, fleet.car)
+        x, y, yaw, v = dynamics.step(x, y, yaw, v, accel, steer, DT, fleet.car)
         if step == 0:
             steer = np.zeros_like(steer)
         cost += ((px - x[:, None]) ** 2 + (py - y[:, None]) ** 2).min(axis=1)
@@ -189,13 +197,16 @@ def _target_gaps(points: np.ndarray, target: float) -> tuple[bool, float]:
     return beside, float(-behind.max() - EGO_HALF_LENGTH) if len(behind) else np.inf
 
 
-def _keep_lane(fleet: Fleet, i: int, accel: float) -> int:
-    """The action with acceleration ``accel`` whose steering turns agent ``i`` parallel to
-    its road (the route's heading ``CHANGE_AHEAD`` m on, past the change) within a second."""
-    ahead = min(int(fleet.idx[i] + CHANGE_AHEAD / fleet.step_len[i]), fleet.path_len[i] - 1)
-    rate = -dynamics.wrap(fleet.yaw[i] - fleet.path_heading[i, ahead]) / 1.0  # rad/s
-    steer = dynamics.steering_of(fleet.v[i : i + 1], np.array([rate]), fleet.car)
-    return int(dynamics.nearest_action(np.array([accel]), steer)[0])
+def _keep_lane(fleet: Fleet, i: int, accel: float, target: float, frame: BevFrame) -> int:
+    """The action with acceleration ``accel`` that keeps agent ``i`` in the lane it
+    changes from: the line ``LANE_WIDTH`` short of the route's target offset, parallel to
+    its heading (a change begun is taken back)."""
+    side = np.sign(target)
+    line = np.stack([_LANE_AHEAD[:, 0], np.full(len(_LANE_AHEAD), target - side * LANE_WIDTH)], -1)
+    pts = frame.ego_to_world(line, fleet.pos[i], np.asarray(fleet.yaw[i]))
+    cost = _path_costs(fleet, np.array([i]), pts[None, :, 0], pts[None, :, 1])[0]
+    cost[ACTIONS[:, 0] != accel] = np.inf
+    return int(np.argmin(cost))
 
 
 def drive(cfg: Config, steps: int, seed: int, bar=None) -> MetricsRecorder:
