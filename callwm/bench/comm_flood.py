@@ -4,9 +4,10 @@ Each step, beside the honest senders, an attacker's radio next to the first agen
 N forged keyframes, well formed, within every nearby agent's range and stamped with the
 current run clock: what passes every check that does not need a key. Under ``none``
 each claims a sender id never seen before (what grows the receivers' tables the most);
-under a signing scheme each claims a certified sender's id and carries a random tag
-(what makes a receiver check the most signatures, as an uncertified id is refused
-without one). The attacker's own encoding is not timed. Per scheme, with and without
+under a signing scheme each claims a certified sender's id and carries a well-formed tag
+made with the attacker's own credentials (what makes a receiver run the most complete
+checks: an uncertified id is refused without one, and a malformed signature is refused
+before the curve arithmetic). The attacker's own encoding and signing are not timed. Per scheme, with and without
 the flood: the receive side's time per step (decode, verify, admission, chains, overlay:
 ``V2VLink.deliver``), the forged messages accepted, and what the receivers hold after the
 run (replay table entries, tracked chains, cached keys and the bytes of those tables).
@@ -20,7 +21,7 @@ import time
 import numpy as np
 
 from callwm.bev.frame import CHANNELS, BevFrame
-from callwm.comm.auth import SUITES
+from callwm.comm.auth import SUITES, Keyring
 from callwm.comm.codec import Codec
 from callwm.comm.keyframes import Roll
 from callwm.comm.link import V2VLink
@@ -91,8 +92,9 @@ def _run(args, states, latents, fmt, roll_step, dt, scheme: str, n: int) -> dict
     attacker = np.random.default_rng(args.seed + 1)
     keyed = args.h_wire == "keyframe"
     link = V2VLink(cfg, frame, fmt, rng, True, dt, roll_step if keyed else None)
-    body = Codec(fmt, None, args.delta_history)  # the attacker's: no key of this run
-    tag_bytes = link.codec.tag_bytes
+    # the attacker's codec, signing with credentials of its own making
+    ring = None if scheme == "none" else Keyring(scheme, cfg.tag_bytes)
+    forger = Codec(fmt, ring, args.delta_history)
     receive_s = 0.0
 
     def layers(z, h):
@@ -107,8 +109,8 @@ def _run(args, states, latents, fmt, roll_step, dt, scheme: str, n: int) -> dict
                 ids = FORGED_ID0 + t * n + np.arange(n)
             else:  # certified ids, each one verification
                 ids = s.ids[rows][np.arange(n) % max(len(rows), 1)]
-            forged = body.encode(_forged(attacker, fmt, n, ids, link.clock_ms(s), radio))
-            extra = [(p + attacker.bytes(tag_bytes), radio) for p in forged]
+            forged = forger.encode(_forged(attacker, fmt, n, ids, link.clock_ms(s), radio))
+            extra = [(p, radio) for p in forged]
         ranges = np.full(len(agents), args.range)
         link.send(s, rows, z, h, ranges, extra, actions=act)
         bev = np.zeros((len(agents), len(CHANNELS), frame.size, frame.size), np.uint8)
