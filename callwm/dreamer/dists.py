@@ -74,12 +74,18 @@ def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
 
 
 def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-    """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients."""
-    u = torch.rand(logp.shape, device=logp.device, generator=generator)
-    u = u.clamp_(1e-20, 1.0 - 1e-7)
-    index = (logp.detach() - torch.log(-torch.log(u))).argmax(-1)  # Gumbel-max
-    hard = F.one_hot(index, logp.shape[-1]).to(logp.dtype)
+    """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients.
+
+    The class is found by inverting the cumulative distribution at one uniform number
+    per categorical (K times fewer random numbers than Gumbel-max, and no argmax, which
+    is slow over a short last dimension on a CPU)."""
     probs = logp.exp()
+    k = logp.shape[-1]
+    u = torch.rand((*logp.shape[:-1], 1), device=logp.device, generator=generator)
+    # the first class whose cumulative probability reaches u (rounding may leave the
+    # last cumulative value a little under 1: such a u takes the last class)
+    index = (probs.detach().cumsum(-1) < u).sum(-1).clamp_(max=k - 1)
+    hard = F.one_hot(index, k).to(logp.dtype)
     return hard + probs - probs.detach()
 
 

@@ -63,6 +63,9 @@ class ChannelNorm(nn.Module):
 
 # each layer's z columns transposed to (S*K, O) rows, while ``onehot_lookup`` is active
 _rows: dict[tuple, torch.Tensor] | None = None
+# rows below which a one-hot is multiplied even inside ``onehot_lookup``: a small batch's
+# matmul (in bf16 above all) costs less than the lookup's fixed work
+LOOKUP_ROWS = 512
 _EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_add
 
 
@@ -108,15 +111,21 @@ class _OneHotLinear(torch.autograd.Function):
         cols = classes.long() + torch.arange(0, s * k, k, device=z.device)
         ctx.save_for_backward(cols, w)
         ctx.z_dtype = z.dtype
+        device = z.device.type
+        # z's gradient is a matmul: in the autocast dtype where the forward ran in one
+        ctx.mm_dtype = (
+            torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else w.dtype
+        )
         return F.embedding_bag(cols, rows, mode="sum")  # (N, O)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         cols, w = ctx.saved_tensors
-        grad = grad.to(w.dtype)
         grad_z = grad_w = None
         if ctx.needs_input_grad[0]:
-            grad_z = (grad @ w).view(*cols.shape, -1).to(ctx.z_dtype)  # (N, S, K)
+            mm = grad.to(ctx.mm_dtype) @ w.to(ctx.mm_dtype)  # (N, S*K)
+            grad_z = mm.view(*cols.shape, -1).to(ctx.z_dtype)  # (N, S, K)
+        grad = grad.to(w.dtype)
         if ctx.needs_input_grad[1]:
             n, s = cols.shape
             grad_rows = grad.new_zeros(w.shape[1], w.shape[0])  # (S*K, O)
@@ -136,7 +145,7 @@ def onehot_linear(layer: nn.Linear, z: torch.Tensor, start: int) -> torch.Tensor
     ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias)."""
     stop = start + z.shape[-2] * z.shape[-1]
     w = layer.weight[:, start:stop]
-    if _rows is None:
+    if _rows is None or z[..., 0, 0].numel() < LOOKUP_ROWS:
         return F.linear(z.flatten(-2), w)
     lead = z.shape[:-2]
     out = _OneHotLinear.apply(z.reshape(-1, *z.shape[-2:]), w, _rows_of(layer, start, stop))

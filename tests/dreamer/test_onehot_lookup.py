@@ -7,6 +7,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from callwm.config import ModelConfig
+from callwm.dreamer import nets
 from callwm.dreamer.dists import sample_onehot
 from callwm.dreamer.nets import onehot_lookup, state_linear
 from callwm.dreamer.protocol import State
@@ -16,8 +17,11 @@ from callwm.host import resolve_precision
 C, A = 7, 15
 
 
-@pytest.mark.parametrize("rows", [5, 300])  # one index_add, and one per latent
-def test_lookup_equals_the_dense_layer_forward_and_backward(rows):
+@pytest.mark.parametrize("expanded", [1 << 30, 0])  # one index_add, and one per latent
+def test_lookup_equals_the_dense_layer_forward_and_backward(expanded, monkeypatch):
+    monkeypatch.setattr(nets, "LOOKUP_ROWS", 1)
+    monkeypatch.setattr(nets, "_EXPANDED_GRAD", expanded)
+    rows = 40
     torch.manual_seed(0)
     layer = nn.Linear(16 + 8 * 4, 24)
     h = torch.randn(rows, 16, requires_grad=True)
@@ -31,6 +35,7 @@ def test_lookup_equals_the_dense_layer_forward_and_backward(rows):
         if lookup:
             with onehot_lookup():
                 out = state_linear(layer, State(h, z))
+                assert nets._rows  # the z columns were looked up, not multiplied
         else:
             out = layer(torch.cat([h, z.flatten(-2)], -1))
         out.backward(grad)
@@ -43,6 +48,8 @@ def test_lookup_equals_the_dense_layer_forward_and_backward(rows):
 def test_an_update_with_lookup_equals_one_without(monkeypatch):
     """The same update with the lookup switched off (every one-hot multiplied)."""
     from callwm.dreamer import trainer as trainer_module
+
+    monkeypatch.setattr(nets, "LOOKUP_ROWS", 1)  # every one-hot of this small batch
 
     rng = np.random.default_rng(0)
     batch = {
