@@ -10,8 +10,8 @@ Every step, for every agent:
 
 1. **Route.** Each action of the table is held for one step and followed by straight
    driving at that speed for ``LOOKAHEAD`` steps; its cost is the summed squared
-   distance to the route, plus the shortfall from ``CRUISE`` m/s. Per acceleration the
-   cheapest steering is kept.
+   distance to the route, plus the shortfall from ``CRUISE`` m/s. Where the route runs
+   straight on, steering is gentle (``GENTLE_STEER``): lane changes are not swerves.
 2. **What is ahead.** The vehicle pixels within ``PATH_HALF_WIDTH`` of the route ahead
    are in the agent's path; the nearest one's distance along the route is the gap. The
    agent brakes when the gap is shorter than its stopping distance plus ``MARGIN``,
@@ -46,6 +46,8 @@ from callwm.sim.env import agent_name, make_env
 
 LOOKAHEAD = 10  # steps of the route cost
 CRUISE = 12.0  # m/s
+GENTLE_STEER = 0.2  # rad: the sharpest steering on a straight road (lane changes)
+TURN = np.deg2rad(15.0)  # a route turning more than this within ROUTE_AHEAD m allows any
 ROUTE_AHEAD = 40.0  # m of route the path and gap checks look along
 PATH_HALF_WIDTH = 1.4  # m: a vehicle pixel this close to the route ahead is in the path
 EGO_HALF_LENGTH = 2.5  # m from the agent's centre to its front bumper
@@ -161,7 +163,15 @@ def _path_costs(fleet: Fleet, rows: np.ndarray, px: np.ndarray, py: np.ndarray) 
             steer = np.zeros_like(steer)
         cost += ((px - x[:, None]) ** 2 + (py - y[:, None]) ** 2).min(axis=1)
     cost += np.maximum(CRUISE - v, 0.0)
-    return cost.reshape(n, k)
+    cost = cost.reshape(n, k)
+    ahead = np.minimum(fleet.idx[rows] + (ROUTE_AHEAD / fleet.step_len[rows]).astype(int),
+                       fleet.path_len[rows] - 1)  # fmt: skip
+    heading = fleet.path_heading[rows]
+    turn = np.abs(
+        dynamics.wrap(heading[np.arange(n), ahead] - heading[np.arange(n), fleet.idx[rows]])
+    )
+    cost[np.ix_(turn <= TURN, np.abs(ACTIONS[:, 1]) > GENTLE_STEER)] = np.inf
+    return cost
 
 
 def _gap_ahead(route: np.ndarray, points: np.ndarray) -> float:
