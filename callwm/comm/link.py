@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 from collections import Counter
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -133,6 +134,33 @@ class V2VLink:
         # more than max_age after the last step seen: nothing of an earlier episode is
         # fresh in this one
         self._epoch_ms = self._now_ms + self._max_age_ms + self._step_ms
+
+    def clock_state(self) -> dict[str, Any]:
+        """The run clock and each sender's last sequence number, JSON-safe: what a resumed
+        run goes on from (``load_clock_state``)."""
+        return {
+            "clock_ms": self._now_ms,
+            "senders": self._seq.keys.tolist(),
+            "seq": self._seq.values.tolist(),
+        }
+
+    def load_clock_state(self, state: Any) -> None:
+        """Go on from a ``clock_state``: the next step starts a new episode past its clock
+        and every sender numbers on from its last message. A damaged state raises
+        ``UserError`` saying what is wrong."""
+        ok = isinstance(state, dict) and isinstance(state.get("clock_ms"), int)
+        senders, seq = (state.get(k) for k in ("senders", "seq")) if ok else (None, None)
+        ok = ok and isinstance(senders, list) and isinstance(seq, list)
+        if (
+            not ok
+            or len(senders) != len(seq)
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in senders + seq)
+        ):
+            raise UserError("its 'link' entry is not a link's clock state")
+        self._now_ms = state["clock_ms"]
+        self._seq = KeyTable()
+        self._seq.set(np.array(senders, np.int64), np.array(seq, np.int64))
+        self.reset()
 
     def clock_ms(self, state: WorldState) -> int:
         """The run clock at ``state``: ms since the run started, across episodes; a state

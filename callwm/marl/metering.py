@@ -28,6 +28,8 @@ policies").
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -83,6 +85,13 @@ class Metering:
     def metrics(self) -> dict[str, float]:
         return {}
 
+    def clock_state(self) -> dict[str, Any] | None:
+        """The V2V link's run clock and sequence numbers, for a resumed run; None: no link."""
+        return None
+
+    def load_clock_state(self, state: Any) -> None:
+        """Go on from ``clock_state``."""
+
 
 class LatentMetering(Metering):
     uses_ranges = True
@@ -93,6 +102,12 @@ class LatentMetering(Metering):
 
     def reset(self) -> None:
         self.fusion.reset()
+
+    def clock_state(self) -> dict[str, Any]:
+        return self.fusion.link.clock_state()
+
+    def load_clock_state(self, state: Any) -> None:
+        self.fusion.link.load_clock_state(state)
 
     def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
         self.fusion.listening.set(ids, ranges, default)

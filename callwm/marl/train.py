@@ -72,6 +72,7 @@ def train(
                 rollout.episode_seed = progress_value(learner.progress, "episode_seed", int, ckpt)
                 saved = progress_value(learner.progress, "ranges", dict, ckpt)
                 rollout.ranges.load_state_dict(ranges_state(saved, ckpt / "progress.json"))
+                link_clock(rollout, learner.progress.get("link"), ckpt / "progress.json")
             total = cfg.train.steps
             task = bar.add_task(
                 f"train {cfg.setting}", total=total, completed=learner.step, status=""
@@ -82,6 +83,7 @@ def train(
                     "rollout_rng": rollout.rng.bit_generator.state,
                     "episode_seed": rollout.episode_seed,
                     "ranges": rollout.ranges.state_dict(),
+                    "link": rollout.metering.clock_state(),
                 }
 
             curriculum = Curriculum(cfg)
@@ -96,6 +98,17 @@ def train(
     finally:
         rt.close()
     return learner.finish()
+
+
+def link_clock(rollout: Rollout, state: Any, file: Path) -> None:
+    """Go on with the V2V link's run clock and sequence numbers saved in ``file`` (none
+    saved: a run without a link, or one checkpointed before they were)."""
+    if state is None:
+        return
+    try:
+        rollout.metering.load_clock_state(state)
+    except UserError as exc:
+        raise UserError(f"'{file}' is damaged: {exc}") from None
 
 
 def summary_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:

@@ -4,6 +4,7 @@ would steer a chain, non-finite rolled h, chain flooding under ``none``, and dam
 files (docs/reliability.md)."""
 
 import dataclasses
+import json
 import pickle
 
 import numpy as np
@@ -170,6 +171,26 @@ def test_an_env_reset_through_its_api_keeps_the_run_clock_and_refuses_recordings
     assert len(replayed) > 10
     assert not set(zip(replayed.sender.tolist(), replayed.seq.tolist(), strict=True)) & set(taken)
     assert link.rejected["stale"] >= len(replayed)
+
+
+def test_a_resumed_link_goes_on_from_the_saved_clock_and_numbers(state_factory, world_model):
+    before = make_link(world_model, auth="none", max_age_steps=5)
+    recorded = []
+    for t in range(4):
+        s = state_factory([[0, 0], [8, 0]], agents=(0,), step=t)
+        recorded += fuse(before, s, world_model, [1], [15.0])[0]
+    saved = json.loads(json.dumps(before.clock_state()))  # as progress.json holds it
+    resumed = make_link(world_model, auth="none", max_age_steps=5)  # a new process
+    resumed.load_clock_state(saved)
+    s = state_factory([[0, 0], [8, 0]], agents=(0,), step=4)
+    radio = [(p, np.array([4.0, 0.0])) for p in recorded]
+    (nxt, *_), _ = fuse(resumed, s, world_model, [1], [15.0], radio)
+    assert resumed.clock_ms(s) > before.clock_ms(s) + 500
+    assert resumed.codec.decode_one(nxt).seq == 4  # vehicle 11 numbers on
+    assert resumed.accepted == 1 and resumed.rejected == {"stale": 4}  # under none too
+    for damaged in ([], {"clock_ms": "x"}, {**saved, "seq": [1.5]}):
+        with pytest.raises(UserError, match="clock state"):
+            resumed.load_clock_state(damaged)
 
 
 # ---------------------------------------------------------------- 3. certificates
