@@ -66,7 +66,7 @@ def _forged(
     pose[:, :2] = at
     return Messages(
         sender=ids.astype(np.int64),
-        seq=np.zeros(n, np.int64) + (1 << 31),
+        seq=np.full(n, 1 << 31, np.int64),  # newer than any honest number
         time_ms=np.full(n, now_ms, np.int64),
         pose=pose,
         z=rng.integers(0, fmt.classes, (n, fmt.groups)),

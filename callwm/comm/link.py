@@ -111,8 +111,8 @@ class V2VLink:
         self.accepted = 0  # (receiver, message) pairs that passed every check, whole run
         self.fused = 0  # of those, pairs whose sender's window reaches the receiver's
         # the run's replay protection outlives episodes: sequence numbers go on rising per
-        # sender and timestamps come from a run clock, so the receivers' replay tables
-        # (``Admission``) hold across resets and a recorded message stays a replay
+        # sender and timestamps come from a run clock that starts each episode past
+        # max_age, so a recorded message is a replay within its episode and stale after
         self._seq = KeyTable()  # vehicle id -> last sequence number sent
         self._epoch_ms = 0  # run clock at the start of this episode's clock
         self._now_ms = 0  # run clock at the latest step seen
