@@ -21,10 +21,11 @@ Every step, for every agent:
    agent (to ``GAP_AHEAD`` m ahead of its centre) and behind it for ``MIN_BEHIND`` m, and
    the nearest vehicle behind in it must not close in within ``CHANGE_TTC`` s (its
    closing speed from how its gap changed over the last ``CLOSING_STEPS`` BEVs; until
-   those are known, nothing within ``GAP_BEHIND`` m). If it is not,
-   the agent keeps to the lane it changes from (``LANE_WIDTH`` short of the target,
-   taking back a change begun), braking for what is ahead in it and otherwise speeding
-   up to ``CRUISE``, until the target lane clears.
+   those are known, nothing within ``GAP_BEHIND`` m). If it is not, the agent keeps to
+   the lane it changes from (``LANE_WIDTH`` short of the target, taking back a change
+   begun) until the target lane clears, braking for what is ahead in it: it drops back
+   behind a car beside it (braking down to ``SLOT_SPEED``) and holds its speed while one
+   from behind passes.
 
 A car behind or beside the agent in the target lane is outside a forward field of view:
 only a setting that shows it (sharing, or the full observation) lets the gap check see
@@ -64,6 +65,7 @@ MIN_BEHIND = 3.0  # m behind its rear a car in the target lane blocks at any spe
 CHANGE_TTC = 3.0  # s: a car behind closing in sooner than this blocks
 CLOSING_STEPS = 5  # BEV frames over which a car behind's closing speed is measured
 DT = 0.1  # s per step
+SLOT_SPEED = 3.0  # m/s: above it an agent blocked by a car beside drops back behind it
 VEHICLE_CHANNELS = (CHANNEL_INDEX["seen"], CHANNEL_INDEX["shared"])
 # (Q, 2) the agent's own lane ahead in its ego frame: the path while a change is blocked
 _LANE_AHEAD = np.stack([np.arange(0.0, ROUTE_AHEAD, 0.5), np.zeros(int(ROUTE_AHEAD / 0.5))], -1)
@@ -96,12 +98,12 @@ class ScriptedDriver:
             points = self.vehicles(bev)
             v = float(fleet.v[i])
             target = _change_target(route)
-            blocked = target is not None and self._change_blocked(int(fleet.ids[i]), target, points)
+            blocked = None if target is None else self._blocker(int(fleet.ids[i]), target, points)
             gap = _gap_ahead(_LANE_AHEAD if blocked else route, points)
             if blocked:  # keep the lane, at a speed the gap ahead in it allows
                 accel = -BRAKE if gap <= _stop(v) else 0.0
-                if gap > _stop(v) + HEADWAY * v and v < CRUISE:
-                    accel = BRAKE
+                if blocked == "beside" and v > SLOT_SPEED:
+                    accel = -BRAKE  # drop back behind it
                 out[i] = _keep_lane(fleet, i, accel, target, self.frame)
                 continue
             if gap <= _stop(v):  # brake
@@ -111,23 +113,26 @@ class ScriptedDriver:
             out[i] = int(np.argmin(cost[i]))
         return out
 
-    def _change_blocked(self, vid: int, target: float, points: np.ndarray) -> bool:
-        """Whether the lane agent ``vid`` changes to (at lateral offset ``target``) is
-        taken: a vehicle beside the agent, one behind within ``MIN_BEHIND`` m, or one
-        behind closing in within ``CHANGE_TTC`` s (its speed from the gap's change over
-        the last ``CLOSING_STEPS`` frames; within ``GAP_BEHIND`` m while unknown)."""
+    def _blocker(self, vid: int, target: float, points: np.ndarray) -> str | None:
+        """What takes the lane agent ``vid`` changes to (at lateral offset ``target``):
+        "beside" (a vehicle from its rear to ``GAP_AHEAD`` m ahead of its centre), "behind"
+        (one within ``MIN_BEHIND`` m, or closing in within ``CHANGE_TTC`` s: its speed from
+        the gap's change over the last ``CLOSING_STEPS`` frames, within ``GAP_BEHIND`` m
+        while unknown), or None when the lane is free."""
         beside, gap = _target_gaps(points, target)
         history = self._behind.setdefault(vid, [])
         history.append(gap)
         del history[:-CLOSING_STEPS]
-        if beside or gap < MIN_BEHIND:
-            return True
+        if beside:
+            return "beside"
+        if gap < MIN_BEHIND:
+            return "behind"
         if not np.isfinite(gap):
-            return False
+            return None
         if len(history) < CLOSING_STEPS or not np.isfinite(history[0]):
-            return gap < GAP_BEHIND
+            return "behind" if gap < GAP_BEHIND else None
         closing = (history[0] - gap) / (DT * (CLOSING_STEPS - 1))  # m/s
-        return closing > 0 and gap / closing < CHANGE_TTC
+        return "behind" if closing > 0 and gap / closing < CHANGE_TTC else None
 
     def _route_ahead(self, fleet: Fleet, i: int) -> np.ndarray:
         """(Q, 2) the route of agent ``i`` from its progress point ``ROUTE_AHEAD`` m on,
