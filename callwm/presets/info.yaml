@@ -1,6 +1,6 @@
 # info: a task where what an agent knows of the others matters (docs/experiments.md,
 # "A task where information matters"). The agents are slower than the traffic (8 m/s on
-# a 13.9 m/s road) and their routes change lane four times, so each change crosses a lane
+# a 13.9 m/s road) and their routes change lane up to four times, so each change crosses a lane
 # whose traffic comes up from behind, outside a forward field of view; the BEV reaches
 # 16 m behind the ego, so sharing and the full observation can show those cars. Measured
 # by callwm bench information --preset info --json (the scripted driver in local, oracle
@@ -13,6 +13,9 @@ sim:
   max_steps: 400
   lane_changes: 4  # at most four changes on a 150 m route
   agent_max_speed: 8.0  # m/s: the traffic behind is faster than the agents
+  reward:
+    target_speed: 6.0  # m/s: progress paced below the agents' top speed, so a change
+    # that waits for a gap can still make its waypoints' pace (Fleet.due_waypoints)
 bev:
   size: 64  # 1.6 px per metre
   meters: 40  # 24 m ahead of the ego, 16 m behind: what comes up behind is in the window
