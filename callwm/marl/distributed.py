@@ -86,6 +86,7 @@ class Chunk:
     version: int  # learner updates behind the weights the chunk was collected with
     seconds: float  # spent collecting
     ranges: dict[str, Any]  # the worker's range policy state at the chunk's end
+    link: dict[str, Any] | None  # its V2V link's run clock and sequence numbers (None: no link)
 
     def steps(self) -> Iterator[tuple[list[tuple], StepLog]]:
         """Per env step: its replay adds (without the step index) and its log."""
@@ -102,10 +103,18 @@ class Chunk:
 class RolloutWorker:
     """One SUMO world and a copy of the policy; runs as a Ray actor."""
 
-    def __init__(self, cfg: Config, seed: int, ranges: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        cfg: Config,
+        seed: int,
+        ranges: dict[str, Any] | None = None,
+        link: dict[str, Any] | None = None,
+    ):
         self.rt = build_runtime(cfg, seed=seed)
         if ranges is not None:
             self.rt.rollout.ranges.load_state_dict(ranges)
+        if link is not None:  # the slot's clock goes on where its last worker left it
+            self.rt.rollout.metering.load_clock_state(link)
         self.buffer = _Buffer()
         self.rt.rollout.replay = self.buffer
         self.curriculum = Curriculum(cfg)
@@ -132,7 +141,8 @@ class RolloutWorker:
             logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
         calls, self.buffer.calls = self.buffer.calls, []
         ranges = self.rt.rollout.ranges.state_dict()
-        return Chunk(calls, logs, self.version, time.perf_counter() - t0, ranges)
+        link = self.rt.rollout.metering.clock_state()
+        return Chunk(calls, logs, self.version, time.perf_counter() - t0, ranges, link)
 
 
 def _start_error(ray, exc: Exception) -> Exception:
@@ -153,7 +163,12 @@ class WorkerPool:
     """
 
     def __init__(
-        self, ray, cfg: Config, start_step: int = 0, ranges: list[dict[str, Any]] | None = None
+        self,
+        ray,
+        cfg: Config,
+        start_step: int = 0,
+        ranges: list[dict[str, Any]] | None = None,
+        links: list[dict[str, Any] | None] | None = None,
     ):
         self.ray = ray
         self.cfg = with_overrides(cfg, ["model.device=cpu"])  # acting is cheap; GPUs learn
@@ -167,6 +182,8 @@ class WorkerPool:
         self.pending: dict[int, tuple[Any, int]] = {}  # worker -> (chunk ref, k)
         # each worker's latest range policy state (None: the policy's initial ranges)
         self.ranges: list[dict[str, Any] | None] = list(ranges or [None] * self.n)
+        # and its link's clock: a restarted or resumed worker's never runs back
+        self.links: list[dict[str, Any] | None] = list(links or [None] * self.n)
         self.actors = [self._spawn(w) for w in range(self.n)]
         try:
             ray.get([a.pid.remote() for a in self.actors], timeout=START_TIMEOUT)
@@ -184,7 +201,7 @@ class WorkerPool:
         seq = np.random.SeedSequence([self.cfg.seed, self.start_step, self.spawned])
         self.spawned += 1
         seed = int(seq.generate_state(1)[0] >> 1)
-        actor = self.actor_class.remote(self.cfg, seed, self.ranges[w])
+        actor = self.actor_class.remote(self.cfg, seed, self.ranges[w], self.links[w])
         if self.weights is not None:
             actor.set_weights.remote(*self.weights)
         return actor
@@ -221,6 +238,7 @@ class WorkerPool:
             return w, None, k
         self.failures[w] = 0
         self.ranges[w] = chunk.ranges
+        self.links[w] = chunk.link
         return w, chunk, k
 
     def close(self) -> None:
@@ -251,7 +269,12 @@ def _drive(
             issued += k
 
     def progress() -> dict[str, Any]:
-        return {"workers": pool.n, "restarts": pool.restarts, "worker_ranges": pool.ranges}
+        return {
+            "workers": pool.n,
+            "restarts": pool.restarts,
+            "worker_ranges": pool.ranges,
+            "worker_links": pool.links,
+        }
 
     curriculum = Curriculum(learner.cfg)  # followed by the learner's step, for the curves
 
@@ -316,7 +339,7 @@ def train_on_ray(
         resumed = load_progress(ckpt) if ckpt is not None else {}
         start_step = resumed.get("step", 0)
         pool = WorkerPool(
-            ray, cfg, start_step, resumed.get("worker_ranges")
+            ray, cfg, start_step, resumed.get("worker_ranges"), resumed.get("worker_links")
         )  # bad maps or settings fail before any file
         try:
             run_dir = open_run(cfg, out, resume)

@@ -219,3 +219,24 @@ def test_bench_train_reports_each_worker_count(ray, capsys, tmp_path, monkeypatc
     assert all(r["env_steps_per_s"] > 0 for r in result["runs"])
     ratio = result["runs"][1]["env_steps_per_s"] / result["runs"][0]["env_steps_per_s"]
     assert result["scaling"]["2"]["env_steps_per_s"] == pytest.approx(ratio, rel=0.01)
+
+
+def test_a_restarted_or_resumed_workers_link_clock_goes_on(smoke_cfg):
+    """The chunk carries the worker's V2V link clock; a worker started from it (a restart
+    or a resumed run's, through WorkerPool.links) numbers on past it, never back."""
+    cfg = with_overrides(smoke_cfg, ["setting=lsi"])
+    first = RolloutWorker(cfg, seed=5)
+    try:
+        chunk = first.collect(6, random_steps=6, start=0)
+    finally:
+        first.rt.close()
+    assert chunk.link is not None and chunk.link["clock_ms"] > 0
+    second = RolloutWorker(cfg, seed=6, link=chunk.link)
+    try:
+        later = second.collect(2, random_steps=2, start=6)
+    finally:
+        second.rt.close()
+    assert later.link["clock_ms"] > chunk.link["clock_ms"]
+    seq = dict(zip(chunk.link["senders"], chunk.link["seq"], strict=True))
+    after = dict(zip(later.link["senders"], later.link["seq"], strict=True))
+    assert all(after[s] >= n for s, n in seq.items() if s in after)
