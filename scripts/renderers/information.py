@@ -40,7 +40,7 @@ def information(files: list[dict]) -> str:
             rows.append(
                 [
                     f"`{task}`",
-                    f"`{res['preset']}` " + " ".join(f"`{s}`" for s in sets),
+                    " ".join([f"`{res['preset']}`", *(f"`{s}`" for s in sets)]),
                     f"{res['steps']:,} x {len(res['seeds'])}",
                     *success,
                     f"**{_interval(gain, sign='+')}**" if gain else "-",
