@@ -3,7 +3,7 @@
 # budget learns"). On the empty road a local run of it reaches 88-94 % success within 10
 # minutes on both cores, and the policy it selects in 20 scores 84.7-91.6 % over about 165
 # evaluation episodes (three runs, two seeds; 91.4-94.4 % in three seeds with
-# sim.reward.ttc=motion and eval.steps=800); without the route weight it levels off at 72 % (lane keeping, no
+# sim.reward.ttc=motion and 800-step validations, eval.validation_steps=800); without the route weight it levels off at 72 % (lane keeping, no
 # lane change). At 150 vehicles it passes keeping lane and speed (61.5 %) at 9 minutes;
 # its selected policy after an hour: 84 %, 0.19 % collisions.
 seeds: [0, 1]  # two seeds: the finding says in how many LSI beats local
