@@ -16,6 +16,7 @@ import sys
 from callwm import __version__
 from callwm.errors import UserError
 from callwm.log import setup_logging
+from callwm.options import verbosity_arguments
 
 COMMANDS: dict[str, str] = {
     "train": "train N agents with a shared world model and actor-critic",
@@ -42,29 +43,19 @@ def build_parser() -> argparse.ArgumentParser:
         description="CALL: communicative world models for autonomous driving on SUMO.",
     )
     parser.add_argument("--version", action="version", version=f"callwm {__version__}")
-    _verbosity(parser, "top_")  # `callwm -q compare` as well as `callwm compare -q`
+    verbosity_arguments(parser, "top_")  # `callwm -q compare` as well as `callwm compare -q`
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        _verbosity(p, "")
+        verbosity_arguments(p, "")
         importlib.import_module(f"callwm.commands.{name}").add_arguments(p)
     return parser
 
 
-def _verbosity(parser: argparse.ArgumentParser, prefix: str) -> None:
-    """-v / -q; the top level's under other names, which a subcommand's defaults leave alone."""
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument(
-        "-v", "--verbose", dest=f"{prefix}verbose", action="count", default=0, help="more output"
-    )
-    group.add_argument(
-        "-q", "--quiet", dest=f"{prefix}quiet", action="store_true", help="warnings only"
-    )
-
-
 def _log_level(args: argparse.Namespace) -> int:
-    quiet = args.quiet or args.top_quiet
-    verbose = args.verbose + args.top_verbose
+    # a bench target's own -q / -v come under target_ (``callwm bench model ... -q``)
+    quiet = args.quiet or args.top_quiet or getattr(args, "target_quiet", False)
+    verbose = args.verbose + args.top_verbose + getattr(args, "target_verbose", 0)
     if quiet and verbose:
         raise UserError("-q and -v contradict each other; give one")
     return -1 if quiet else verbose

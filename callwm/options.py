@@ -11,6 +11,18 @@ import argparse
 from callwm.config import Config, load_config, preset_names
 
 
+def verbosity_arguments(parser: argparse.ArgumentParser, prefix: str) -> None:
+    """-v / -q under ``<prefix>verbose`` and ``<prefix>quiet``: each level of subcommands
+    has names of its own, which the defaults of the levels below it leave alone."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "-v", "--verbose", dest=f"{prefix}verbose", action="count", default=0, help="more output"
+    )
+    group.add_argument(
+        "-q", "--quiet", dest=f"{prefix}quiet", action="store_true", help="warnings only"
+    )
+
+
 def config_arguments(parser: argparse.ArgumentParser) -> None:
     """The options every config-driven command takes."""
     group = parser.add_argument_group("configuration")

@@ -97,6 +97,10 @@ def test_verbosity_flags_work_before_and_after_the_command():
     assert _log_level(parse(["-v", "doctor", "-v"])) == 2
     with pytest.raises(UserError, match="-q and -v"):
         _log_level(parse(["-q", "doctor", "-v"]))
+    # a bench target's own arguments may come first
+    assert _log_level(parse(["bench", "model", "--params", "-q"])) == -1
+    assert _log_level(parse(["bench", "-q", "model", "--params"])) == -1
+    assert _log_level(parse(["bench", "model", "-v", "--params"])) == 1
 
 
 def test_version_is_the_installed_package_version():

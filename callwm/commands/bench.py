@@ -12,6 +12,7 @@ import importlib.util
 import json
 
 from callwm.errors import UserError
+from callwm.options import verbosity_arguments
 
 TARGETS: dict[str, str] = {
     "sim": "SUMO world stepping (env, agents, SUMO alone)",
@@ -36,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for target, help_text in TARGETS.items():
         p = sub.add_parser(target, help=help_text, description=help_text)
         p.add_argument("--json", action="store_true", help="print one JSON object only")
+        verbosity_arguments(p, "target_")  # -q / -v after the target's own arguments
         module = _module(target)
         if module is not None:
             module.add_arguments(p)
