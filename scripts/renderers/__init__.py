@@ -26,6 +26,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "comm_flood": flood.comm_flood,
     "receiver": bench.receiver,
     "model": bench.model,
+    "model_phases": bench.model_phases,
     "params": bench.params,
     "train": bench.train,
     "learn": learn.learn,

@@ -84,6 +84,22 @@ def model(data: dict) -> str:
     return table(header, rows) + source(data)
 
 
+def model_phases(data: dict) -> str:
+    """Where an update's time and FLOPs go, per phase, and the update against the peak."""
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        label = f"{res['size']} {res['image']}px {res['batch']}×{res['length']} {res['precision']}"
+        for name, ph in res["phases"].items():
+            rows.append([label, name, fmt(ph["s"]), fmt(100 * ph["share"], 1), fmt(ph["gflop"]),
+                         fmt(ph["gflops"])])  # fmt: skip
+        rows.append([label, "**update**", fmt(res["s_per_update"]), "100",
+                     fmt(res["gflop_per_update"]), f"{fmt(res['gflops'])} of {fmt(res['peak_gflops'])}"
+                     f" peak ({fmt(100 * res['peak_share'], 0)} %)"])  # fmt: skip
+    header = ["model", "phase", "s", "share %", "GFLOP", "GFLOP/s"]
+    return table(header, rows) + source(data)
+
+
 def params(data: dict) -> str:
     parts = ["world_model", "actor", "critic", "total"]
     rows = []
