@@ -81,7 +81,9 @@ def test_relative_links_resolve_to_files(page):
         assert path.is_file() and path.is_relative_to(ROOT), f"{page.name}: broken link {target}"
 
 
-SCRIPT = re.compile(r"python (?:-m scripts\.measure\.([a-z_]+)|scripts/results\.py ([a-z]+))([^`\n|]*)")
+SCRIPT = re.compile(
+    r"python (?:-m scripts\.measure\.([a-z_]+)|scripts/results\.py ([a-z]+))([^`\n|]*)"
+)
 
 
 def test_the_notebooks_are_linted_as_pages():
