@@ -130,6 +130,8 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
         for folder in [run, *sorted(run.glob("eval-*"))]:
             m = json.loads((folder / "metrics.json").read_text())
             scalars = {k: v for k, v in m.items() if isinstance(v, int | float) or v is None}
+            if "per_episode" in m:  # the episodes the tables' intervals are drawn from
+                scalars["per_episode"] = m["per_episode"]
             entry.setdefault("roads", {})[m["map"]] = scalars
         runs.append(entry)
     if not runs:

@@ -31,8 +31,10 @@ def test_drive_is_quick_trained_longer_with_the_route_weighted_and_selected():
     assert drive.model == dataclasses.replace(quick.model, route_weight=5.0)
     assert quick.model.route_weight == 1.0
     assert quick.train.pretrain > 0 and quick.train.prefill_hold > 1  # the levers that pay
-    longer = dataclasses.replace(quick.train, steps=drive.train.steps, validate_every=500)
-    assert drive.train == longer
+    longer = dataclasses.replace(
+        quick.train, steps=drive.train.steps, validate_every=500, train_ratio=14.0
+    )  # drive keeps the train ratio its figures were measured with
+    assert drive.train == longer and quick.train.train_ratio > drive.train.train_ratio
     assert drive.train.steps > quick.train.steps and quick.train.validate_every == 0
 
 

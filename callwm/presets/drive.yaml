@@ -35,7 +35,8 @@ train:
   prefill: 500
   prefill_hold: 5  # held random actions: the prefill sees the road at several speeds
   pretrain: 500  # world-model updates on the prefill before the actor starts
-  train_ratio: 14.0
+  train_ratio: 14.0  # quick's former ratio, with which the figures above were measured
+  # (quick spends its bf16 speed on 20); drive at 20 is not measured yet
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000

@@ -1,5 +1,5 @@
 # quick: the paper's system end to end on a 2-core CPU in about half an hour
-# (callwm compare --preset quick: 28 minutes, docs/experiments.md). Small model and
+# (callwm compare --preset quick: 32 minutes, docs/experiments.md). Small model and
 # resolution, chosen by measurement: an XS update (world model + actor-critic) at 32x32
 # with batch 8x16 costs ~0.3 s here, a 64x64 S one several seconds.
 seeds: [0]  # five runs in three rounds of two; seeds=[0,1]: ten runs in five rounds
@@ -29,7 +29,8 @@ train:
   prefill: 500
   prefill_hold: 5  # held random actions: the prefill sees the road at several speeds
   pretrain: 500  # world-model updates on the prefill before the actor starts
-  train_ratio: 14.0  # ~600 updates after the warm-up, ~1,100 in all
+  train_ratio: 20.0  # ~940 updates after the warm-up, ~1,440 in all (bf16 and the one-hot
+  # lookup make an XS update ~1.6x cheaper where the CPU has bf16 instructions)
   replay_capacity: 20000
   log_every: 50
   checkpoint_every: 1000

@@ -21,9 +21,17 @@ def _per_setting(data: dict) -> tuple[dict, dict[str, list[dict]]]:
 
 
 def compare(data: dict) -> str:
-    """Per setting, mean ± std over seeds on the training road, and the paper's numbers."""
+    """Per setting on the training road: success, collisions and return as mean and 95 %
+    interval over seeds and episodes where the file keeps the runs' episodes (mean ± std
+    over seeds otherwise, and for the other columns), and the paper's numbers."""
+    from callwm.report.intervals import EPISODE_RATIOS, run_interval
     from callwm.report.paper import paper_cell
     from callwm.tables import mean_std
+
+    def cell(ms: list[dict], key: str, digits: int) -> str:
+        if key in EPISODE_RATIOS and all("per_episode" in m for m in ms):
+            return run_interval(ms, key).cell(digits)
+        return mean_std([m.get(key) for m in ms], digits)
 
     meta, settings = _per_setting(data)
     acc = [f"latent_accuracy@{h}" for h in meta["horizons"]]
@@ -38,7 +46,7 @@ def compare(data: dict) -> str:
         ms = [r["roads"][meta["map"]] for r in runs]
         rows.append(
             [s]
-            + [mean_std([m.get(k) for m in ms], digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
+            + [cell(ms, k, digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
             + [mean_std([m.get(k) for m in ms], 3) for k in iou]
             + [paper_cell(s, ("success_rate", "bandwidth_mb", *acc))]
         )
