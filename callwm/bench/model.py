@@ -63,12 +63,10 @@ def peak_gflops(precision: str, device: torch.device, reps: int = 5) -> float:
     a, b = a.to(dtype), b.to(dtype)
     best = float("inf")
     for _ in range(reps + 1):  # the first is a warm-up
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
+        phases.synchronize(device)
         t0 = time.perf_counter()
         a @ b
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
+        phases.synchronize(device)
         best = min(best, time.perf_counter() - t0)
     return 2 * PEAK_SIDE**3 / best / 1e9
 

@@ -26,6 +26,12 @@ PHASES = (
 )
 
 
+def synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work (CUDA), so a clock reads what it ran."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 class Recorder:
     """Seconds and (when ``flops``) FLOPs per phase, summed over the marked blocks."""
 
@@ -34,18 +40,14 @@ class Recorder:
         self.seconds: dict[str, float] = defaultdict(float)
         self.flop: dict[str, int] = defaultdict(int)
 
-    def _sync(self) -> None:
-        if self.device.type == "cuda":
-            torch.cuda.synchronize(self.device)
-
     @contextlib.contextmanager
     def block(self, name: str) -> Iterator[None]:
         counter = FlopCounterMode(display=False) if self.flops else contextlib.nullcontext()
-        self._sync()
+        synchronize(self.device)
         t0 = time.perf_counter()
         with counter:
             yield
-        self._sync()
+        synchronize(self.device)
         self.seconds[name] += time.perf_counter() - t0
         if self.flops:
             self.flop[name] += counter.get_total_flops()
