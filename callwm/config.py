@@ -25,6 +25,7 @@ from typing import Any, Literal
 import yaml
 
 from callwm.errors import ConfigError
+from callwm.layout import RunDir
 from callwm.settings import setting_named
 
 
@@ -576,9 +577,11 @@ def from_dict(data: dict[str, Any]) -> Config:
 
 
 def load_run_config(path: str | Path) -> Config:
-    """Read a run directory's resolved ``config.yaml``."""
+    """Read a run directory's resolved config (or the config file ``path``)."""
     path = Path(path)
-    file = path / "config.yaml" if path.is_dir() else path
+    file = RunDir(path).config if path.is_dir() else path
     if not file.is_file():
-        raise ConfigError(f"no config.yaml in '{path}'; is it a callwm run directory?")
+        raise ConfigError(
+            f"no {RunDir(path).config.name} in '{path}'; is it a callwm run directory?"
+        )
     return from_dict(_read_yaml(file.read_text(), f"'{file}'"))

@@ -13,6 +13,7 @@ from callwm.config import Config, to_dict
 from callwm.errors import UserError
 from callwm.host import describe
 from callwm.io import atomic_write_json, atomic_write_yaml
+from callwm.layout import RunDir
 
 
 def versions() -> dict[str, Any]:
@@ -40,7 +41,7 @@ def versions() -> dict[str, Any]:
 def create_run_dir(
     cfg: Config, kind: str, out: str | Path | None = None, reuse: bool = False
 ) -> Path:
-    """Make a fresh run directory and write ``config.yaml`` and ``versions.json`` into it.
+    """Make a fresh run directory and write its config and versions into it.
 
     ``out`` names the directory; by default it is ``<run_root>/<kind>-<preset>-<time>``.
     A directory that already holds a run is refused, unless ``reuse`` (an experiment
@@ -63,7 +64,7 @@ def create_run_dir(
         raise UserError(f"cannot create run directory '{path}': {exc.strerror}") from None
     save_run_config(path, cfg)
     host = describe(cfg.model.precision, _device_type(cfg.model.device))
-    atomic_write_json(path / "versions.json", {**versions(), "host": host})
+    atomic_write_json(RunDir(path).versions, {**versions(), "host": host})
     return path
 
 
@@ -78,7 +79,7 @@ def _device_type(device: str) -> str:
 
 def refuse_existing_run(out: str | Path | None) -> None:
     """A new run must not write into a directory that holds one already."""
-    if out is not None and (Path(out) / "config.yaml").is_file():
+    if out is not None and RunDir(out).config.is_file():
         raise UserError(
             f"'{out}' already holds a run; continue it with --resume {out}, "
             f"or give --out a new directory"
@@ -86,4 +87,4 @@ def refuse_existing_run(out: str | Path | None) -> None:
 
 
 def save_run_config(path: Path, cfg: Config) -> None:
-    atomic_write_yaml(Path(path) / "config.yaml", to_dict(cfg))
+    atomic_write_yaml(RunDir(path).config, to_dict(cfg))
