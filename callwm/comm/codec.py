@@ -49,7 +49,6 @@ from callwm.comm.bits import pack_uint, packed_bytes, unpack_uint
 from callwm.comm.message import (
     WAYPOINT_GRID,
     LatentFormat,
-    Message,
     Messages,
     Requests,
     within_bound,
@@ -224,9 +223,6 @@ class Codec:
         )
         return [self._tagged(int(i), row.tobytes()) for i, row in zip(r.sender, body, strict=True)]
 
-    def encode_one(self, m: Message) -> bytes:
-        return self.encode(Messages.of([m], self.fmt))[0]
-
     # ------------------------------------------------------------ decode
 
     def split(self, data: bytes) -> dict[str, bytes]:
@@ -297,10 +293,6 @@ class Codec:
 
         requests = Requests(sender=field(1), seq=field(9), time_ms=field(13), target=field(5))
         return requests, idx, +rejected
-
-    def decode_one(self, data: bytes) -> Message | None:
-        m, _, _ = self.decode([data])
-        return m.message(0) if len(m) else None
 
     def _verify(self, raw: np.ndarray, ok: np.ndarray, rejected: Counter) -> np.ndarray:
         senders = _from_be(raw[:, 1:5], ">u4")[:, 0]

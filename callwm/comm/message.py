@@ -104,20 +104,6 @@ class Messages:
     def take(self, idx: np.ndarray) -> Messages:
         return Messages(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
 
-    def message(self, i: int) -> Message:
-        n = int(self.n_waypoints[i])
-        return Message(
-            sender=int(self.sender[i]),
-            seq=int(self.seq[i]),
-            time_ms=int(self.time_ms[i]),
-            pose=self.pose[i],
-            z=self.z[i],
-            h=self.h[i],
-            waypoints=self.waypoints[i, :n],
-            action=int(self.action[i]),
-            keyframe=bool(self.keyframe[i]),
-        )
-
     @staticmethod
     def of(messages: list[Message], fmt: LatentFormat) -> Messages:
         m = len(messages)

@@ -186,7 +186,7 @@ def test_a_resumed_link_goes_on_from_the_saved_clock_and_numbers(state_factory, 
     radio = [(p, np.array([4.0, 0.0])) for p in recorded]
     (nxt, *_), _ = fuse(resumed, s, world_model, [1], [15.0], radio)
     assert resumed.clock_ms(s) > before.clock_ms(s) + 500
-    assert resumed.codec.decode_one(nxt).seq == 4  # vehicle 11 numbers on
+    assert resumed.codec.decode([nxt])[0].seq.tolist() == [4]  # vehicle 11 numbers on
     assert resumed.accepted == 1 and resumed.rejected == {"stale": 4}  # under none too
     for damaged in ([], {"clock_ms": "x"}, {**saved, "seq": [1.5]}):
         with pytest.raises(UserError, match="clock state"):

@@ -8,14 +8,15 @@ from cryptography.hazmat.primitives.asymmetric import ec, ed25519
 from callwm.comm import auth
 from callwm.comm.auth import Certificate, Keyring
 from callwm.comm.codec import Codec
-from callwm.comm.message import LatentFormat, Message
+from callwm.comm.message import LatentFormat, Message, Messages
 
 FMT = LatentFormat(deter=64, max_waypoints=10)
 SIGNING = ["hmac", "ed25519", "ecdsa-p256"]
 
 
 def message(sender, seq=1):
-    return Message(
+    """A batch of one message of ``sender``."""
+    m = Message(
         sender,
         seq,
         100,
@@ -24,19 +25,20 @@ def message(sender, seq=1):
         np.linspace(-1, 1, 64).astype(np.float32),
         np.array([[3, 4], [5, 6]]),
     )
+    return Messages.of([m], FMT)
 
 
 def signed_by(codec, signer, m):
     """``m`` (claiming its own sender) signed with ``signer``'s credential."""
-    body = codec.encode_one(m)[: -codec.tag_bytes]
+    body = codec.encode(m)[0][: -codec.tag_bytes]
     return body + codec.keyring.tag(signer, body)
 
 
 @pytest.mark.parametrize("scheme", SIGNING)
 def test_a_vehicle_signing_as_another_is_rejected(scheme):
     codec = Codec(FMT, Keyring(scheme))
-    codec.encode_one(message(7))  # vehicles 7 and 8 are both certified
-    codec.encode_one(message(8))
+    codec.encode(message(7))  # vehicles 7 and 8 are both certified
+    codec.encode(message(8))
     honest = signed_by(codec, 8, message(8))
     as_other = signed_by(codec, 7, message(8))  # vehicle 7 claims to be 8
     _, idx, rejected = codec.decode([honest, as_other])
@@ -58,7 +60,7 @@ def _seed_credentials(scheme: str, vehicle: int) -> list:
 def test_keys_derived_from_the_seed_sign_nothing_that_is_accepted(scheme):
     ring = Keyring(scheme, 16)
     codec = Codec(FMT, ring)
-    body = codec.encode_one(message(3))[: -codec.tag_bytes]  # vehicle 3 is certified
+    body = codec.encode(message(3))[0][: -codec.tag_bytes]  # vehicle 3 is certified
     forged = []
     for cred in _seed_credentials(scheme, 3):
         if scheme == "hmac":
@@ -69,29 +71,29 @@ def test_keys_derived_from_the_seed_sign_nothing_that_is_accepted(scheme):
     assert len(idx) == 0 and rejected == {"tag": len(forged)}
     # two keyrings built alike (same seed everywhere) share no key
     other = Codec(FMT, Keyring(scheme, 16))
-    assert codec.decode_one(other.encode_one(message(3))) is None
+    assert not len(codec.decode(other.encode(message(3)))[0])
 
 
 @pytest.mark.parametrize("scheme", ["ed25519", "ecdsa-p256"])
 def test_a_swapped_certificate_is_refused(scheme):
     ring = Keyring(scheme)
     codec = Codec(FMT, ring)
-    codec.encode_one(message(4))
+    codec.encode(message(4))
     cert = ring.authority.certificates[4]
     # an attacker puts its own public key on the list under vehicle 4's name
     attacker = ring.authority.suite.generate()
     public = ring.authority.suite.public_bytes(attacker)
     ring.authority.certificates[4] = Certificate(4, public, cert.signature)
-    body = codec.encode_one(message(4))[: -codec.tag_bytes]
+    body = codec.encode(message(4))[0][: -codec.tag_bytes]
     forged = body + ring.authority.suite.sign(attacker, body)
-    assert codec.decode_one(forged) is None
+    assert not len(codec.decode([forged])[0])
     assert ring.cached == 0
 
 
 @pytest.mark.parametrize("scheme", SIGNING)
 def test_every_single_bit_flip_of_a_signed_message_is_rejected(scheme):
     codec = Codec(FMT, Keyring(scheme))
-    data = codec.encode_one(message(9))
+    (data,) = codec.encode(message(9))
     flips = []
     for bit in range(8 * len(data)):
         b = bytearray(data)
@@ -107,12 +109,12 @@ def test_the_key_cache_grows_only_for_certified_senders_and_is_bounded(scheme, m
     monkeypatch.setattr(auth, "KEY_CACHE", 8)
     ring = Keyring(scheme)
     codec = Codec(FMT, ring)
-    body = codec.encode_one(message(1))[: -codec.tag_bytes]
+    body = codec.encode(message(1))[0][: -codec.tag_bytes]
     # claimed senders nobody certified: refused, nothing cached
     for sender in range(1000, 3000):
         assert not ring.verify(sender, body, bytes(codec.tag_bytes))
     assert ring.cached == 0
-    honest = [codec.encode_one(message(v)) for v in range(20)]
+    honest = codec.encode(Messages.concat([message(v) for v in range(20)], FMT))
     _, idx, _ = codec.decode(honest)
     assert len(idx) == 20 and ring.cached == 8  # least recently used keys make room
 
@@ -123,7 +125,7 @@ FUZZ = 3000  # random payloads per scheme, each of a valid length behind a valid
 @pytest.mark.parametrize("scheme", SIGNING)
 def test_random_payloads_of_valid_shape_never_pass(scheme):
     codec = Codec(FMT, Keyring(scheme))
-    good = codec.encode_one(message(5))  # vehicle 5 is certified
+    (good,) = codec.encode(message(5))  # vehicle 5 is certified
     rng = np.random.default_rng(19)
     junk = rng.integers(0, 256, (FUZZ, len(good)), dtype=np.uint8)
     junk[:, 0] = good[0]  # the header byte of this format

@@ -31,11 +31,9 @@ def messages(draw, fmt=FMT):
     )
 
 
-def assert_same(a: Message, b: Message, h_atol: float) -> None:
-    assert (a.sender, a.seq, a.time_ms) == (b.sender, b.seq, b.time_ms)
-    assert np.array_equal(a.pose, b.pose)
-    assert np.array_equal(a.z, b.z)
-    assert np.array_equal(a.waypoints, b.waypoints)
+def assert_same(a: Messages, b: Messages, h_atol: float) -> None:
+    for name in ("sender", "seq", "time_ms", "pose", "z", "waypoints", "n_waypoints"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
     assert np.allclose(a.h, b.h, rtol=0, atol=h_atol)
 
 
@@ -58,18 +56,19 @@ def test_bit_packing_round_trip(bits, n):
 def test_round_trip_within_h_precision(m, h_dtype, auth):
     fmt = LatentFormat(deter=FMT.deter, h_dtype=h_dtype)
     codec = Codec(fmt, Keyring(auth) if auth != "none" else None)
-    back = codec.decode_one(codec.encode_one(m))
+    sent = Messages.of([m], fmt)
+    back, _, _ = codec.decode(codec.encode(sent))
     peak = float(np.abs(m.h).max())
     tol = {"float32": 0.0, "float16": peak * 2**-10 + 1e-7, "int8": peak / 254 * 1.001}[h_dtype]
-    assert back is not None
-    assert_same(m, back, tol)
+    assert len(back) == 1
+    assert_same(sent, back, tol)
 
 
 @settings(max_examples=30, deadline=None)
 @given(messages())
 def test_sizes_are_bit_exact(m):
     codec = Codec(FMT, Keyring("hmac", 12))
-    data = codec.encode_one(m)
+    (data,) = codec.encode(Messages.of([m], FMT))
     n = len(m.waypoints)
     fields = {k: len(v) for k, v in codec.split(data).items()}
     assert fields["z"] == 20  # 32 indices x 5 bits
@@ -90,16 +89,10 @@ def test_paper_size_h_and_int8_scale():
         np.ones(2048, np.float32),
         np.zeros((0, 2), int),
     )
-    assert (
-        len(
-            Codec(LatentFormat(h_dtype="float32")).split(
-                Codec(LatentFormat(h_dtype="float32")).encode_one(m)
-            )["h"]
-        )
-        == 8192
-    )
-    int8 = Codec(LatentFormat(h_dtype="int8"))
-    assert len(int8.split(int8.encode_one(m))["h"]) == 2048 + 4
+    for h_dtype, size in (("float32", 8192), ("int8", 2048 + 4)):
+        codec = Codec(LatentFormat(h_dtype=h_dtype))
+        (data,) = codec.encode(Messages.of([m], codec.fmt))
+        assert len(codec.split(data)["h"]) == size
 
 
 def test_hmac_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
@@ -114,7 +107,7 @@ def test_hmac_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
         np.zeros(64, np.float32),
         np.zeros((0, 2), int),
     )
-    data = codec.encode_one(m)
+    (data,) = codec.encode(Messages.of([m], FMT))
     body, tag = data[:-16], data[-16:]
     key = ring.authority.hmac_key(42)
     assert tag == hmac.new(key, body, hashlib.sha256).digest()[:16]
@@ -134,10 +127,10 @@ def test_wrong_length_and_tampering_are_rejected_and_counted(scheme):
         np.ones(64, np.float32),
         np.array([[3, 4]]),
     )
-    data = codec.encode_one(m)
+    (data,) = codec.encode(Messages.of([m], FMT))
     flipped = bytearray(data)
     flipped[40] ^= 1
-    other_key = Codec(FMT, Keyring(scheme)).encode_one(m)  # another run's authority
+    (other_key,) = Codec(FMT, Keyring(scheme)).encode(Messages.of([m], FMT))  # another run's
     count_lie = bytearray(data)
     count_lie[codec.fixed] = 0  # says no waypoints but carries one
     out, idx, rejected = codec.decode(
@@ -155,12 +148,12 @@ def test_impossible_values_are_rejected():
     )
     inf_h = Message(pose=np.zeros(3, np.float32), h=np.full(64, np.inf, np.float32), **base)
     fine = Message(pose=np.zeros(3, np.float32), h=np.zeros(64, np.float32), **base)
-    _, idx, rejected = codec.decode([codec.encode_one(x) for x in (nan_pose, inf_h, fine)])
+    _, idx, rejected = codec.decode(codec.encode(Messages.of([nan_pose, inf_h, fine], FMT)))
     assert idx.tolist() == [2] and rejected == {"value": 2}
     # int8: a non-finite h travels with a NaN scale and is refused too, not read as zeros
     i8 = Codec(LatentFormat(deter=64, h_dtype="int8"), Keyring("ed25519"))
     one_nan = Message(pose=np.zeros(3, np.float32), h=np.r_[np.ones(63), np.nan], **base)
-    _, idx, rejected = i8.decode([i8.encode_one(x) for x in (inf_h, one_nan, fine)])
+    _, idx, rejected = i8.decode(i8.encode(Messages.of([inf_h, one_nan, fine], i8.fmt)))
     assert idx.tolist() == [2] and rejected == {"value": 2}
 
 
@@ -174,7 +167,7 @@ def test_a_receiver_with_another_precision_rejects_the_format():
         np.zeros(64, np.float32),
         np.zeros((0, 2), int),
     )
-    data = Codec(FMT).encode_one(m)
+    (data,) = Codec(FMT).encode(Messages.of([m], FMT))
     # same length, other h precision code in the header: refused, not misread
     fake = bytes([data[0] ^ 1]) + data[1:]
     _, idx, rejected = Codec(FMT).decode([fake])
@@ -193,7 +186,7 @@ def test_encode_refuses_values_the_format_cannot_carry():
         np.zeros((0, 2), int),
     )
     with pytest.raises(ValueError, match="z indices"):
-        codec.encode_one(bad_z)
+        codec.encode(Messages.of([bad_z], FMT))
 
 
 def test_empty_batches_encode_and_decode():
@@ -219,7 +212,7 @@ def test_full_setting_bev_message_round_trip_and_size(packed):
 @given(st.binary(min_size=0, max_size=300), messages())
 def test_arbitrary_bytes_never_crash_and_never_pass_authentication(junk, m):
     codec = Codec(FMT, Keyring("ed25519"))
-    good = codec.encode_one(m)
+    (good,) = codec.encode(Messages.of([m], FMT))
     # random bytes, and random bytes cut to a valid length with a valid header
     spliced = bytes([good[0]]) + (junk * (len(good) // max(len(junk), 1) + 1))[: len(good) - 1]
     out, idx, rejected = codec.decode([junk, spliced, good])
@@ -322,8 +315,11 @@ def test_a_resync_request_is_17_bytes_and_its_tag(auth, tag):
         assert getattr(got, name).tolist() == getattr(asked, name).tolist()
     # a request is no state message, and a state message no request
     assert codec.decode(payloads)[2] == {"format": 3}
-    state = codec.encode_one(
-        Message(7, 0, 0, np.zeros(3), np.zeros(32, int), np.zeros(2048), np.zeros((0, 2)))
+    (state,) = codec.encode(
+        Messages.of(
+            [Message(7, 0, 0, np.zeros(3), np.zeros(32, int), np.zeros(2048), np.zeros((0, 2)))],
+            codec.fmt,
+        )
     )
     assert codec.decode_requests([state, payloads[0][:-1] if tag else payloads[0] + b"x"])[2] == {
         "format": 1,

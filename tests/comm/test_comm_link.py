@@ -219,7 +219,7 @@ def test_a_recorded_message_is_stale_after_an_episode_reset(state_factory, world
     assert link.rejected == {"stale": 1}
     # the sender's own next message goes on from its last number and is accepted
     (nxt,) = link.send(s1, np.array([1]), *latents(world_model, 1, 0), np.array([15.0]))
-    assert link.codec.decode_one(nxt).seq == 1
+    assert link.codec.decode([nxt])[0].seq.tolist() == [1]
     assert link.receive(s1)[1].sum() == 1
     # within the episode a copy of it is a replay; once older than max_age, the table
     # forgets the pair, and a copy is stale
