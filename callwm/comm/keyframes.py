@@ -41,7 +41,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from callwm.comm.admission import POSE_TOLERANCE_M
 from callwm.comm.message import Messages, within_bound
 from callwm.comm.table import KeyTable, link_keys
 
@@ -116,56 +115,6 @@ class KeyframeSchedule:
         )
         past_z[msgs.keyframe], past_action[msgs.keyframe] = 0, -1  # a keyframe carries h
         return dataclasses.replace(msgs, past_z=past_z, past_action=past_action)
-
-
-RESYNC_MARGIN_M = POSE_TOLERANCE_M  # beyond its range a requester cannot hear the keyframe
-
-
-class ResyncGate:
-    """Which resync requests a sender answers with a keyframe: those of a requester that
-    is, as the sender sends, within its own range of the sender (plus
-    ``RESYNC_MARGIN_M``), at most once per keyframe period per (requester, sender) link.
-    A requester farther off could not hear the keyframe it asks for; one that asks more
-    often gets the period's keyframe. So a receiver can add at most one keyframe per
-    period to each sender it hears."""
-
-    def __init__(self, period_ms: int) -> None:
-        self.period_ms = period_ms
-        self._answered = KeyTable()  # (requester, sender) link key -> ms of the answer
-
-    def __len__(self) -> int:
-        """Links answered within the last period."""
-        return len(self._answered.keys)
-
-    def answer(
-        self,
-        now_ms: int,
-        requesters: np.ndarray,
-        targets: np.ndarray,
-        receivers: np.ndarray,
-        senders: np.ndarray,
-        near: np.ndarray,
-    ) -> tuple[np.ndarray, dict[str, int]]:
-        """Requests (R,) of ``requesters`` to ``targets``, authentic and fresh; the agents
-        ``receivers`` (A,) and the ``senders`` (S,) of this step, near (A, S): within the
-        receiver's range plus the margin. Returns the ids of the senders that answer, and
-        the refusals counted by reason."""
-        table = self._answered
-        recent = table.values > now_ms - self.period_ms
-        table.keys, table.values = table.keys[recent], table.values[recent]
-        keys, first = np.unique(link_keys(requesters, targets), return_index=True)
-        requesters, targets = requesters[first], targets[first]
-        rows, cols = KeyTable(), KeyTable()  # agent id -> row, sender id -> column
-        rows.set(receivers, np.arange(len(receivers)))
-        cols.set(senders, np.arange(len(senders)))
-        a, j = rows.get(requesters, -1), cols.get(targets, -1)
-        known = (a >= 0) & (j >= 0)
-        known[known] = near[a[known], j[known]]
-        often = known & (table.get(keys, -(1 << 62)) > now_ms - self.period_ms)
-        ok = known & ~often
-        table.set(keys[ok], np.full(int(ok.sum()), now_ms, np.int64))
-        refused = {"request_range": int((~known).sum()), "request_often": int(often.sum())}
-        return np.unique(targets[ok]), {k: v for k, v in refused.items() if v}
 
 
 class Chains:

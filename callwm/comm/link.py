@@ -11,7 +11,7 @@ and receivers roll it forward from the deltas in between (``callwm.comm.keyframe
 with ``comm.resync`` a receiver that hears a delta it cannot decode sends that sender a
 signed resync request over a channel of its own (same loss, one step more latency), and
 the sender's next message is a keyframe when the requester is within range of it and has
-not had one in the last keyframe period (``keyframes.ResyncGate``). Every receiver decodes
+not had one in the last keyframe period (``callwm.comm.resync``). Every receiver decodes
 an accepted message's latents
 into a vehicle layer (once per sender: the weights are shared, so the image is the same
 for every receiver), and the ``Overlay`` warps it into the receiver's frame and draws it.
@@ -36,11 +36,12 @@ from callwm.comm.admission import Admission
 from callwm.comm.auth import Keyring
 from callwm.comm.channel import Channel
 from callwm.comm.codec import Codec
-from callwm.comm.keyframes import RESYNC_MARGIN_M, Chains, KeyframeSchedule, ResyncGate, Roll
-from callwm.comm.message import LatentFormat, Messages, Requests, quantise_waypoints
+from callwm.comm.keyframes import Chains, KeyframeSchedule, Roll
+from callwm.comm.message import LatentFormat, Messages, quantise_waypoints
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.overlay import Overlay
-from callwm.comm.table import KeyTable, link_keys
+from callwm.comm.resync import RESYNC_MARGIN_M, Resync
+from callwm.comm.table import KeyTable
 from callwm.config import CommConfig
 from callwm.errors import UserError
 from callwm.sim.world_state import WorldState
@@ -94,16 +95,10 @@ class V2VLink:
         self.admission = Admission(max_age_ms)
         self.schedule = KeyframeSchedule(cfg.keyframe_every, history) if keyframes else None
         self.chains = Chains(roll, max_age_ms, history, fmt.h_bound) if keyframes else None
-        # resync requests, sent while receiving step t, reach their senders for step t + 1
-        # (plus the latency), subject to the same loss, checked for age (one step more than
-        # messages: their channel is a step slower) and replay apart
-        resync = keyframes and cfg.resync
         self._step_ms = round(dt * 1000)
-        self.requests = Channel(rng, cfg.latency_steps + 1, cfg.drop_prob) if resync else None
-        self.request_admission = Admission(max_age_ms + self._step_ms) if resync else None
-        period_ms = cfg.keyframe_every * self._step_ms
-        self.resync = ResyncGate(period_ms) if resync else None
-        self._request_seq = KeyTable() if resync else None  # requester id -> last request seq
+        self.resync: Resync | None = None  # keyframes only: else every message carries h
+        if keyframes and cfg.resync:
+            self.resync = Resync(cfg, rng, self.codec, self.meter, max_age_ms, self._step_ms)
         self.overlay = Overlay(frame)
         # dropped messages by reason, whole run: malformed or unauthentic payloads once
         # each (they are decoded once per sender), range/stale/replay per receiving link
@@ -126,8 +121,8 @@ class V2VLink:
 
     def _new_episode(self) -> None:
         self.channel.reset()
-        if self.requests is not None:
-            self.requests.reset()
+        if self.resync is not None:
+            self.resync.reset()
         if self.schedule is not None:
             self.schedule.reset()
             self.chains.reset()
@@ -229,8 +224,9 @@ class V2VLink:
             asked = np.zeros(0, np.int64)
             if self.resync is not None:
                 near = self.channel.heard(ids, pos, receivers, where, ranges + RESYNC_MARGIN_M)
-                now = self.clock_ms(state)
-                asked, refused = self.resync.answer(now, *self._asked(state), receivers, ids, near)
+                asked, refused = self.resync.answer(
+                    state, self.clock_ms(state), receivers, ids, near
+                )
                 self.rejected.update(refused)
             key = self.schedule.due(ids, msgs.seq, receivers, heard, asked)
             msgs = self.schedule.repeat(dataclasses.replace(msgs, keyframe=key))
@@ -270,57 +266,13 @@ class V2VLink:
                     here[row_of[vid]] = ok[a]
             parts.append(msgs)
             masks.append(here)
-        if self.requests is not None and lacking:
-            self._ask(state, *(np.concatenate(c) for c in zip(*lacking, strict=True)))
+        if self.resync is not None and lacking:
+            self.resync.ask(state, now, *(np.concatenate(c) for c in zip(*lacking, strict=True)))
         msgs = Messages.concat(parts, self.fmt)
         accepted = np.concatenate(masks, axis=1) if masks else np.zeros((len(agents), 0), bool)
         used = accepted.any(axis=0)
         self.accepted += int(accepted.sum())
         return msgs.take(used), accepted[:, used]
-
-    def _ask(
-        self, state: WorldState, requesters: np.ndarray, targets: np.ndarray, ranges: np.ndarray
-    ) -> None:
-        """Send one resync request per (requester, target) link: the requester heard a
-        delta of ``target`` it could not decode, over its range ``ranges``."""
-        _, first = np.unique(link_keys(requesters, targets), return_index=True)
-        here = np.isin(targets[first], state.ids) & np.isin(requesters[first], state.ids)
-        first = first[here]  # both still in the world
-        if not len(first):
-            return
-        requesters, targets, ranges = requesters[first], targets[first], ranges[first]
-        seq = self._request_seq.get(requesters, -1) + 1  # one number per requester and step
-        asking, at = np.unique(requesters, return_index=True)
-        self._request_seq.set(asking, seq[at])
-        requests = Requests(
-            sender=requesters,
-            seq=seq,
-            time_ms=np.full(len(requesters), self.clock_ms(state), np.int64),
-            target=targets,
-        )
-        payloads = self.codec.encode_requests(requests)
-        self.meter.transmit(payloads)
-        row = {vid: r for r, vid in enumerate(state.ids.tolist())}
-        pos = state.pos[[row[int(v)] for v in np.r_[requesters, targets]]]
-        n = len(requesters)
-        # receiver row i is request i's target, listening over its requester's range
-        self.requests.send(state.step, payloads, requesters, pos[:n], targets, pos[n:], ranges)
-
-    def _asked(self, state: WorldState) -> tuple[np.ndarray, np.ndarray]:
-        """The (requester, sender) ids of the authentic, fresh resync requests (each its
-        own target's copy) the senders took in since their last message."""
-        now, asked = self.clock_ms(state), [np.zeros((2, 0), np.int64)]
-        for d in self.requests.receive(state.step):
-            got = np.flatnonzero(np.diagonal(d.mask))
-            requests, idx, rejected = self.codec.decode_requests([d.payloads[i] for i in got])
-            targets = d.receivers[got[idx]]  # the vehicle that got each copy
-            mask = np.diag(requests.target == targets)
-            ok, refused = self.request_admission.timely(now, targets, requests, mask)
-            self.rejected.update({f"request_{k}": v for k, v in (rejected + refused).items()})
-            took = ok.any(axis=0)
-            asked.append(np.stack([requests.sender[took], requests.target[took]]))
-        requesters, targets = np.concatenate(asked, axis=1)
-        return requesters, targets
 
     def deliver(
         self,

@@ -232,7 +232,7 @@ def _forcing_run(wm, make_state, requester_x, steps=15, attack=True, every=5):
                 target=np.array([11, 12]),
             )
             radio = s.pos[[1, 2]] + 1.0
-            link.requests.send(
+            link.resync.channel.send(
                 t - 1,
                 link.codec.encode_requests(ask),
                 np.array([13, 13]),

@@ -328,7 +328,7 @@ def test_a_receiver_that_lost_its_chain_asks_for_a_keyframe(
         for t in run.decoded:
             assert np.abs(run.decoded[t] - run.sent[t]).max() <= TOLERANCE
     else:
-        assert kinds == [0] and run.link.requests is None
+        assert kinds == [0] and run.link.resync is None
         assert sorted(run.decoded) == list(range(lost))
         assert run.link.rejected == {"chain": 6 - lost}
         assert "request" not in meter.kind_messages
@@ -354,7 +354,7 @@ def test_forged_and_replayed_requests_trigger_no_keyframe(world_model, state_fac
                 )
             )
             pos = s.pos[[0, 0]], s.pos[[1, 1]]
-            run.link.requests.send(
+            run.link.resync.channel.send(
                 5,
                 [asked[0], *forged],
                 np.array([10, 10]),
