@@ -17,7 +17,6 @@ VERSION = 1
 
 class BevCodec:
     def __init__(self, shape: tuple[int, int, int], keyring: Keyring | None, packed: bool = False):
-        self.shape = shape  # (C, H, W)
         self.keyring = keyring
         self.packed = packed
         raster = int(np.prod(shape))
@@ -60,10 +59,3 @@ class BevCodec:
             out[name], at = data[at : at + size], at + size
         out["tag"] = data[at:]
         return out
-
-    def decode_bev(self, data: bytes) -> np.ndarray:
-        """The (C, H, W) uint8 BEV of one message (0/255 masks)."""
-        raw = np.frombuffer(self.split(data)["bev"], np.uint8)
-        if self.packed:
-            raw = np.unpackbits(raw, count=int(np.prod(self.shape))) * np.uint8(255)
-        return raw.reshape(self.shape)

@@ -108,7 +108,6 @@ class Codec:
             b: (sizes, sum(sizes.values()))
             for b, sizes in ((self.header_byte, self.sizes), (self.delta_byte, self.delta_sizes))
         }
-        self.fixed = self._kinds[self.header_byte][1]
         # waypoint payload bytes -> waypoint count (ceil(1.75 n) is strictly increasing)
         self._count_of = {packed_bytes(n, WAYPOINT_BITS): n for n in range(fmt.max_waypoints + 1)}
 

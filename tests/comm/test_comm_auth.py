@@ -129,7 +129,8 @@ def test_random_payloads_of_valid_shape_never_pass(scheme):
     rng = np.random.default_rng(19)
     junk = rng.integers(0, 256, (FUZZ, len(good)), dtype=np.uint8)
     junk[:, 0] = good[0]  # the header byte of this format
-    junk[:, codec.fixed] = good[codec.fixed]  # the waypoint count that fits the length
+    count = sum(codec.sizes.values())  # a keyframe's fields before the waypoint count
+    junk[:, count] = good[count]  # the waypoint count that fits the length
     junk[: FUZZ // 2, 1:5] = np.frombuffer(good[1:5], np.uint8)  # half claim vehicle 5
     _, idx, rejected = codec.decode([bytes(row) for row in junk])
     assert len(idx) == 0 and rejected == {"tag": FUZZ}

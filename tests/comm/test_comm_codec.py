@@ -132,7 +132,7 @@ def test_wrong_length_and_tampering_are_rejected_and_counted(scheme):
     flipped[40] ^= 1
     (other_key,) = Codec(FMT, Keyring(scheme)).encode(Messages.of([m], FMT))  # another run's
     count_lie = bytearray(data)
-    count_lie[codec.fixed] = 0  # says no waypoints but carries one
+    count_lie[sum(codec.sizes.values())] = 0  # says no waypoints but carries one
     out, idx, rejected = codec.decode(
         [data, data[:-1], data + b"\0", bytes(flipped), other_key, bytes(count_lie)]
     )
@@ -204,7 +204,9 @@ def test_full_setting_bev_message_round_trip_and_size(packed):
     out = codec.encode(np.array([1, 2]), np.array([0, 0]), np.array([0, 0]), np.zeros((2, 3)), bev)
     raster = 7 * 16 * 16 // 8 if packed else 7 * 16 * 16
     assert [len(p) for p in out] == [1 + 12 + 12 + raster + 16] * 2
-    assert np.array_equal(codec.decode_bev(out[1]), bev[1])
+    raster_bytes = np.frombuffer(codec.split(out[1])["bev"], np.uint8)
+    masks = np.unpackbits(raster_bytes) * np.uint8(255) if packed else raster_bytes
+    assert np.array_equal(masks.reshape(bev[1].shape), bev[1])
     assert len(codec.split(out[0])["bev"]) == raster
 
 
