@@ -193,6 +193,11 @@ class ExperimentDir(_Folder):
     def sweep_figure(self) -> Path:
         return self.path / "sweep.png"
 
+    @property
+    def runs(self) -> Path:
+        """The folder of the experiment's run directories."""
+        return self.path / "runs"
+
     def run(self, name: str) -> RunDir:
         """The run directory of one job of the experiment."""
-        return RunDir(self.path / "runs" / name)
+        return RunDir(self.runs / name)

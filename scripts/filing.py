@@ -16,6 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from callwm.layout import ExperimentDir, RunDir
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
 ABSOLUTE = re.compile(r"(?<![\w.~:/\\-])/[\w.+-]+/[\w.+/-]*")
@@ -116,27 +118,28 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
     ``command`` is the compare's command line (default: ``callwm compare --preset P``)."""
     import yaml
 
+    experiment = ExperimentDir(out_dir)
     runs = []
-    for run in sorted(Path(out_dir, "runs").iterdir()):
-        metrics = run / "metrics.json"
-        if not metrics.is_file():
+    for path in sorted(experiment.runs.iterdir()):
+        run = RunDir(path)
+        if not run.metrics.is_file():
             continue
-        cfg = yaml.safe_load((run / "config.yaml").read_text())
-        entry = {"run": run.name, "setting": cfg["setting"], "seed": cfg["seed"]}
+        cfg = yaml.safe_load(run.config.read_text())
+        entry = {"run": path.name, "setting": cfg["setting"], "seed": cfg["seed"]}
         entry["vehicles"] = cfg["sim"]["vehicles"]
-        entry["training"] = _fifths(run, cfg["train"]["steps"])
-        summary = json.loads((run / "train_summary.json").read_text())
+        entry["training"] = _fifths(path, cfg["train"]["steps"])
+        summary = json.loads(run.summary.read_text())
         entry["selected_step"] = summary.get("selected_step")
-        for folder in [run, *sorted(run.glob("eval-*"))]:
-            m = json.loads((folder / "metrics.json").read_text())
+        for evaluation in [run, *run.map_evals()]:
+            m = json.loads(evaluation.metrics.read_text())
             scalars = {k: v for k, v in m.items() if isinstance(v, int | float) or v is None}
             if "per_episode" in m:  # the episodes the tables' intervals are drawn from
                 scalars["per_episode"] = m["per_episode"]
             entry.setdefault("roads", {})[m["map"]] = scalars
         runs.append(entry)
     if not runs:
-        sys.exit(f"results: no evaluated runs under {out_dir}/runs")
-    first = yaml.safe_load((Path(out_dir) / "config.yaml").read_text())
+        sys.exit(f"results: no evaluated runs under {experiment.runs}")
+    first = yaml.safe_load(experiment.config.read_text())
     meta = {"preset": first["preset"], "seeds": first["seeds"], "steps": first["train"]["steps"]}
     meta |= {"map": first["sim"]["map"], "eval_maps": first["eval"]["maps"]}
     meta |= {"horizons": first["eval"]["horizons"], "wall_minutes": minutes}

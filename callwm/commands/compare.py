@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from callwm.layout import ExperimentDir
 from callwm.options import config_arguments, config_from_args
 from callwm.settings import SETTINGS, compared_settings, setting_names
 
@@ -66,5 +67,5 @@ def run(args: argparse.Namespace) -> int:
     out = compare(
         config_from_args(args), args.out, settings, jobs=args.jobs, vehicles=args.vehicles
     )
-    print(f"report: {out / 'report.md'}")
+    print(f"report: {ExperimentDir(out).report}")
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from callwm.commands.compare import jobs_argument
+from callwm.layout import ExperimentDir
 from callwm.options import config_arguments, config_from_args
 
 
@@ -26,5 +27,5 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     values = parse_values(args.values) if args.values is not None else None
     out = sweep(cfg, args.param, values, args.out, jobs=args.jobs)
-    print(f"report: {out / 'report.md'}")
+    print(f"report: {ExperimentDir(out).report}")
     return 0

@@ -9,6 +9,7 @@ from typing import Any
 
 from callwm.config import Config, with_overrides
 from callwm.experiments.jobs import default_jobs, run_all
+from callwm.layout import ExperimentDir
 from callwm.log import get_logger
 from callwm.report.experiment import write_report
 from callwm.runs import create_run_dir
@@ -46,18 +47,18 @@ def compare(
         maps.check(name)  # before any directory is made
     counts = [cfg.sim.vehicles] if not vehicles else list(vehicles)
     worlds = {n: with_overrides(cfg, [f"sim.vehicles={n}"]) for n in counts}  # in range
-    out_dir = create_run_dir(cfg, "compare", out, reuse=True)
+    experiment = ExperimentDir(create_run_dir(cfg, "compare", out, reuse=True))
     scale: dict[int, dict[str, list[Path]]] = {}
     todo = []
     for n, world in worlds.items():
         for setting in compared_settings() if settings is None else settings:
             for seed in cfg.seeds:
                 name = f"{setting}-seed{seed}" if not vehicles else f"{setting}-{n}v-seed{seed}"
-                path = out_dir / "runs" / name
+                path = experiment.run(name).path
                 todo.append((dataclasses.replace(world, setting=setting, seed=seed), path))
                 scale.setdefault(n, {}).setdefault(setting, []).append(path)
     run_all(todo, default_jobs(cfg) if jobs is None else jobs, "compare")
     meta = {**_meta(cfg), "vehicles": counts[0], "eval_maps": list(cfg.eval.maps)}
-    report = write_report(out_dir, scale[counts[0]], meta, scale if vehicles else None)
+    report = write_report(experiment.path, scale[counts[0]], meta, scale if vehicles else None)
     log.info("report: %s", report)
-    return out_dir
+    return experiment.path

@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 
 from callwm.config import Config
+from callwm.layout import RunDir
 from callwm.log import get_logger, setup_logging
-from callwm.marl.evaluate import evaluate, map_eval_dir
+from callwm.marl.evaluate import evaluate
 from callwm.marl.train import train
 from callwm.progress import progress_bar
 
@@ -29,23 +30,24 @@ log = get_logger(__name__)
 def _run_once(cfg: Config, run_dir: Path) -> Path:
     """Train and evaluate one configuration, then evaluate it on ``eval.maps`` (each part
     skipped when already finished)."""
-    if not (run_dir / "metrics.json").is_file():
-        _train_and_evaluate(cfg, run_dir)
+    run = RunDir(run_dir)
+    if not run.metrics.is_file():
+        _train_and_evaluate(cfg, run)
     else:
         log.info("%s already done, kept", run_dir)
     for name in cfg.eval.maps:
-        if not (map_eval_dir(run_dir, name) / "metrics.json").is_file():
+        if not run.map_eval(name).metrics.is_file():
             evaluate(run_dir, name)
     return run_dir
 
 
-def _train_and_evaluate(cfg: Config, run_dir: Path) -> None:
-    if (run_dir / "checkpoints" / "latest").is_file() and not (run_dir / "model.pt").is_file():
-        train(cfg, resume=run_dir)
-    elif not (run_dir / "model.pt").is_file():
-        shutil.rmtree(run_dir, ignore_errors=True)  # stopped before its first checkpoint
-        train(cfg, out=run_dir)
-    evaluate(run_dir)
+def _train_and_evaluate(cfg: Config, run: RunDir) -> None:
+    if run.latest.is_file() and not run.model.is_file():
+        train(cfg, resume=run.path)
+    elif not run.model.is_file():
+        shutil.rmtree(run.path, ignore_errors=True)  # stopped before its first checkpoint
+        train(cfg, out=run.path)
+    evaluate(run.path)
 
 
 def default_jobs(cfg: Config) -> int:

@@ -15,6 +15,7 @@ from callwm.config import Config, with_overrides
 from callwm.errors import UserError
 from callwm.experiments.jobs import default_jobs, run_all
 from callwm.io import atomic_write_json, atomic_write_text
+from callwm.layout import ExperimentDir, RunDir
 from callwm.marl.checkpoints import load_ranges
 from callwm.report.intervals import Interval, cell, run_interval
 from callwm.report.plots import save_figure
@@ -37,12 +38,14 @@ def sweep(
             raise UserError(f"--values is needed to sweep {param} (only comm.c has defaults)")
         values = [f"{c:g}" for c in C_SWEEP[cfg.comm.error]]
     trials = [(v, with_overrides(cfg, [f"{param}={v}"])) for v in values]  # validate first
-    out_dir = create_run_dir(cfg, f"sweep-{param}", out, reuse=True)
+    experiment = ExperimentDir(create_run_dir(cfg, f"sweep-{param}", out, reuse=True))
 
-    def run_dir(value: str, seed: int) -> Path:
-        return out_dir / "runs" / f"{param}={value}-seed{seed}"
+    def run_dir(value: str, seed: int) -> RunDir:
+        return experiment.run(f"{param}={value}-seed{seed}")
 
-    todo = [(dataclasses.replace(v, seed=s), run_dir(k, s)) for k, v in trials for s in cfg.seeds]
+    todo = [
+        (dataclasses.replace(v, seed=s), run_dir(k, s).path) for k, v in trials for s in cfg.seeds
+    ]
     run_all(todo, default_jobs(cfg) if jobs is None else jobs, f"sweep {param}")
     iou = f"iou@{min(cfg.eval.horizons)}"
     rows = []
@@ -50,8 +53,9 @@ def sweep(
         row: dict[str, Any] = {"value": value}
         runs = []
         for seed in cfg.seeds:
-            m = json.loads((run_dir(value, seed) / "metrics.json").read_text())
-            ranges = load_ranges(run_dir(value, seed))
+            run = run_dir(value, seed)
+            m = json.loads(run.metrics.read_text())
+            ranges = load_ranges(run.path)
             m["final_range"] = float(np.mean(ranges["ranges"])) if ranges is not None else None
             runs.append(m)
         for key, metric in SWEEP_KEYS.items():
@@ -59,8 +63,8 @@ def sweep(
             iv = run_interval([m for m in runs if m.get(metric or iou) is not None], metric or iou)
             row[f"{key}_interval"] = None if iv is None else iv.as_dict()
         rows.append(row)
-    _sweep_report(out_dir, param, rows, cfg, iou)
-    return out_dir
+    _sweep_report(experiment, param, rows, cfg, iou)
+    return experiment.path
 
 
 # sweep.json key -> metrics.json key (None: the prediction IoU at the shortest horizon)
@@ -77,7 +81,9 @@ SWEEP_PANELS = (  # sweep.json key, axis label
 )
 
 
-def _sweep_report(out_dir: Path, param: str, rows: list[dict], cfg: Config, iou: str) -> None:
+def _sweep_report(
+    experiment: ExperimentDir, param: str, rows: list[dict], cfg: Config, iou: str
+) -> None:
     import matplotlib.pyplot as plt
 
     try:
@@ -97,20 +103,21 @@ def _sweep_report(out_dir: Path, param: str, rows: list[dict], cfg: Config, iou:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     fig.suptitle(f"Return, bandwidth and prediction accuracy against {param} ({cfg.setting})")
-    save_figure(fig, out_dir / "sweep.png")
+    save_figure(fig, experiment.sweep_figure)
     header = [param, "success rate (%)", "avg return", "bandwidth (MB / 0.1 s)"]
     header += [f"IoU @{iou[4:]}", "final range (m)"]
     table = markdown_table(
         header, [[r["value"], *(_cell(r[f"{k}_interval"]) for k in SWEEP_KEYS)] for r in rows]
     )
-    atomic_write_json(out_dir / "sweep.json", rows)
+    atomic_write_json(experiment.sweep_table, rows)
     atomic_write_text(
-        out_dir / "report.md",
+        experiment.report,
         f"# Sweep of {param}\n\nseeds {list(cfg.seeds)}, setting `{cfg.setting}`, "
         f"{cfg.train.steps} training steps; final range: the mean over the agent slots "
         f"of the ranges training ended with. Every cell: the mean over seeds and its 95 % "
         f"interval [low, high], over seeds and each seed's agent episodes for success and "
-        f"return (`callwm.report.intervals`)\n\n{table}\n![sweep](sweep.png)\n",
+        f"return (`callwm.report.intervals`)\n\n{table}\n"
+        f"![sweep]({experiment.sweep_figure.name})\n",
     )
 
 

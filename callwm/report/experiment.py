@@ -1,7 +1,7 @@
 """The experiment report of ``callwm compare``: Markdown with PNG figures.
 
-Inputs are run directories (one per setting and seed), each holding ``curves.jsonl``
-from training and ``metrics.json`` (+ ``prediction_example.npz``) from evaluation.
+Inputs are run directories (one per setting and seed, ``callwm.layout.RunDir``), each
+holding the curves of training and the metrics (and a prediction example) of evaluation.
 """
 
 from __future__ import annotations
@@ -20,8 +20,7 @@ import numpy as np  # noqa: E402
 from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
-from callwm.marl.evaluate import map_eval_dir  # noqa: E402
-from callwm.marl.learner import CURVES  # noqa: E402
+from callwm.layout import ExperimentDir, RunDir  # noqa: E402
 from callwm.report.intervals import cell, paired_difference, run_interval  # noqa: E402
 from callwm.report.paper import (  # noqa: E402
     ACCURACY_DIFFERENCE,
@@ -40,7 +39,7 @@ def label(setting: str) -> str:
 
 
 def read_curves(run: Path) -> list[dict[str, float]]:
-    path = run / CURVES
+    path = RunDir(run).curves
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
@@ -142,12 +141,14 @@ def _horizon_curves(
     return save_figure(fig, path)
 
 
-def read_metrics(runs: dict[str, list[Path]], folder=lambda d: d) -> dict[str, list[dict]]:
-    """Per setting, the ``metrics.json`` of each run that has one (in ``folder(run)``)."""
+def read_metrics(runs: dict[str, list[Path]], road: str | None = None) -> dict[str, list[dict]]:
+    """Per setting, the metrics of each run evaluated (on ``road``: on the training road
+    when None)."""
     metrics: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for setting, dirs in runs.items():
         for d in dirs:
-            f = folder(d) / "metrics.json"
+            run = RunDir(d)
+            f = (run if road is None else run.map_eval(road)).metrics
             if f.is_file():
                 metrics[setting].append(json.loads(f.read_text()))
     return metrics
@@ -159,11 +160,12 @@ def write_report(
     meta: dict[str, Any],
     scale: dict[int, dict[str, list[Path]]] | None = None,
 ) -> Path:
-    """Write ``report.md`` and its figures into ``out_dir``; returns the report's path.
+    """Write the report and its figures into ``out_dir``; returns the report's path.
 
     ``runs``: per setting, its run directories; ``scale``: the same per background-vehicle
     count, for the scale table (``compare --vehicles``)."""
-    fig_dir = out_dir / "figures"
+    experiment = ExperimentDir(out_dir)
+    fig_dir = experiment.figures
     metrics = read_metrics(runs)
     horizons = meta["horizons"]
     lines = [
@@ -199,7 +201,7 @@ def write_report(
             curves_with_spread(
                 series, fig_dir / name, xlabel="env step", ylabel=ylabel, title=title
             )
-            lines += [f"## {title}", "", f"![{title}](figures/{name})", ""]
+            lines += _section(title, fig_dir / name, title)
 
     header = [
         "setting",
@@ -248,13 +250,13 @@ def write_report(
     lines += ["## Vehicle-occupancy prediction", "", markdown_table(header, rows)]
     lines += [OCCUPANCY_NOTE, ""]
 
-    _horizon_curves(
+    figure = _horizon_curves(
         metrics,
         {"pixel_error_curve": "Vehicle-occupancy pixel error against horizon"},
         fig_dir / "prediction_error.png",
     )
-    lines += ["## Prediction error against horizon", "", "![](figures/prediction_error.png)", ""]
-    _horizon_curves(
+    lines += _section("Prediction error against horizon", figure)
+    figure = _horizon_curves(
         metrics,
         {
             "pixel_error_single_step": "single-step",
@@ -263,21 +265,26 @@ def write_report(
         fig_dir / "bev_pixel_error.png",
         "Pixel error of the whole BEV",
     )
-    lines += ["## Pixel error of the whole BEV", "", "![](figures/bev_pixel_error.png)", ""]
+    lines += _section("Pixel error of the whole BEV", figure)
     lines += [BEV_ERROR_NOTE, ""]
 
     for s in ("local", "lsi"):
         for d in runs.get(s, [])[:1]:
-            ex = d / "prediction_example.npz"
+            ex = RunDir(d).prediction_example
             if ex.is_file():
                 with np.load(ex) as f:
                     example = {k: f[k] for k in f.files}
                 name = f"prediction_strip_{s}.png"
-                _prediction_strip(example, fig_dir / name, f"{label(s)}: multi-step prediction")
-                lines += [f"## BEV prediction, {label(s)}", "", f"![](figures/{name})", ""]
-    path = out_dir / "report.md"
-    atomic_write_text(path, "\n".join(lines) + "\n")
-    return path
+                title = f"{label(s)}: multi-step prediction"
+                figure = _prediction_strip(example, fig_dir / name, title)
+                lines += _section(f"BEV prediction, {label(s)}", figure)
+    atomic_write_text(experiment.report, "\n".join(lines) + "\n")
+    return experiment.report
+
+
+def _section(title: str, figure: Path, alt: str = "") -> list[str]:
+    """A report section of one figure, linked relative to the report."""
+    return [f"## {title}", "", f"![{alt}]({figure.parent.name}/{figure.name})", ""]
 
 
 ABLATIONS = {  # the paper's ablation figures: (setting, its ablation), title
@@ -313,7 +320,7 @@ def _ablations(runs, metrics, horizons, fig_dir: Path) -> list[str]:
         fig.suptitle(title)
         name = f"ablation_{pair[0]}_{pair[1]}.png"
         save_figure(fig, fig_dir / name)
-        lines += [f"## Ablation: {title}", "", f"![{title}](figures/{name})", ""]
+        lines += _section(f"Ablation: {title}", fig_dir / name, title)
     return lines
 
 
@@ -325,11 +332,9 @@ def _generalisation(runs, meta, horizons) -> list[str]:
     rows = []
     for s in runs:
         for road in (meta["map"], *meta["eval_maps"]):
-            folder = (
-                (lambda d: d) if road == meta["map"] else (lambda d, r=road: map_eval_dir(d, r))
-            )
-            ms = read_metrics({s: runs[s]}, folder).get(s, [])
-            rows.append([label(s), f"`{road}`" + (" (trained)" if road == meta["map"] else "")]
+            trained = road == meta["map"]
+            ms = read_metrics({s: runs[s]}, None if trained else road).get(s, [])
+            rows.append([label(s), f"`{road}`" + (" (trained)" if trained else "")]
                         + [_cell(ms, k) for k in keys])  # fmt: skip
     return [
         "## Generalisation to other roads",

@@ -21,6 +21,7 @@ import torch
 
 from callwm.comm.error import kl_error, latent_error
 from callwm.config import load_config, load_run_config
+from callwm.layout import RunDir
 from callwm.marl.metering import prediction_errors
 from callwm.marl.runtime import build_runtime
 
@@ -35,7 +36,7 @@ def main() -> None:
     cfg = load_run_config(run) if run else load_config(args.preset, overrides=["setting=lsi"])
     rt = build_runtime(cfg, seed=cfg.seed + 20_000)
     if run:
-        rt.trainer.load(run / "model.pt")
+        rt.trainer.load(RunDir(run).model)
     rollout, wm = rt.rollout, rt.trainer.wm
     rows = {"kl": [], "latent": [], "latent_sampled": []}
     try:

@@ -26,6 +26,7 @@ import pathlib
 import numpy as np
 
 from callwm.bev.visibility import Sensor, visible
+from callwm.layout import RunDir
 from callwm.marl.evaluate import evaluation_runtime
 from callwm.sim.dynamics import IDLE
 from callwm.sim.env import agent_name, vehicle_id
@@ -79,7 +80,7 @@ def main() -> None:
         due = sum(max(e["due"], 1) for e in es)
         return {"episodes": len(es), "success_rate": round(100.0 * reached / max(due, 1), 1)}
 
-    summary = json.loads((args.run / "train_summary.json").read_text())
+    summary = json.loads(RunDir(args.run).summary.read_text())
     print(json.dumps({
         "run": str(args.run), "updates": summary.get("selected_updates", summary["updates"]),
         "steps": args.steps, "policy": "idle" if args.idle else "model", **rate(episodes),

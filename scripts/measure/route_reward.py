@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from callwm.bev.frame import CHANNEL_INDEX
+from callwm.layout import RunDir
 from callwm.marl.evaluate import evaluation_runtime
 from callwm.sim.env import agent_name
 
@@ -83,7 +84,7 @@ def main() -> None:
             })  # fmt: skip
     print(json.dumps({
         "run": str(args.run), "route_weight": cfg.model.route_weight,
-        "updates": json.loads((args.run / "train_summary.json").read_text())["updates"],
+        "updates": json.loads(RunDir(args.run).summary.read_text())["updates"],
         "steps": args.steps, "agent_steps": len(a),
         "reward_correlation": round(float(np.corrcoef(a[:, 0], a[:, 1])[0, 1]), 3),
         "by_route_distance": bins,
