@@ -9,11 +9,15 @@ setting's ``view`` (``callwm.settings``) says how:
 - ``relayed``: own, plus the connected vehicles within the agent's communication range
   (its senders) and what they see, from ground truth (``oracle``, the upper bound of
   perfect decoding for ``lsi``). With ``hops`` > 1 visibility is recursive: the senders'
-  own senders (within ``comm_range`` of them) and what those see are added too, as if
+  own senders (within their listening range) and what those see are added too, as if
   messages were relayed.
 - ``link``: own, then a ``Fusion`` supplied from outside (``callwm.comm``) writes the
-  ``shared`` and ``intentions`` channels from received messages (``lss``, ``lsi``,
-  ``local_wp``).
+  ``shared`` and ``intentions`` channels from the messages each agent receives over its
+  listening range (``lss``, ``lsi``, ``local_wp``).
+
+The observer's ``listening`` holds the range each agent listens at, in ``relayed`` and
+``link`` alike; every agent listens at ``start_range`` (``comm.fixed_range``) until the
+rollout's range policy sets the ranges (``callwm.comm.sharing``).
 
 Others' intentions are drawn only where the setting carries them (``intentions``): the
 planned waypoints of every vehicle in the window (``truth``) or of the senders
@@ -34,7 +38,7 @@ from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, BevFrame
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import DEFAULT_SENSOR, Sensor, relayed, visible
-from callwm.config import Config
+from callwm.config import CommConfig, Config
 from callwm.errors import UserError
 from callwm.settings import ground_truth_settings, setting_named
 from callwm.sim.world_state import RoadGeometry, WorldState
@@ -46,11 +50,13 @@ class Fusion(Protocol):
     """What fills an agent's shared channels from received messages under a ``link``
     setting: ``callwm.comm.latent_fusion.LatentFusion``."""
 
-    def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
+    def __call__(
+        self, state: WorldState, rows: np.ndarray, rasters: np.ndarray, ranges: np.ndarray
+    ) -> None:
         """Fill the ``shared`` and ``intentions`` channels of rasters (A, C, S, S) in place.
 
-        rows (A,) are the agents' rows in ``state``; the other channels already hold the
-        agents' local views.
+        rows (A,) are the agents' rows in ``state`` and ranges (A,) the ranges they listen
+        at; the other channels already hold the agents' local views.
         """
         ...
 
@@ -58,7 +64,7 @@ class Fusion(Protocol):
 class ListeningRanges:
     """The communication range (m) each agent listens at, by vehicle id; an agent not
     listed (one joining this step) listens at ``default``. The rollout's range policy
-    sets them (``callwm.comm.ranges``); the ``oracle`` observer and latent fusion read them."""
+    sets them (``callwm.comm.sharing``); the ``oracle`` view and the fusion read them."""
 
     def __init__(self, default: float) -> None:
         self.set(np.zeros(0, np.int64), np.zeros(0), default)
@@ -96,7 +102,7 @@ class BevObserver:
         frame: BevFrame,
         setting: str,
         sensor: Sensor = DEFAULT_SENSOR,
-        comm_range: float = 30.0,
+        start_range: float = CommConfig.fixed_range,
         fusion: Fusion | None = None,
         hops: int = 1,
         waypoints: bool = True,
@@ -115,7 +121,7 @@ class BevObserver:
         self.hops = hops
         self.waypoints = waypoints  # a curriculum stage may change it between episodes
         self.sensor = sensor
-        self.listening = ListeningRanges(comm_range)  # until a range policy sets them
+        self.listening = ListeningRanges(start_range)  # until a range policy sets them
         self.fusion = fusion
         self._road: RoadGeometry | None = None
         self.rasteriser: Rasteriser | None = None
@@ -174,7 +180,7 @@ class BevObserver:
         seen, shared, intentions = self._masks(state, rows)
         rasters = self.rasteriser.render(state, rows, seen, shared, intentions)
         if self.fusion is not None:
-            self.fusion(state, rows, rasters)
+            self.fusion(state, rows, rasters, self.ranges(state, rows))
         if self.spec.view in ("relayed", "link"):  # the others share nothing
             shared_px = rasters[:, CHANNEL_INDEX["shared"]]
             shared_px[rasters[:, CHANNEL_INDEX["seen"]] > 0] = 0
@@ -202,7 +208,7 @@ def make_observer(cfg: Config, fusion: Fusion | None = None) -> BevObserver:
         BevFrame.from_config(cfg.bev),
         cfg.setting,
         Sensor.from_config(cfg.bev),
-        comm_range=cfg.comm.fixed_range,
+        start_range=cfg.comm.fixed_range,
         fusion=fusion,
         hops=cfg.bev.oracle_hops,
         waypoints=cfg.bev.waypoints,

@@ -8,8 +8,9 @@ check and fuse. In a setting with ``latents`` the senders render their local BEV
 batch and send (z, h) (h in keyframes only under ``comm.h_wire: keyframe``), which the
 receivers decode into ``shared``; without, a message carries no z and no h at all. In a
 setting with ``intentions`` a message carries the sender's waypoints, which the receivers
-draw into ``intentions``. The agents' ranges are set from outside (``listening``): the
-rollout's range policy (``callwm.comm.ranges``) decides them.
+draw into ``intentions``. Each agent receives over the range the observer says it
+listens at (its ``ListeningRanges``, which the rollout's range policy sets:
+``callwm.comm.sharing``).
 
 A sender's previous action conditions the h it sends: an agent's is the action it took
 (``set_actions``); a background vehicle SUMO drives is given the table action nearest to
@@ -28,14 +29,14 @@ import dataclasses
 import numpy as np
 
 from callwm.bev.frame import BevFrame
-from callwm.bev.observer import Fusion, ListeningRanges
+from callwm.bev.observer import Fusion
 from callwm.bev.raster import Rasteriser
 from callwm.bev.road import RoadCanvas
 from callwm.bev.visibility import Sensor, visible
 from callwm.comm.latent_view import layer_decoder, roll
 from callwm.comm.link import V2VLink, within_reach
 from callwm.comm.message import LatentFormat
-from callwm.comm.ranges import make_range_policy, policy_class
+from callwm.comm.ranges import policy_class
 from callwm.comm.senders import SenderStates
 from callwm.comm.table import KeyTable
 from callwm.config import Config
@@ -79,8 +80,6 @@ class LatentFusion(Fusion):
         self._road: RoadGeometry | None = None
         self._raster: Rasteriser | None = None
         self._actions = KeyTable()  # vehicle id -> the action it took last step
-        start = float(make_range_policy(cfg.comm, 1).ranges()[0])  # until a policy sets them
-        self.listening = ListeningRanges(start)
         self._last = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))  # ids, speed, yaw
 
     def __reduce__(self):
@@ -130,9 +129,11 @@ class LatentFusion(Fusion):
             out[~is_agent] = self._raster.render(state, others, seen, none, none)
         return out
 
-    def __call__(self, state: WorldState, rows: np.ndarray, rasters: np.ndarray) -> None:
-        """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place."""
-        ranges = self.listening.of(state.ids[rows])  # (A,)
+    def __call__(
+        self, state: WorldState, rows: np.ndarray, rasters: np.ndarray, ranges: np.ndarray
+    ) -> None:
+        """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place;
+        the agents receive over ``ranges`` (A,)."""
         send = np.flatnonzero(within_reach(state, self.reach))
         ids = state.ids[send]
         acts = self._actions.get(ids, -1)

@@ -114,7 +114,7 @@ class RolloutWorker:
         if ranges is not None:
             self.rt.rollout.ranges.load_state_dict(ranges)
         if link is not None:  # the slot's clock goes on where its last worker left it
-            self.rt.rollout.metering.load_clock_state(link)
+            self.rt.rollout.sharing.load_clock_state(link)
         self.buffer = _Buffer()
         self.rt.rollout.replay = self.buffer
         self.curriculum = Curriculum(cfg)
@@ -141,7 +141,7 @@ class RolloutWorker:
             logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
         calls, self.buffer.calls = self.buffer.calls, []
         ranges = self.rt.rollout.ranges.state_dict()
-        link = self.rt.rollout.metering.clock_state()
+        link = self.rt.rollout.sharing.clock_state()
         return Chunk(calls, logs, self.version, time.perf_counter() - t0, ranges, link)
 
 

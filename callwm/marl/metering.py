@@ -1,34 +1,30 @@
-"""Metering: the communication side of the loop, one ``Metering`` per information setting.
+"""Metering: what each information setting puts on the air, one ``Metering`` per setting.
 
-Each step the rollout hands its setting's metering the agents' ranges and the actions
-taken, and asks it the bytes the step put on the air. What the setting ``sends``
+Each step the rollout asks its setting's metering the bytes the step put on the air
+(they enter ``curves.jsonl``) and the metering's own metrics. What the setting ``sends``
 (``callwm.settings``) picks the metering (``make_metering``):
 
-- ``messages`` (``lss``, ``lsi``, ``local_wp``): ``LatentMetering`` drives
-  ``callwm.comm.latent_fusion.LatentFusion`` (the observer's fusion): it hands the fusion
-  the agents' ranges and the actions taken, and meters the bytes its V2V link carried.
+- ``messages`` (``lss``, ``lsi``, ``local_wp``): ``LinkMetering`` meters the bytes the
+  observer's V2V link carried (``callwm.comm.link``) and counts the messages it refused.
 - ``raw_bev`` (``full``, ``full_nowp``): ``RawBevMetering`` meters what sharing every raw
   BEV would cost (every connected vehicle within the BEV window of some agent sends its
   C x H x W masks).
-- ``raw_bev_heard`` (``oracle``): ``OracleMetering`` hands the observer the agents' ranges
-  (its ground-truth views follow the range policy exactly as ``lsi``'s fusion does) and
-  meters what that sharing would cost as raw-BEV messages: one per connected vehicle
-  some agent hears.
+- ``raw_bev_heard`` (``oracle``): ``OracleMetering`` meters what the observer's sharing
+  would cost as raw-BEV messages: one per connected vehicle some agent hears.
 - ``nothing`` (``local``): ``Metering`` itself.
 
-The ranges come from the rollout's range policy (``callwm.comm.ranges``), which the
-rollout feeds each training step with every agent's prediction error (paper,
-"Prediction-Accuracy-Driven Information Sharing"): the world model's one-step
-prediction of the agent's latent state (the prior from h_t) against the posterior given
-what it then saw, measured as ``comm.error`` says (``callwm.comm.error``). The intention
-term of the ``latent`` error is zero here: an agent's planned waypoints are fixed
-between replans, so its own prediction of them is exact (docs/communication.md, "Range
-policies").
+Who listens at what range, and the actions the fusion's senders follow, belong to the
+sharing side (``callwm.comm.sharing``). The ranges come from the rollout's range policy
+(``callwm.comm.ranges``), which the rollout feeds each training step with every agent's
+prediction error (``prediction_errors``; paper, "Prediction-Accuracy-Driven Information
+Sharing"): the world model's one-step prediction of the agent's latent state (the prior
+from h_t) against the posterior given what it then saw, measured as ``comm.error`` says
+(``callwm.comm.error``). The intention term of the ``latent`` error is zero here: an
+agent's planned waypoints are fixed between replans, so its own prediction of them is
+exact (docs/communication.md, "Range policies").
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 import torch
@@ -38,7 +34,7 @@ from callwm.bev.observer import BevObserver
 from callwm.comm.bev_message import BevCodec
 from callwm.comm.error import bev_error, kl_error, latent_error
 from callwm.comm.latent_fusion import LatentFusion
-from callwm.comm.link import within_reach
+from callwm.comm.link import V2VLink, within_reach
 from callwm.config import Config
 from callwm.dreamer.protocol import State, WorldModelProtocol
 from callwm.settings import setting_named
@@ -67,61 +63,26 @@ def prediction_errors(
 class Metering:
     """The base of every setting's metering, and ``local``'s: nothing is sent."""
 
-    uses_ranges = False  # whether the agents' ranges decide what they receive
-
-    def reset(self) -> None:
-        """A new episode starts (called before the env resets)."""
-
-    def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        """The ranges (A,) of agents ``ids`` (A,) for the next step; agents not yet in a
-        slot (joining this step) listen at ``default``."""
-
-    def set_actions(self, actions: dict[int, int]) -> None:
-        pass
-
     def step_bytes(self, state: WorldState) -> float:
+        """The bytes the step that led to ``state`` put on the air."""
         return 0.0
 
     def metrics(self) -> dict[str, float]:
         return {}
 
-    def clock_state(self) -> dict[str, Any] | None:
-        """The V2V link's run clock and sequence numbers, for a resumed run; None: no link."""
-        return None
 
-    def load_clock_state(self, state: Any) -> None:
-        """Go on from ``clock_state``."""
-
-
-class LatentMetering(Metering):
-    uses_ranges = True
-
-    def __init__(self, fusion: LatentFusion):
-        self.fusion = fusion
-        self._on_air = 0
-
-    def reset(self) -> None:
-        self.fusion.reset()
-
-    def clock_state(self) -> dict[str, Any]:
-        return self.fusion.link.clock_state()
-
-    def load_clock_state(self, state: Any) -> None:
-        self.fusion.link.load_clock_state(state)
-
-    def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        self.fusion.listening.set(ids, ranges, default)
-
-    def set_actions(self, actions: dict[int, int]) -> None:
-        self.fusion.set_actions(actions)
+class LinkMetering(Metering):
+    def __init__(self, link: V2VLink):
+        self.link = link
+        self._on_air = 0  # the link's bytes on the air at the last step metered
 
     def step_bytes(self, state: WorldState) -> float:
-        on_air = self.fusion.link.meter.on_air
+        on_air = self.link.meter.on_air
         sent, self._on_air = on_air - self._on_air, on_air
         return float(sent)
 
     def metrics(self) -> dict[str, float]:
-        return {"comm/rejected": float(sum(self.fusion.link.rejected.values()))}
+        return {"comm/rejected": float(sum(self.link.rejected.values()))}
 
 
 class RawBevMetering(Metering):
@@ -136,14 +97,9 @@ class RawBevMetering(Metering):
 
 
 class OracleMetering(RawBevMetering):
-    uses_ranges = True
-
     def __init__(self, cfg: Config, channels: int, observer: BevObserver):
         super().__init__(cfg, channels)
         self.observer = observer
-
-    def set_ranges(self, ids: np.ndarray, ranges: np.ndarray, default: float) -> None:
-        self.observer.listening.set(ids, ranges, default)
 
     def step_bytes(self, state: WorldState) -> float:
         heard = self.observer.links(state, state.agent_rows).any(axis=0)  # (N,) senders
@@ -155,7 +111,7 @@ def make_metering(cfg: Config, observer: BevObserver, fusion: LatentFusion | Non
     setting sends messages."""
     sends = setting_named(cfg.setting).sends
     if sends == "messages":
-        return LatentMetering(fusion)
+        return LinkMetering(fusion.link)
     if sends == "raw_bev":
         return RawBevMetering(cfg, len(CHANNELS))
     if sends == "raw_bev_heard":

@@ -24,6 +24,7 @@ import numpy as np
 
 from callwm.comm.latent_view import model_input
 from callwm.comm.ranges import make_range_policy
+from callwm.comm.sharing import Sharing
 from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
@@ -91,10 +92,12 @@ class Rollout:
         seed: int,
         recorder: MetricsRecorder | None = None,
         metering: Metering | None = None,
+        sharing: Sharing | None = None,
     ):
         self.cfg, self.env, self.trainer, self.replay = cfg, env, trainer, replay
         self.recorder = recorder
         self.metering = metering if metering is not None else Metering()
+        self.sharing = sharing if sharing is not None else Sharing()
         self.tap: Tap | None = None
         self.n = cfg.sim.agents
         self.image = cfg.model.image
@@ -124,7 +127,7 @@ class Rollout:
     # ------------------------------------------------------------------ episode plumbing
 
     def reset(self) -> None:
-        self.metering.reset()
+        self.sharing.reset()
         self.slots = AgentSlots(self.n)
         self.live[:] = False
         self._share_ranges()
@@ -199,7 +202,7 @@ class Rollout:
         self.is_first[:] = False
         names = list(self.slots.of)
         actions = {n: int(chosen[self.slots.of[n]]) for n in names}
-        self.metering.set_actions({vehicle_id(n): a for n, a in actions.items()})
+        self.sharing.set_actions({vehicle_id(n): a for n, a in actions.items()})
         self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
         self.running = bool(self.env.agents)
@@ -263,7 +266,7 @@ class Rollout:
         free = np.flatnonzero(~self.live)
         default = ranges[free[0]] if len(free) else ranges[0]
         ids = np.array([vehicle_id(n) for n in names], np.int64)
-        self.metering.set_ranges(ids, ranges[slots], float(default))
+        self.sharing.set_ranges(ids, ranges[slots], float(default))
 
     def _comm_metrics(self) -> dict[str, float]:
         """The mean prediction error of the live slots and, where ranges decide what an
@@ -272,7 +275,7 @@ class Rollout:
         if np.isfinite(self.errors).any():
             out["comm/pred_error"] = float(np.nanmean(self.errors))
         r = self.ranges.ranges()
-        if self.metering.uses_ranges and np.isfinite(r).all():
+        if self.sharing.uses_ranges and np.isfinite(r).all():
             out.update(
                 {"comm/range": r.mean(), "comm/range_min": r.min(), "comm/range_max": r.max()}
             )

@@ -3,7 +3,8 @@
 A setting whose view is ``link`` (``lss``, ``lsi`` = CALL, ``local_wp``) fills its
 shared channels from received messages through ``callwm.comm.latent_fusion.LatentFusion``,
 whose world model is the learner's own; the others draw their BEVs from ground truth.
-The setting's ``sends`` picks the metering (``callwm.marl.metering.make_metering``).
+The setting's ``sends`` picks the metering (``callwm.marl.metering.make_metering``), its
+``view`` the sharing side the rollout steers (``callwm.comm.sharing.make_sharing``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, OCCUPANCY_CHANNELS
 from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
+from callwm.comm.sharing import make_sharing
 from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.trainer import Trainer
@@ -82,7 +84,7 @@ def make_trainer(
 
 
 def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) -> Runtime:
-    """The env, its observer and metering for ``cfg.setting``, and a rollout of
+    """The env, its observer, metering and sharing for ``cfg.setting``, and a rollout of
     ``trainer`` (default: ``make_trainer``) in it."""
     if trainer is None:
         trainer = make_trainer(cfg, seed)
@@ -91,6 +93,7 @@ def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) 
         fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7))
     observer = make_observer(cfg, fusion=fusion)
     metering = make_metering(cfg, observer, fusion)
+    sharing = make_sharing(observer, fusion)
     env = make_env(cfg, observer=observer, seed=seed, infos="rich")
-    rollout = Rollout(cfg, env, trainer, None, seed=seed, metering=metering)
+    rollout = Rollout(cfg, env, trainer, None, seed=seed, metering=metering, sharing=sharing)
     return Runtime(env, trainer, rollout)

@@ -83,7 +83,7 @@ def train(
                     "rollout_rng": rollout.rng.bit_generator.state,
                     "episode_seed": rollout.episode_seed,
                     "ranges": rollout.ranges.state_dict(),
-                    "link": rollout.metering.clock_state(),
+                    "link": rollout.sharing.clock_state(),
                 }
 
             curriculum = Curriculum(cfg)
@@ -106,7 +106,7 @@ def link_clock(rollout: Rollout, state: Any, file: Path) -> None:
     if state is None:
         return
     try:
-        rollout.metering.load_clock_state(state)
+        rollout.sharing.load_clock_state(state)
     except UserError as exc:
         raise UserError(f"'{file}' is damaged: {exc}") from None
 

@@ -38,14 +38,14 @@ def test_oracle_shares_what_a_connected_neighbour_sees():
 
 def test_oracle_shares_nothing_beyond_range_or_without_connection():
     state = _hidden_car_scene()
-    short = BevObserver(BevFrame(), "oracle", comm_range=5.0)
+    short = BevObserver(BevFrame(), "oracle", start_range=5.0)
     assert not short.batch(_hidden_car_scene()).shared.any()
     cut = BevObserver(BevFrame(), "oracle")
     cut_state = world(
         state.pos, size=state.size, connected=[True, False, False, False]
     )  # nobody else can send
     assert not cut.batch(cut_state).shared.any()
-    per_agent = BevObserver(BevFrame(), "oracle", comm_range=5.0)
+    per_agent = BevObserver(BevFrame(), "oracle", start_range=5.0)
     per_agent.listening.set(
         np.array([100]), np.array([30.0]), 5.0
     )  # the ego's own range, from a range policy
@@ -82,12 +82,13 @@ def test_full_nowp_is_full_without_the_intentions():
 def test_fused_channels_come_from_outside():
     state = _hidden_car_scene()
 
-    def fusion(st, rows, rasters):
+    def fusion(st, rows, rasters, ranges):
         assert rows.tolist() == [0] and rasters.shape == (1, 8, 128, 128)
+        assert ranges.tolist() == [7.0]  # each agent receives over its listening range
         rasters[:, SHARED, :, :] = 255  # a decoder that says "vehicles everywhere"
         rasters[:, INTENT, 10:12, :] = 255
 
-    r = BevObserver(BevFrame(), "lsi", fusion=fusion).observe(state)[100]
+    r = BevObserver(BevFrame(), "lsi", start_range=7.0, fusion=fusion).observe(state)[100]
     # shared keeps only what is not seen directly
     assert np.array_equal(r[SHARED] > 0, r[SEEN] == 0)
     assert r[INTENT, 10:12].all() and not r[INTENT, 12:].any()
@@ -116,8 +117,8 @@ def test_recursive_visibility_follows_relays():
         connected=[True, True, True, False],
     )
     near_only = Sensor(range=10.0, fov=2 * np.pi, occlusion=False)
-    one = BevObserver(BevFrame(), "oracle", near_only, comm_range=10.0).batch(state)
-    two = BevObserver(BevFrame(), "oracle", near_only, comm_range=10.0, hops=2).batch(state)
+    one = BevObserver(BevFrame(), "oracle", near_only, start_range=10.0).batch(state)
+    two = BevObserver(BevFrame(), "oracle", near_only, start_range=10.0, hops=2).batch(state)
     assert one.seen[0].tolist() == [False, True, False, False]
     assert one.shared[0].tolist() == [False, False, True, False]  # what A sees: B
     assert two.shared[0].tolist() == [False, False, True, True]  # and what B sees: C

@@ -15,7 +15,7 @@ def test_a_background_vehicle_that_brakes_hard_is_encoded_with_a_braking_action(
     fusion = LatentFusion(cfg, world_model, np.random.default_rng(0))
     before = dataclasses.replace(state_factory([[50, 0], [60, 0], [70, 0]]), road=road)
     rasters = np.zeros((1, len(CHANNELS), cfg.bev.size, cfg.bev.size), np.uint8)
-    fusion(before, before.agent_rows, rasters)
+    fusion(before, before.agent_rows, rasters, np.array([cfg.comm.range_init]))
     rows = np.array([1, 2])
     assert fusion.measured_actions(before, rows).tolist() == [IDLE] * 2  # not seen before
     speed = before.speed.copy()

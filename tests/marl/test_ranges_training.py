@@ -65,7 +65,7 @@ def test_oracle_follows_the_same_ranges_as_lsi(tmp_path):
                 state = rt.env.world_state
                 ids = np.array([vehicle_id(n) for n in held], np.int64)
                 if setting == "lsi":
-                    heard = rollout.metering.fusion.listening.of(ids)
+                    heard = rt.env.observer.listening.of(ids)
                 else:
                     row = {int(v): r for r, v in enumerate(state.ids)}
                     present = np.array([row[i] for i in ids if i in row], np.int64)
