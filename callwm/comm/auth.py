@@ -221,16 +221,15 @@ class HmacAuthority(RunAuthority):
 
     def enrol(self, vehicle: int) -> bytes:
         self.certificates[vehicle] = None
-        return self.hmac_key(vehicle)
-
-    def hmac_key(self, vehicle: int) -> bytes:
-        return hmac.new(self._secret, _vehicle_label(vehicle), hashlib.sha256).digest()
+        return self.key_of(vehicle)
 
     def sign(self, credential: bytes, body: bytes) -> bytes:
         return hmac.new(credential, body, hashlib.sha256).digest()[: self.tag_bytes]
 
     def key_of(self, vehicle: int) -> bytes:
-        return self.hmac_key(vehicle)
+        """The vehicle's key, derived from the run secret: its credential and the key
+        that checks its tags alike."""
+        return hmac.new(self._secret, _vehicle_label(vehicle), hashlib.sha256).digest()
 
     def verify(self, key: bytes, body: bytes, tag: bytes) -> bool:
         return hmac.compare_digest(self.sign(key, body), tag)

@@ -109,10 +109,10 @@ def test_hmac_tag_is_truncated_hmac_sha256_with_per_vehicle_key():
     )
     (data,) = codec.encode(Messages.of([m], FMT))
     body, tag = data[:-16], data[-16:]
-    key = ring.authority.hmac_key(42)
+    key = ring.authority.key_of(42)
     assert tag == hmac.new(key, body, hashlib.sha256).digest()[:16]
-    assert key != ring.authority.hmac_key(43)
-    assert Keyring("hmac").authority.hmac_key(42) != key  # a random secret per keyring
+    assert key != ring.authority.key_of(43)
+    assert Keyring("hmac").authority.key_of(42) != key  # a random secret per keyring
 
 
 @pytest.mark.parametrize("scheme", ["hmac", "ed25519", "ecdsa-p256"])
