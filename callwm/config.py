@@ -26,7 +26,8 @@ import yaml
 
 from callwm.errors import ConfigError
 from callwm.layout import RunDir
-from callwm.settings import setting_named
+from callwm.registry import AGENTS, RANGE_POLICIES
+from callwm.settings import SETTINGS
 
 
 @dataclass
@@ -94,7 +95,8 @@ class BevConfig:
 
 @dataclass
 class CommConfig:
-    policy: Literal["none", "all", "fixed", "call"] = "call"
+    # a name in callwm.registry.RANGE_POLICIES: none, all, fixed, call or one registered
+    policy: str = "call"
     range_init: float = 5.0  # m: starting communication range r_i
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
@@ -158,7 +160,7 @@ class ModelConfig:
     # the same for the ego_route channel: the ego's route is a thin line of ~2% of the
     # pixels, and where it lies beside the ego is what the route-distance reward depends on
     route_weight: float = 1.0
-    # the learning agent: "dreamerv3" or a name given to callwm.marl.runtime.register_agent
+    # the learning agent: a name in callwm.registry.AGENTS, dreamerv3 or one registered
     agent: str = "dreamerv3"
 
 
@@ -220,7 +222,7 @@ class EvalConfig:
 class Config:
     seed: int = 0
     seeds: tuple[int, ...] = (0, 1, 2)  # the seeds compare and sweep train each setting with
-    setting: str = "lsi"  # a name registered in callwm.settings
+    setting: str = "lsi"  # a name in callwm.settings.SETTINGS
     preset: str = "default"
     run_root: str = "runs"
     sim: SimConfig = field(default_factory=SimConfig)
@@ -313,6 +315,9 @@ RANGES: dict[str, str] = {
 }
 
 
+PLUGINS = (SETTINGS, AGENTS, RANGE_POLICIES)  # the registries of the keys that name a plug-in
+
+
 def _in_range(value: float, allowed: str) -> bool:
     lo, hi = (float(x) for x in allowed[1:-1].split(","))
     above = value > lo if allowed[0] == "(" else value >= lo
@@ -320,12 +325,17 @@ def _in_range(value: float, allowed: str) -> bool:
     return above and below  # False for NaN
 
 
+def _values(cfg: Config, key: str) -> list[Any]:
+    """The values of the dotted ``key``; a list of sections (train.curriculum) fans out."""
+    values: list[Any] = [cfg]
+    for part in key.split("."):
+        values = [x for v in values for x in _items(getattr(v, part))]
+    return values
+
+
 def _check_ranges(cfg: Config) -> None:
     for key, allowed in RANGES.items():
-        values: list[Any] = [cfg]
-        for part in key.split("."):  # a list of sections (train.curriculum) fans out
-            values = [x for v in values for x in _items(getattr(v, part))]
-        for v in values:
+        for v in _values(cfg, key):
             if v is not None and not _in_range(v, allowed):
                 raise ConfigError(f"config key '{key}' must be in {allowed}, got {v!r}")
 
@@ -515,9 +525,11 @@ def with_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Confi
 
 
 def validate(cfg: Config) -> None:
-    """A registered setting, every number within its range (``RANGES``), then the checks
-    across keys."""
-    setting_named(cfg.setting)
+    """Every plug-in a key names registered (``PLUGINS``), every number within its range
+    (``RANGES``), then the checks across keys."""
+    for registry in PLUGINS:
+        for name in _values(cfg, registry.key):
+            registry.check(name)
     _check_ranges(cfg)
     if cfg.bev.ego_offset > cfg.bev.meters:
         raise ConfigError(

@@ -3,7 +3,8 @@
 Every setting is declared once here, as an ``InformationSetting``; the observer
 (``callwm.bev.observer``), the runtime and its metering (``callwm.marl``), the link
 (``callwm.comm.latent_fusion``), render, the benches, the report and ``compare`` read it
-from ``SETTINGS`` instead of matching names. ``register_setting`` adds one.
+from the registry ``SETTINGS`` (a ``callwm.registry.Registry``) instead of matching
+names. ``register_setting`` adds one.
 
 How an agent knows the other vehicles in its BEV (``view``):
 
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from callwm.errors import ConfigError
+from callwm.registry import Registry
 
 View = Literal["own", "truth", "relayed", "link"]
 Sends = Literal["nothing", "raw_bev", "raw_bev_heard", "messages"]
@@ -57,25 +59,18 @@ class InformationSetting:
         return self.view != "link"
 
 
-SETTINGS: dict[str, InformationSetting] = {}
+SETTINGS: Registry[InformationSetting] = Registry(
+    "setting", "setting", "callwm.settings.register_setting"
+)
 
 
 def register_setting(setting: InformationSetting) -> InformationSetting:
-    """Add ``setting`` to the registry (a name is registered once); returns it."""
-    if setting.name in SETTINGS:
-        raise ValueError(f"setting '{setting.name}' is already registered")
-    SETTINGS[setting.name] = setting
-    return setting
-
-
-def _listing() -> str:
-    return ", ".join(repr(name) for name in SETTINGS)
+    """Add ``setting`` to ``SETTINGS`` under its name (a name is registered once)."""
+    return SETTINGS.register(setting.name, setting)
 
 
 def setting_named(name: str) -> InformationSetting:
     """The registered setting ``name``; an unknown one is a one-line ``ConfigError``."""
-    if name not in SETTINGS:
-        raise ConfigError(f"unknown setting {name!r}; choose one of: {_listing()}")
     return SETTINGS[name]
 
 
@@ -93,7 +88,7 @@ def setting_names(text: str) -> list[str]:
     """The settings of a comma-separated list (``compare --settings``), each checked."""
     names = [s.strip() for s in text.split(",") if s.strip()]
     if not names:
-        raise ConfigError(f"no setting given; choose from: {_listing()}")
+        raise ConfigError(f"no setting given; choose from: {SETTINGS.listing()}")
     for name in names:
         setting_named(name)
     return names

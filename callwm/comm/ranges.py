@@ -13,9 +13,10 @@ respawns. The rollout feeds it one training step of prediction errors at a time
 - ``call`` with ``narrow_below`` set (beyond the paper): a slot whose mean error is below
   it narrows by ``range_step``, down to ``range_init``, to save bandwidth.
 
-Adding a policy is one class below and its literal in ``CommConfig.policy``. Every
-policy's state is a JSON-safe dict (``state_dict`` / ``load_state_dict``), saved in each
-checkpoint and beside the final model. The error's unit (and so c's) is that of the
+Every policy is registered under its name in ``callwm.registry.RANGE_POLICIES``, which
+``comm.policy`` is checked against: adding one is a class and its registration
+(``docs/extending.md``). Every policy's state is a JSON-safe dict (``state_dict`` /
+``load_state_dict``), saved in each checkpoint and beside the final model. The error's unit (and so c's) is that of the
 measure fed to ``observe`` (``callwm.comm.error``).
 """
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from callwm.config import CommConfig
 from callwm.errors import UserError
+from callwm.registry import RANGE_POLICIES
 
 
 class RangePolicy:
@@ -64,9 +66,9 @@ class RangePolicy:
         if not isinstance(state, dict):
             raise UserError(f"it holds {type(state).__name__}, not a range policy's state")
         name = state.get("policy")
-        if not isinstance(name, str) or name not in POLICIES:
-            raise UserError(f"'policy' is {name!r}, not one of {', '.join(POLICIES)}")
-        for key, kind in POLICIES[name].ARRAYS.items():
+        if not isinstance(name, str) or name not in RANGE_POLICIES:
+            raise UserError(f"'policy' is {name!r}, not one of {', '.join(RANGE_POLICIES)}")
+        for key, kind in RANGE_POLICIES[name].ARRAYS.items():
             value = state.get(key)
             if not isinstance(value, list) or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) for v in value
@@ -188,15 +190,10 @@ class NarrowingCallRange(CallRange):
         return np.where(err < cfg.narrow_below, np.maximum(r - cfg.range_step, cfg.range_init), r)
 
 
-POLICIES: dict[str, type[RangePolicy]] = {
-    p.name: p for p in (NoRange, AllRange, FixedRange, CallRange)
-}
-
-
 def policy_class(cfg: CommConfig) -> type[RangePolicy]:
     if cfg.policy == "call" and cfg.narrow_below is not None:
         return NarrowingCallRange
-    return POLICIES[cfg.policy]
+    return RANGE_POLICIES[cfg.policy]
 
 
 def make_range_policy(cfg: CommConfig, slots: int) -> RangePolicy:

@@ -9,6 +9,7 @@ The setting's ``sends`` picks the metering (``callwm.marl.metering.make_metering
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,12 +20,12 @@ from callwm.bev.observer import make_observer
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.sharing import make_sharing
 from callwm.config import Config
-from callwm.dreamer.protocol import AgentProtocol
+from callwm.dreamer.protocol import AgentProtocol, WorldModelProtocol
 from callwm.dreamer.trainer import Trainer
 from callwm.dreamer.world_model import WorldModel
-from callwm.errors import UserError
 from callwm.marl.metering import make_metering
 from callwm.marl.rollout import Rollout
+from callwm.registry import AGENTS
 from callwm.settings import setting_named
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
@@ -40,10 +41,8 @@ class Runtime:
         self.env.close()
 
 
-AgentFactory = Callable[[Config, int], AgentProtocol]  # (config, seed) -> a fresh agent
-
-
-def _dreamerv3(cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel):
+def dreamerv3(cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel):
+    """The shipped agent, ``model.agent: dreamerv3``; ``world_model``: its model class."""
     weight = np.ones(len(CHANNELS))
     weight[list(OCCUPANCY_CHANNELS)] = cfg.model.vehicle_weight
     weight[CHANNEL_INDEX["ego_route"]] = cfg.model.route_weight
@@ -57,30 +56,22 @@ def _dreamerv3(cfg: Config, seed: int, world_model: Callable[..., WorldModel] = 
     )
 
 
-# model.agent -> the factory of that agent; register_agent adds one
-AGENTS: dict[str, AgentFactory] = {"dreamerv3": _dreamerv3}
-
-
-def register_agent(name: str, factory: AgentFactory) -> None:
-    """Make ``factory`` the agent of ``model.agent: name`` (train, evaluate, workers)."""
-    AGENTS[name] = factory
-
-
 def make_trainer(
-    cfg: Config, seed: int, world_model: Callable[..., WorldModel] = WorldModel
+    cfg: Config, seed: int, world_model: Callable[..., WorldModelProtocol] | None = None
 ) -> AgentProtocol:
     """The shared agent for BEV observations and the discrete action table: the one place
-    that builds the agent, ``model.agent`` of ``AGENTS``. The DreamerV3 agent takes another
-    world model class as ``world_model`` (see ``Trainer``)."""
-    name = cfg.model.agent
-    if name not in AGENTS:
-        raise UserError(
-            f"unknown agent model.agent={name!r}; registered: {', '.join(sorted(AGENTS))} "
-            "(callwm.marl.runtime.register_agent adds one)"
+    that builds the agent, from the factory ``(config, seed) -> agent`` that
+    ``callwm.registry.AGENTS`` holds under ``model.agent``. ``world_model`` (a world model
+    class) goes to the factory as its ``world_model`` argument; the DreamerV3 agent
+    takes one (see ``Trainer``), an agent whose factory takes none refuses it."""
+    factory = AGENTS[cfg.model.agent]
+    if world_model is None:
+        return factory(cfg, seed)
+    if "world_model" not in inspect.signature(factory).parameters:
+        raise TypeError(
+            f"agent {cfg.model.agent!r} takes no world_model: its factory has no such argument"
         )
-    if name == "dreamerv3":
-        return _dreamerv3(cfg, seed, world_model)
-    return AGENTS[name](cfg, seed)
+    return factory(cfg, seed, world_model=world_model)
 
 
 def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) -> Runtime:

@@ -28,7 +28,8 @@ from pathlib import Path
 from callwm.errors import UserError
 from callwm.io import atomic_write_json
 from callwm.log import get_logger
-from callwm.sim.netgen import GENERATORS, Section
+from callwm.registry import MAP_GENERATORS
+from callwm.sim.netgen import Section
 from callwm.sim.sumo_tools import sumo_binary, sumo_home
 
 log = get_logger(__name__)
@@ -88,7 +89,7 @@ def _netconvert(args: list[str], out: Path, what: str) -> None:
 
 def builtin(name: str) -> MapInfo:
     """Generate (or reuse from the cache) a built-in road network."""
-    plain = GENERATORS[name]()
+    plain = MAP_GENERATORS[name]()
     key = _digest(
         plain.nodes.encode(),
         plain.edges.encode(),
@@ -173,7 +174,7 @@ def import_xodr(file: str | Path, name: str | None = None) -> MapInfo:
         raise UserError(
             f"map name '{name}' may use only letters, digits, '_', '.' and '-'; pass --name"
         )
-    if name in GENERATORS or name in CARLA_TOWNS or name in CARLA_TASKS:
+    if name in MAP_GENERATORS or name in CARLA_TOWNS or name in CARLA_TASKS:
         raise UserError(
             f"'{name}' is a built-in map name; pass --name to store the import under another"
         )
@@ -200,7 +201,7 @@ def imported_names() -> list[str]:
 
 def list_maps() -> list[tuple[str, str]]:
     """(name, source) of every map ``resolve`` accepts by name."""
-    rows = [(n, "builtin") for n in GENERATORS]
+    rows = [(n, "builtin") for n in MAP_GENERATORS]
     rows += [(n, "carla") for n in CARLA_TOWNS]
     rows += [
         (n, f"carla: {town}'s {lanes}-lane highway") for n, (town, lanes) in CARLA_TASKS.items()
@@ -214,7 +215,7 @@ def list_maps() -> list[tuple[str, str]]:
 def resolve(spec: str) -> MapInfo:
     """A built-in name, a CARLA town, an imported map's name, or a path to an ``.xodr`` file."""
     check(spec)
-    if spec in GENERATORS:
+    if spec in MAP_GENERATORS:
         return builtin(spec)
     if spec in CARLA_TOWNS:
         return carla_town(spec)
@@ -231,7 +232,7 @@ def resolve(spec: str) -> MapInfo:
 
 def check(spec: str) -> None:
     """Raise the one-line error ``resolve`` gives for ``spec``, without building its network."""
-    if spec in GENERATORS or spec in CARLA_TOWNS or spec in CARLA_TASKS:
+    if spec in MAP_GENERATORS or spec in CARLA_TOWNS or spec in CARLA_TASKS:
         return
     if spec.endswith(".xodr"):
         if not Path(spec).is_file():

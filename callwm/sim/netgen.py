@@ -1,12 +1,12 @@
 """Built-in road networks, written as SUMO plain XML (nodes and edges) for ``netconvert``.
 
 Each generator returns a ``PlainNet``: the XML texts plus where the agents' task section
-lies. ``maps.py`` hashes the texts, runs netconvert and caches the result.
+lies; ``callwm.registry.MAP_GENERATORS`` holds each under its map name.
+``maps.py`` hashes the texts, runs netconvert and caches the result.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 LANE_WIDTH = 3.5  # m, as in CARLA's Town04 highway
@@ -70,10 +70,3 @@ def crossroad(arm: float = 250.0) -> PlainNet:
         edges.append(_edge(f"{k}_in", k, "c", 2))
         edges.append(_edge(f"{k}_out", "c", k, 2))
     return PlainNet(_xml("nodes", nodes), _xml("edges", edges), None)
-
-
-GENERATORS: dict[str, Callable[[], PlainNet]] = {
-    "four_lane": four_lane,
-    "two_lane": two_lane,
-    "crossroad": crossroad,
-}

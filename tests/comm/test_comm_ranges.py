@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from callwm.comm.error import bev_error, kl_error, latent_error
-from callwm.comm.ranges import POLICIES, CallRange, NarrowingCallRange, make_range_policy
+from callwm.comm.ranges import CallRange, NarrowingCallRange, make_range_policy
 from callwm.config import CommConfig
 from callwm.errors import UserError
+from callwm.registry import RANGE_POLICIES
 
 
 def run(cfg, errors, policy=None):
@@ -75,7 +76,7 @@ def test_narrowing_is_off_by_default_and_stops_at_range_init():
 @pytest.mark.parametrize("policy,expected", [("none", -np.inf), ("all", np.inf), ("fixed", 30.0)])
 def test_static_policies(policy, expected):
     cfg = CommConfig(policy=policy, fixed_range=30.0, eval_every=1, c=0)
-    assert POLICIES[policy].reach(cfg) == expected
+    assert RANGE_POLICIES[policy].reach(cfg) == expected
     assert (run(cfg, np.full((3, 2), 99.0)) == expected).all()
 
 
@@ -130,4 +131,4 @@ def test_bad_range_settings_are_user_errors(bad):
 
 
 def test_call_reach_is_range_max():
-    assert POLICIES["call"].reach(CommConfig(policy="call", range_max=60.0)) == 60.0
+    assert RANGE_POLICIES["call"].reach(CommConfig(policy="call", range_max=60.0)) == 60.0

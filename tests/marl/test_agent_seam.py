@@ -17,9 +17,9 @@ from torch.nn import functional as F
 from callwm.bev.frame import CHANNELS
 from callwm.dreamer.protocol import AgentProtocol, Latent, State, WorldModelProtocol
 from callwm.errors import UserError
-from callwm.marl import runtime
 from callwm.marl.evaluate import evaluate
 from callwm.marl.train import train
+from callwm.registry import AGENTS
 from callwm.sim.dynamics import ACTIONS
 
 POOL = 4  # the tiny model sees the BEV pooled to 4 x 4 pixels per channel
@@ -172,9 +172,9 @@ class TinyAgent:
 
 @pytest.fixture
 def tiny_agent():
-    runtime.register_agent("tiny", TinyAgent)
+    AGENTS.register("tiny", TinyAgent)
     yield
-    del runtime.AGENTS["tiny"]
+    del AGENTS["tiny"]
 
 
 def test_the_tiny_agent_satisfies_both_protocols(smoke_cfg):
@@ -200,6 +200,6 @@ def test_a_second_agent_trains_and_evaluates_through_the_seam(
 
 def test_an_unregistered_agent_is_a_one_line_error(smoke_cfg, tmp_path):
     cfg = dataclasses.replace(smoke_cfg, model=dataclasses.replace(smoke_cfg.model, agent="nope"))
-    with pytest.raises(UserError, match="unknown agent model.agent='nope'; registered: dreamerv3"):
+    with pytest.raises(UserError, match="unknown agent model.agent='nope'; registered: 'dreamerv3'"):
         train(cfg, out=tmp_path / "never")
     assert not (tmp_path / "never").exists()

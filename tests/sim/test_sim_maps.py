@@ -2,6 +2,7 @@ import re
 
 import numpy as np
 import pytest
+from extending_examples import run_example
 
 from callwm.errors import UserError
 from callwm.sim import maps
@@ -21,6 +22,12 @@ def test_four_lane_is_a_one_way_four_lane_highway_with_a_middle_section():
     road = net.geometry()
     assert len(road.lane_polygons) == 4 and len(road.markings) == 5
     assert np.isclose(road.bounds[3] - road.bounds[1], 14.0)
+
+
+def test_a_generator_registered_in_a_script_is_a_map():
+    # docs/extending.md's example: a 300 m two-lane road, its task section centred
+    last = run_example("A map")
+    assert last == "short_two_lane builtin Section(edge='eastbound', start=75.0)"
 
 
 def test_builtins_are_cached_by_content():
