@@ -14,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-CONFIG = "config.yaml"  # the resolved config a run or an experiment was made with
-VERSIONS = "versions.json"  # the versions and host it was made on
 STEP_PREFIX = "step-"  # a checkpoint's folder: the prefix, then the step in nine digits
 EVAL_PREFIX = "eval-"  # an evaluation on another road: the prefix, then the road's name
 
@@ -74,16 +72,22 @@ class CheckpointDir(_Folder):
         return self.path / file.name
 
 
-class RunDir(EvalDir):
-    """One training run."""
+class _Made(_Folder):
+    """A directory ``callwm.runs.create_run_dir`` makes: what it was made with."""
 
     @property
     def config(self) -> Path:
-        return self.path / CONFIG
+        """The resolved config."""
+        return self.path / "config.yaml"
 
     @property
     def versions(self) -> Path:
-        return self.path / VERSIONS
+        """The versions and the host it was made on."""
+        return self.path / "versions.json"
+
+
+class RunDir(EvalDir, _Made):
+    """One training run."""
 
     @property
     def model(self) -> Path:
@@ -164,16 +168,8 @@ class RunDir(EvalDir):
         return [EvalDir(p) for p in sorted(self.path.glob(f"{EVAL_PREFIX}*")) if p.is_dir()]
 
 
-class ExperimentDir(_Folder):
+class ExperimentDir(_Made):
     """An experiment (``callwm compare``, ``callwm sweep``): its runs and its report."""
-
-    @property
-    def config(self) -> Path:
-        return self.path / CONFIG
-
-    @property
-    def versions(self) -> Path:
-        return self.path / VERSIONS
 
     @property
     def report(self) -> Path:

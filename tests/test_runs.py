@@ -12,13 +12,13 @@ from callwm import layout
 from callwm.layout import CheckpointDir, EvalDir, ExperimentDir, RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = (EvalDir, CheckpointDir, RunDir, ExperimentDir)
+FOLDERS = (EvalDir, CheckpointDir, RunDir, ExperimentDir)  # every file name is a property
 PREFIXES = (layout.STEP_PREFIX, layout.EVAL_PREFIX)
 
 
 def layout_names() -> set[str]:
     """Every name a property of the layout gives, and the ones the methods build on."""
-    names = {layout.CONFIG, layout.VERSIONS}
+    names = set()
     for cls in FOLDERS:
         folder = cls(Path("run"))
         for attr, value in inspect.getmembers(cls):
