@@ -62,8 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
+    from callwm.layout import RunDir
     from callwm.marl.checkpoints import load_ranges
-    from callwm.marl.evaluate import idle_metrics, load_trainer, measure
+    from callwm.marl.evaluate import idle_metrics, measure, trained_agent
     from callwm.marl.learner import Learner
     from callwm.marl.rollout import Rollout
     from callwm.marl.train import train
@@ -123,7 +124,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             eval_minutes=round(clock["evals"] / 60.0, 3),
             final=points[-1],
         )
-        atomic_write_json(learner.run_dir / "learn.json", result)
+        atomic_write_json(learner.run.learn_result, result)
         clock["since"] = time.perf_counter()
 
     def on_step(learner: Learner, rollout: Rollout) -> bool:
@@ -134,15 +135,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return stop
 
     run_dir = train(cfg, out=args.out, on_step=on_step)
+    run = RunDir(run_dir)
     result["run"] = str(run_dir)
-    summary = json.loads((run_dir / "train_summary.json").read_text())
+    summary = json.loads(run.summary.read_text())
     add_validations(result, run_dir)
     if "selected_step" in summary:
         long = dataclasses.replace(
             cfg, eval=dataclasses.replace(cfg.eval, steps=args.selected_steps)
         )
         with progress_bar(transient=True) as bar:
-            trainer = load_trainer(run_dir, cfg)
+            trainer = trained_agent(run_dir, cfg)
             metrics, _ = measure(long, trainer, bar, prediction, load_ranges(run_dir))
             result["selected_idle"] = idle_metrics(long, trainer, bar)
         step, updates = summary["selected_step"], summary["selected_updates"]
@@ -152,17 +154,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "steps": args.selected_steps,
             **_scalars(metrics),
         }
-    atomic_write_json(Path(run_dir) / "learn.json", result)
-    result["png"] = str(plot_learning(result, Path(run_dir) / "learn.png"))
+    atomic_write_json(run.learn_result, result)
+    result["png"] = str(plot_learning(result, run.learn_figure))
     return result
 
 
 def add_validations(result: dict[str, Any], run_dir: Path) -> None:
     """The validations of model selection (``selection.json``), if the run made any, as
     ``result["validations"]``."""
-    from callwm.marl.selection import SELECTION
+    from callwm.layout import RunDir
 
-    path = Path(run_dir) / SELECTION
+    path = RunDir(run_dir).selection
     if path.is_file():
         result["validations"] = json.loads(path.read_text())
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from callwm.config import load_config
 from callwm.errors import UserError
+from callwm.layout import RunDir
 from callwm.marl.distributed import ray_session, train_on_ray
 
 
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> dict:
             overrides = [*args.overrides, f"train.workers={n}", f"train.steps={args.steps}"]
             cfg = load_config(args.preset, overrides=overrides)
             run_dir = train_on_ray(cfg, out=Path(tmp) / f"workers-{n}")
-            s = json.loads((run_dir / "train_summary.json").read_text())
+            s = json.loads(RunDir(run_dir).summary.read_text())
             update_ms = s["dist/update_ms"]  # None when the run did no update
             runs.append(
                 {

@@ -1,4 +1,10 @@
-"""Run checkpoints: learner, replay and loop progress saved as one unit.
+"""Run checkpoints: every stateful part of a run saved as one unit.
+
+The parts of a run (the learner, model selection, the in-process rollout and its range
+policy, or the Ray worker pool) register on one ``Checkpoint`` under a name. A checkpoint
+holds each part's ``state_dict`` under its name in ``progress.json``, beside the files of
+the parts that keep some (``FileState``: the learner's weights and replay, the selected
+weights); ``Checkpoint.restore`` is the one place a resumed run gets them back.
 
 A checkpoint is a directory ``checkpoints/step-<N>`` written under a temporary name and
 renamed when complete; ``checkpoints/latest`` (written atomically) names the newest one.
@@ -13,95 +19,125 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from numpy.random import Generator
 
 from callwm.comm.ranges import RangePolicy
 from callwm.dreamer.protocol import AgentProtocol
-from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
+from callwm.layout import CheckpointDir, RunDir
 
 KEEP = 2  # complete checkpoints kept on disk
+RANGES = RunDir("").ranges.name  # the range policy's state training ended with
 
 
-def save_checkpoint(
-    run_dir: Path,
-    step: int,
-    trainer: AgentProtocol,
-    replay: Replay,
-    progress: dict[str, Any],
-    files: tuple[Path, ...] = (),
-) -> Path:
-    """The checkpoint of ``step``; ``files`` are copied into it as they are."""
-    root = Path(run_dir) / "checkpoints"
-    final = root / f"step-{step:09d}"
-    tmp = root / f".step-{step:09d}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    trainer.save(tmp / "trainer.pt")
-    replay.save(tmp / "replay.npz")
-    atomic_write_json(tmp / "progress.json", progress)
-    for file in files:
-        shutil.copyfile(file, tmp / file.name)
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    atomic_write_text(root / "latest", final.name + "\n")
-    for old in sorted(p for p in root.glob("step-*") if p.is_dir())[:-KEEP]:
-        shutil.rmtree(old, ignore_errors=True)
-    return final
+class State(Protocol):
+    """A part of a run that a checkpoint saves: a JSON-safe state and its restore, which
+    raises ``UserError`` naming the key at fault (the checkpoint names the file)."""
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class FileState(Protocol):
+    """A part that also keeps files in the checkpoint (weights, the replay); they are
+    loaded after its ``state_dict``."""
+
+    def save_files(self, folder: CheckpointDir) -> None: ...
+
+    def load_files(self, folder: CheckpointDir) -> None: ...
+
+
+class Checkpoint:
+    """The parts of one run, each under its name, saved and restored together."""
+
+    def __init__(self, run_dir: Path):
+        self.run = RunDir(run_dir)
+        self.parts: dict[str, State] = {}
+
+    def register(self, name: str, part: State) -> None:
+        """Save ``part`` under ``name``; parts restore in the order they registered."""
+        if name in self.parts:
+            raise ValueError(f"a checkpoint part named {name!r} is registered already")
+        self.parts[name] = part
+
+    def save(self, step: int) -> Path:
+        """The checkpoint of ``step``."""
+        final = self.run.checkpoint(step)
+        staged = CheckpointDir(final.staging)
+        shutil.rmtree(staged.path, ignore_errors=True)
+        staged.path.mkdir(parents=True)
+        progress = {name: part.state_dict() for name, part in self.parts.items()}
+        for part in self.parts.values():
+            if isinstance(part, FileState):
+                part.save_files(staged)
+        atomic_write_json(staged.progress, progress)
+        shutil.rmtree(final.path, ignore_errors=True)
+        os.replace(staged.path, final.path)
+        atomic_write_text(self.run.latest, final.path.name + "\n")
+        for old in self.run.saved_checkpoints()[:-KEEP]:
+            shutil.rmtree(old.path, ignore_errors=True)
+        return final.path
+
+    def restore(self, path: Path) -> None:
+        """Every registered part from the checkpoint at ``path``."""
+        folder = CheckpointDir(path)
+        file = folder.progress
+        try:
+            progress = json.loads(file.read_text())
+        except (OSError, ValueError) as exc:
+            raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None
+        if not isinstance(progress, dict):
+            raise UserError(f"'{file}' is damaged: it holds no record")
+        for name, part in self.parts.items():
+            try:
+                state = saved_value(progress, name, dict)
+            except UserError as exc:
+                raise UserError(f"'{file}' is damaged: {exc}") from None
+            try:
+                part.load_state_dict(state)
+            except UserError as exc:
+                raise UserError(f"'{file}' is damaged: in '{name}', {exc}") from None
+            if isinstance(part, FileState):
+                part.load_files(folder)
 
 
 def latest_checkpoint(run_dir: Path) -> Path:
-    root = Path(run_dir) / "checkpoints"
-    pointer = root / "latest"
-    if not pointer.is_file():
-        raise UserError(f"'{run_dir}' has no checkpoint to resume from (no {pointer})")
-    path = root / pointer.read_text().strip()
-    if not (path / "progress.json").is_file():
-        raise UserError(f"checkpoint '{path}' is incomplete; delete it and its 'latest' entry")
-    return path
+    run = RunDir(run_dir)
+    if not run.latest.is_file():
+        raise UserError(f"'{run_dir}' has no checkpoint to resume from (no {run.latest})")
+    ckpt = run.checkpoint_named(run.latest.read_text().strip())
+    if not ckpt.progress.is_file():
+        raise UserError(f"checkpoint '{ckpt.path}' is incomplete; delete it and its 'latest' entry")
+    return ckpt.path
 
 
-def load_progress(path: Path) -> dict[str, Any]:
-    file = path / "progress.json"
-    try:
-        progress = json.loads(file.read_text())
-    except (OSError, ValueError) as exc:
-        raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None
-    if not isinstance(progress, dict):
-        raise UserError(f"'{file}' is damaged: it holds no record")
-    if progress_value(progress, "step", int, path) < 0:
-        raise UserError(f"'{file}' is damaged: 'step' is {progress['step']}")
-    progress_value(progress, "owed", float, path)
-    return progress
-
-
-def progress_value(progress: dict[str, Any], key: str, kind: type, path: Path) -> Any:
-    """``progress[key]`` when it is there and a ``kind`` (a float may be written as int)."""
-    value = progress.get(key)
+def saved_value(state: dict[str, Any], key: str, kind: type) -> Any:
+    """``state[key]`` when it is there and a ``kind`` (a float may be written as int);
+    else a ``UserError`` naming the key."""
+    value = state.get(key)
     kinds = (int, float) if kind is float else kind
     if not isinstance(value, kinds) or isinstance(value, bool):
-        what = "missing" if key not in progress else f"{value!r}, not a {kind.__name__}"
-        raise UserError(f"'{path / 'progress.json'}' is damaged: '{key}' is {what}")
+        what = "missing" if key not in state else f"{value!r}, not a {kind.__name__}"
+        raise UserError(f"'{key}' is {what}")
     return value
 
 
-def restore_rng(rng: Generator, progress: dict[str, Any], key: str, path: Path) -> None:
+def restore_rng(rng: Generator, state: dict[str, Any], key: str) -> None:
     """Set ``rng`` to the generator state saved under ``key``."""
-    state = progress_value(progress, key, dict, path)
     try:
-        rng.bit_generator.state = state
+        rng.bit_generator.state = saved_value(state, key, dict)
     except (KeyError, TypeError, ValueError):
-        raise UserError(
-            f"'{path / 'progress.json'}' is damaged: '{key}' is not a generator state"
-        ) from None
+        raise UserError(f"'{key}' is not a generator state") from None
 
 
-def load_trainer(trainer: AgentProtocol, path: Path) -> None:
-    """The learner's weights and optimisers from ``path / trainer.pt``."""
-    file = path / "trainer.pt"
+def load_trainer(trainer: AgentProtocol, file: Path) -> None:
+    """``trainer``'s weights (and optimisers) from ``file``: a checkpoint's
+    ``trainer.pt`` or a run's ``model.pt``; a file that does not fit is one line naming it."""
     try:
         trainer.load(file)
     except KeyError as exc:
@@ -111,16 +147,13 @@ def load_trainer(trainer: AgentProtocol, path: Path) -> None:
         raise UserError(f"'{file}' does not fit the run's model: {first}") from None
 
 
-RANGES = "ranges.json"  # the range policy's state training ended with, beside model.pt
-
-
 def save_ranges(run_dir: Path, state: dict[str, Any]) -> None:
-    atomic_write_json(run_dir / RANGES, state)
+    atomic_write_json(RunDir(run_dir).ranges, state)
 
 
 def load_ranges(run_dir: Path) -> dict[str, Any] | None:
     """The ranges training ended with (None for a run trained before they were saved)."""
-    path = run_dir / RANGES
+    path = RunDir(run_dir).ranges
     if not path.is_file():
         return None
     try:

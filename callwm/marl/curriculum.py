@@ -22,12 +22,11 @@ from pathlib import Path
 
 from callwm.config import Config
 from callwm.io import atomic_write_json
+from callwm.layout import RunDir
 from callwm.log import get_logger
 from callwm.marl.rollout import Rollout
 
 log = get_logger(__name__)
-
-STAGE_FILE = "curriculum.json"
 
 
 @dataclass(frozen=True)
@@ -79,9 +78,7 @@ class Curriculum:
         if stage == self.current:
             return
         if rollout is not None:
-            rollout.env.set_task(stage.vehicles, stage.ego_path)
-            rollout.env.observer.waypoints = stage.waypoints
-            rollout.restart()
+            rollout.set_task(stage.vehicles, stage.ego_path, stage.waypoints)
         self.current = stage
 
     def note(self, run_dir: Path) -> dict[str, float]:
@@ -90,7 +87,7 @@ class Curriculum:
         if stage is None:
             return {}
         if stage != self._written:
-            atomic_write_json(run_dir / STAGE_FILE, asdict(stage))
+            atomic_write_json(RunDir(run_dir).curriculum, asdict(stage))
             log.info(
                 "curriculum stage %d from step %d: %d vehicles, %s ego path, waypoints %s",
                 stage.index, stage.step, stage.vehicles, stage.ego_path,

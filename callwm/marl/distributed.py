@@ -1,5 +1,6 @@
 """Rollouts on Ray: N workers, each one SUMO world (libsumo is one simulation per process)
-and a copy of the policy; the learner (``callwm.marl.learner.Learner``) runs in the driver.
+and a copy of the policy; the learner (``callwm.marl.learner.Learner``) runs in the driver,
+in the one training loop (``callwm.marl.loop``), whose source of env steps is ``OnRay``.
 
 The driver keeps one ``collect`` call in flight per worker: the moment a worker's chunk of
 env steps arrives it is sent for the next one, and the driver learns from the arrived
@@ -33,18 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from callwm.bev.frame import CHANNELS
+from callwm.comm.ranges import RangePolicy
 from callwm.config import Config, with_overrides
 from callwm.dreamer.protocol import AgentProtocol
-from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
 from callwm.log import get_logger
-from callwm.marl.checkpoints import load_progress, save_ranges
+from callwm.marl.checkpoints import State, saved_value
 from callwm.marl.curriculum import Curriculum
-from callwm.marl.learner import Learner, open_run
-from callwm.marl.rollout import StepLog
+from callwm.marl.learner import Learner
+from callwm.marl.loop import run
+from callwm.marl.rollout import StepLog, Transitions
 from callwm.marl.runtime import build_runtime, make_trainer
-from callwm.progress import progress_bar
 
 log = get_logger(__name__)
 
@@ -63,41 +63,20 @@ def import_ray():
     return ray
 
 
-class _Buffer:
-    """Stands in for the replay in a worker's Rollout: keeps every ``add`` call, with
-    the index of the env step it belongs to."""
-
-    def __init__(self) -> None:
-        self.step = 0
-        self.calls: list[tuple] = []
-
-    def add(self, image, action, reward, is_first, is_terminal, streams) -> None:
-        self.calls.append((self.step, image, action, reward, is_first, is_terminal, streams))
-
-
 @dataclass
 class Chunk:
     """k env steps of one worker."""
 
-    # each Rollout replay.add as (step, image (n,C,H,W), action, reward, is_first,
-    # is_terminal, slots (n,)), in the order made; steps count 0..k-1 within the chunk
-    calls: list[tuple]
+    transitions: list[list[Transitions]]  # (k,) per env step, its batches in the order made
     logs: list[StepLog]  # (k,)
     version: int  # learner updates behind the weights the chunk was collected with
     seconds: float  # spent collecting
     ranges: dict[str, Any]  # the worker's range policy state at the chunk's end
     link: dict[str, Any] | None  # its V2V link's run clock and sequence numbers (None: no link)
 
-    def steps(self) -> Iterator[tuple[list[tuple], StepLog]]:
-        """Per env step: its replay adds (without the step index) and its log."""
-        calls = iter(self.calls)
-        call = next(calls, None)
-        for i, out_log in enumerate(self.logs):
-            adds = []
-            while call is not None and call[0] == i:
-                adds.append(call[1:])
-                call = next(calls, None)
-            yield adds, out_log
+    def steps(self) -> Iterator[tuple[list[Transitions], StepLog]]:
+        """Per env step: its transition batches and its log."""
+        return zip(self.transitions, self.logs, strict=True)
 
 
 class RolloutWorker:
@@ -114,9 +93,9 @@ class RolloutWorker:
         if ranges is not None:
             self.rt.rollout.ranges.load_state_dict(ranges)
         if link is not None:  # the slot's clock goes on where its last worker left it
-            self.rt.rollout.sharing.load_clock_state(link)
-        self.buffer = _Buffer()
-        self.rt.rollout.replay = self.buffer
+            self.rt.rollout.load_link_state(link)
+        self.made: list[Transitions] = []  # the batches of the env step under way
+        self.rt.rollout.on_step(self.made.append)
         self.curriculum = Curriculum(cfg)
         self.version = -1
 
@@ -134,15 +113,15 @@ class RolloutWorker:
         """k env steps, the first ``random_steps`` of them with random actions (prefill);
         ``start``: the run's step count at the first (the curriculum stage follows it)."""
         t0 = time.perf_counter()
-        logs = []
+        transitions, logs = [], []
         for i in range(k):
-            self.buffer.step = i
             self.curriculum.apply(start + i, self.rt.rollout)
             logs.append(self.rt.rollout.step(explore=True, random=i < random_steps))
-        calls, self.buffer.calls = self.buffer.calls, []
+            transitions.append(self.made.copy())
+            self.made.clear()
         ranges = self.rt.rollout.ranges.state_dict()
-        link = self.rt.rollout.sharing.clock_state()
-        return Chunk(calls, logs, self.version, time.perf_counter() - t0, ranges, link)
+        link = self.rt.rollout.link_state()
+        return Chunk(transitions, logs, self.version, time.perf_counter() - t0, ranges, link)
 
 
 def _start_error(ray, exc: Exception) -> Exception:
@@ -158,22 +137,16 @@ def _start_error(ray, exc: Exception) -> Exception:
 class WorkerPool:
     """``cfg.train.workers`` RolloutWorker actors, each with at most one chunk in flight.
 
-    ``start_step`` (the learner's step) enters the workers' seeds, so a resumed run does
-    not replay the traffic of its first part.
+    A checkpoint part: each worker's latest range policy state and link clock, and the
+    restarts so far. ``start`` spawns the workers; the run's step it starts from enters
+    their seeds, so a resumed run does not replay the traffic of its first part.
     """
 
-    def __init__(
-        self,
-        ray,
-        cfg: Config,
-        start_step: int = 0,
-        ranges: list[dict[str, Any]] | None = None,
-        links: list[dict[str, Any] | None] | None = None,
-    ):
+    def __init__(self, ray, cfg: Config):
         self.ray = ray
         self.cfg = with_overrides(cfg, ["model.device=cpu"])  # acting is cheap; GPUs learn
         self.n = cfg.train.workers
-        self.start_step = start_step
+        self.start_step = 0
         self.actor_class = ray.remote(RolloutWorker).options(num_cpus=1)
         self.spawned = 0  # workers started so far, restarts included: each its own seed
         self.restarts = 0
@@ -181,10 +154,29 @@ class WorkerPool:
         self.weights: tuple[int, Any] | None = None  # (version, object ref)
         self.pending: dict[int, tuple[Any, int]] = {}  # worker -> (chunk ref, k)
         # each worker's latest range policy state (None: the policy's initial ranges)
-        self.ranges: list[dict[str, Any] | None] = list(ranges or [None] * self.n)
+        self.ranges: list[dict[str, Any] | None] = [None] * self.n
         # and its link's clock: a restarted or resumed worker's never runs back
-        self.links: list[dict[str, Any] | None] = list(links or [None] * self.n)
+        self.links: list[dict[str, Any] | None] = [None] * self.n
+        self.actors: list[Any] = []
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"restarts": self.restarts, "ranges": self.ranges, "links": self.links}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        restarts = saved_value(state, "restarts", int)
+        ranges, links = saved_value(state, "ranges", list), saved_value(state, "links", list)
+        if len(ranges) != self.n or len(links) != self.n:
+            raise UserError(f"'ranges' and 'links' hold other than {self.n} workers' states")
+        for r in ranges:
+            if r is not None:
+                RangePolicy.check_state(r)
+        self.restarts, self.ranges, self.links = restarts, ranges, links
+
+    def start(self, step: int) -> None:
+        """Spawn the workers for the run's step ``step`` on."""
+        self.start_step = step
         self.actors = [self._spawn(w) for w in range(self.n)]
+        ray = self.ray
         try:
             ray.get([a.pid.remote() for a in self.actors], timeout=START_TIMEOUT)
         except ray.exceptions.GetTimeoutError:
@@ -246,79 +238,102 @@ class WorkerPool:
             self.ray.kill(actor, no_restart=True)
 
 
-def _drive(
-    learner: Learner,
-    pool: WorkerPool,
-    bar,
-    task,
-    on_chunk: Callable[[Learner, WorkerPool], None] | None,
-) -> dict[str, float | None]:
-    """The driver loop; returns its timings for the summary."""
-    tcfg, agents, trainer = learner.tcfg, learner.cfg.sim.agents, learner.trainer
-    issued = learner.step  # env steps handed out: learned, in flight, or lost and re-issued
-    first_step, sent_at = learner.step, trainer.updates
-    first_updates = trainer.updates
-    waited = collecting = learning = 0.0
-    agent_steps = 0
+class OnRay:
+    """The env steps of ``cfg.train.workers`` Ray rollout workers
+    (``callwm.marl.loop.Source``): each chunk is handed on step by step, worker w's slot
+    s writing replay stream ``w * agents + s``; ``on_chunk(learner, pool)`` is called
+    after each chunk is learned (tests inject faults there)."""
 
-    def submit(w: int) -> None:
-        nonlocal issued
-        k = min(tcfg.chunk, tcfg.steps - issued)
-        if k > 0:
-            pool.submit(w, k, random_steps=tcfg.prefill - issued, start=issued)
-            issued += k
+    def __init__(
+        self, ray, cfg: Config, on_chunk: Callable[[Learner, WorkerPool], None] | None = None
+    ):
+        self.cfg, self.on_chunk = cfg, on_chunk
+        self.pool = WorkerPool(ray, cfg)
+        self.trainer = make_trainer(cfg, cfg.seed)
+        self.streams = cfg.train.workers * cfg.sim.agents
+        self.label = f"train {cfg.setting} on {self.pool.n} workers"
+        self.timings: dict[str, float | None] = {}
 
-    def progress() -> dict[str, Any]:
-        return {
-            "workers": pool.n,
-            "restarts": pool.restarts,
-            "worker_ranges": pool.ranges,
-            "worker_links": pool.links,
+    def __enter__(self) -> OnRay:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.close()
+
+    def parts(self) -> dict[str, State]:
+        return {"pool": self.pool}
+
+    def start(self, step: int) -> None:
+        self.pool.start(step)
+
+    def steps(self, learner: Learner, curriculum: Curriculum) -> Iterator[StepLog]:
+        """The driver loop: one chunk in flight per worker, each chunk handed on as it
+        arrives while the workers collect the next; the curriculum only follows the
+        step here (the workers apply it)."""
+        pool, tcfg, trainer = self.pool, self.cfg.train, self.trainer
+        agents = self.cfg.sim.agents
+        pool.broadcast(trainer)
+        issued = learner.step  # env steps handed out: learned, in flight, or lost and re-issued
+        first_step, sent_at = learner.step, trainer.updates
+        first_updates = trainer.updates
+        waited = collecting = learning = 0.0
+        agent_steps = 0
+
+        def submit(w: int) -> None:
+            nonlocal issued
+            k = min(tcfg.chunk, tcfg.steps - issued)
+            if k > 0:
+                pool.submit(w, k, random_steps=tcfg.prefill - issued, start=issued)
+                issued += k
+
+        t0 = time.perf_counter()
+        for w in range(pool.n):
+            submit(w)
+        while pool.pending:
+            t = time.perf_counter()
+            w, chunk, k = pool.next()
+            waited += time.perf_counter() - t
+            if chunk is None:
+                issued -= k  # lost with its worker: collect those steps again
+            submit(w)  # the worker collects its next chunk while the learner learns from this one
+            if chunk is None:
+                continue
+            collecting += chunk.seconds
+            learner.window.add("dist/policy_lag", [trainer.updates - chunk.version])
+            for batches, step_log in chunk.steps():
+                t = time.perf_counter()
+                for batch in batches:
+                    batch.add_to(learner.replay, first_stream=w * agents)
+                curriculum.apply(learner.step)
+                yield step_log
+                learning += time.perf_counter() - t
+                agent_steps += step_log.agents
+                if trainer.updates - sent_at >= tcfg.broadcast_every:
+                    pool.broadcast(trainer)
+                    sent_at = trainer.updates
+            if self.on_chunk is not None:
+                self.on_chunk(learner, pool)
+        seconds = time.perf_counter() - t0
+        steps, updates = learner.step - first_step, trainer.updates - first_updates
+        self.timings = {
+            "dist/seconds": seconds,
+            "dist/env_steps_per_s": steps / seconds,
+            "dist/agent_steps_per_s": agent_steps / seconds,
+            "dist/updates_per_s": updates / seconds,
+            "dist/worker_step_ms": 1000.0 * collecting / max(steps, 1),  # per env step, per worker
+            # the learner's time per update (replay adds, logging and checkpoints included)
+            "dist/update_ms": 1000.0 * learning / updates if updates else None,
+            "dist/learner_busy": 1.0 - waited / seconds,  # share of the loop not waiting on workers
         }
 
-    curriculum = Curriculum(learner.cfg)  # followed by the learner's step, for the curves
+    def record(self) -> dict[str, float]:
+        return {"dist/restarts": self.pool.restarts}
 
-    t0 = time.perf_counter()
-    for w in range(pool.n):
-        submit(w)
-    while pool.pending:
-        t = time.perf_counter()
-        w, chunk, k = pool.next()
-        waited += time.perf_counter() - t
-        if chunk is None:
-            issued -= k  # lost with its worker: collect those steps again
-        submit(w)  # the worker collects its next chunk while the learner learns from this one
-        if chunk is None:
-            continue
-        collecting += chunk.seconds
-        learner.window.add("dist/policy_lag", [trainer.updates - chunk.version])
-        for adds, out_log in chunk.steps():
-            for *fields, slots in adds:
-                learner.replay.add(*fields, streams=w * agents + slots)
-            t = time.perf_counter()
-            curriculum.apply(learner.step)
-            learner.add_step(out_log)
-            learning += time.perf_counter() - t
-            agent_steps += out_log.agents
-            record = {"dist/restarts": pool.restarts, **curriculum.note(learner.run_dir)}
-            learner.end_step(bar, task, progress, record, lambda: pool.ranges[0])
-            if trainer.updates - sent_at >= tcfg.broadcast_every:
-                pool.broadcast(trainer)
-                sent_at = trainer.updates
-        if on_chunk is not None:
-            on_chunk(learner, pool)
-    seconds = time.perf_counter() - t0
-    steps, updates = learner.step - first_step, trainer.updates - first_updates
-    return {
-        "dist/seconds": seconds,
-        "dist/env_steps_per_s": steps / seconds,
-        "dist/agent_steps_per_s": agent_steps / seconds,
-        "dist/updates_per_s": updates / seconds,
-        "dist/worker_step_ms": 1000.0 * collecting / max(steps, 1),  # per env step, per worker
-        # the learner's time per update (replay adds and logging included)
-        "dist/update_ms": 1000.0 * learning / updates if updates else None,
-        "dist/learner_busy": 1.0 - waited / seconds,  # share of the loop not waiting on workers
-    }
+    def ranges(self) -> dict[str, Any] | None:
+        return self.pool.ranges[0]
+
+    def summary(self) -> dict[str, Any]:
+        return {"workers": self.pool.n, "restarts": self.pool.restarts, **self.timings}
 
 
 def train_on_ray(
@@ -329,39 +344,15 @@ def train_on_ray(
     address: str | None = None,
     on_chunk: Callable[[Learner, WorkerPool], None] | None = None,
 ) -> Path:
-    """``callwm.marl.train.train`` with ``cfg.train.workers`` Ray rollout workers.
+    """``callwm.marl.train.train`` with ``cfg.train.workers`` Ray rollout workers
+    (``OnRay``, in the one training loop ``callwm.marl.loop``).
 
     ``address`` joins a running Ray cluster; without it (and without a Ray already
     initialised in this process) a local one starts and is shut down at the end.
     ``on_chunk`` is called after each chunk is learned (tests inject faults there).
     """
-    with ray_session(address, cfg.train.workers) as ray:
-        resumed = load_progress(ckpt) if ckpt is not None else {}
-        start_step = resumed.get("step", 0)
-        pool = WorkerPool(
-            ray, cfg, start_step, resumed.get("worker_ranges"), resumed.get("worker_links")
-        )  # bad maps or settings fail before any file
-        try:
-            run_dir = open_run(cfg, out, resume)
-            shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
-            streams = cfg.train.workers * cfg.sim.agents
-            replay = Replay(streams, cfg.train.replay_capacity, shape)
-            trainer = make_trainer(cfg, cfg.seed)
-            with Learner(cfg, run_dir, trainer, replay, ckpt) as learner, progress_bar() as bar:
-                pool.restarts = int(learner.progress.get("restarts", 0))
-                pool.broadcast(trainer)
-                task = bar.add_task(
-                    f"train {cfg.setting} on {pool.n} workers",
-                    total=cfg.train.steps,
-                    completed=learner.step,
-                    status="",
-                )
-                timings = _drive(learner, pool, bar, task, on_chunk)
-                if pool.ranges[0] is not None:
-                    save_ranges(run_dir, pool.ranges[0])
-        finally:
-            pool.close()
-    return learner.finish({"workers": pool.n, "restarts": pool.restarts, **timings})
+    with ray_session(address, cfg.train.workers) as ray, OnRay(ray, cfg, on_chunk) as source:
+        return run(cfg, source, out, resume, ckpt)
 
 
 @contextlib.contextmanager

@@ -42,7 +42,8 @@ from callwm.config import Config, load_run_config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from callwm.marl.checkpoints import load_ranges
+from callwm.layout import RunDir
+from callwm.marl.checkpoints import load_ranges, load_trainer
 from callwm.marl.metrics import (
     MetricsRecorder,
     average_precision,
@@ -52,7 +53,7 @@ from callwm.marl.metrics import (
     pooled_iou,
     score_counts,
 )
-from callwm.marl.rollout import model_view
+from callwm.marl.rollout import Episode, Rollout, Transitions, model_view
 from callwm.marl.runtime import Runtime, build_runtime, make_trainer
 from callwm.progress import progress_bar
 from callwm.sim.dynamics import IDLE
@@ -73,12 +74,13 @@ class Sequence:
     truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
 
 
-def load_trainer(run_dir: Path, cfg: Config) -> AgentProtocol:
-    model = run_dir / "model.pt"
+def trained_agent(run_dir: Path, cfg: Config) -> AgentProtocol:
+    """The policy a run ended with (``model.pt``), in the agent its config builds."""
+    model = RunDir(run_dir).model
     if not model.is_file():
-        raise UserError(f"'{run_dir}' has no model.pt; train it to the end (or resume) first")
+        raise UserError(f"'{run_dir}' has no {model.name}; train it to the end (or resume) first")
     trainer = make_trainer(cfg, seed=cfg.seed)
-    trainer.load(model)
+    load_trainer(trainer, model)
     return trainer
 
 
@@ -87,7 +89,7 @@ def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
     ranges training ended with as ``evaluate`` does, for measurements that drive it step by
     step (``scripts/measure``)."""
     cfg = load_run_config(run_dir)
-    trainer = load_trainer(run_dir, cfg)
+    trainer = trained_agent(run_dir, cfg)
     return cfg, _runtime(cfg, cfg.seed + EVAL_SEED_OFFSET, trainer, load_ranges(run_dir))
 
 
@@ -178,7 +180,8 @@ def _drive(
     ``record`` each agent's observations, actions and full-observation truth are returned,
     one sequence per agent and episode. ``ranges``: the range policy's state to start from."""
     rt = _runtime(cfg, seed, trainer, ranges)
-    rt.rollout.recorder = recorder
+    if recorder is not None:
+        _record_metrics(rt.rollout, recorder)
     seqs: list[Sequence] = []
     open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
@@ -193,8 +196,9 @@ def _drive(
         full = cache["views"][vehicle_id(name)][None]
         return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
 
-    def tap(names, imgs, actions, is_first):
-        for name, img, act, first in zip(names, imgs, actions, is_first, strict=True):
+    def tap(batch: Transitions) -> None:
+        rows = zip(batch.names, batch.image, batch.action, batch.is_first, strict=True)
+        for name, img, act, first in rows:
             if first or name not in open_seqs:  # names repeat in the next episode
                 open_seqs[name] = Sequence()
                 seqs.append(open_seqs[name])
@@ -205,7 +209,7 @@ def _drive(
 
     if record:
         truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
-        rt.rollout.tap = tap
+        rt.rollout.on_step(tap)
     fixed = None if on_policy else IDLE
     try:
         steps = cfg.eval.steps if steps is None else steps
@@ -218,6 +222,21 @@ def _drive(
     finally:
         rt.close()
     return seqs
+
+
+def _record_metrics(rollout: Rollout, recorder: MetricsRecorder) -> None:
+    """``recorder`` gets every agent-step and agent episode of ``rollout`` from now on."""
+
+    def steps(batch: Transitions) -> None:
+        m = batch.measures
+        if m is not None:  # an env step, not a join
+            recorder.add_step(m.ttc, m.closing, m.collision, m.sent_bytes, batch.action)
+
+    def episodes(ep: Episode) -> None:
+        recorder.add_episode(ep.ret, ep.reached, ep.planned, ep.steps, ep.collided)
+
+    rollout.on_step(steps)
+    rollout.on_episode(episodes)
 
 
 def measure(
@@ -287,7 +306,7 @@ def idle_metrics(cfg: Config, trainer: AgentProtocol, bar) -> dict[str, float]:
 
 def map_eval_dir(run_dir: Path, map_name: str) -> Path:
     """Where ``evaluate(run_dir, map_name)`` writes: a folder of the run per other road."""
-    return run_dir / f"eval-{Path(map_name).stem}"
+    return RunDir(run_dir).map_eval(map_name).path
 
 
 def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
@@ -296,17 +315,18 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     cfg = load_run_config(run_dir)
     if map_name is not None:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, map=map_name))
-    out_dir = run_dir if map_name is None else map_eval_dir(run_dir, map_name)
+    run = RunDir(run_dir)
+    out = run if map_name is None else run.map_eval(map_name)
     ranges = load_ranges(run_dir)  # a damaged file fails before the model loads
-    trainer = load_trainer(run_dir, cfg)
+    trainer = trained_agent(run_dir, cfg)
     with progress_bar() as bar:
         measured, pred = measure(cfg, trainer, bar, ranges=ranges)
     metrics: dict[str, Any] = {"run": str(run_dir), **measured}
     if pred:
-        atomic_write_bytes(out_dir / "prediction_example.npz", _npz(pred["example"]))
-    atomic_write_json(out_dir / "metrics.json", metrics)
-    atomic_write_text(out_dir / "metrics.md", metrics_markdown(metrics, cfg.eval.horizons))
-    return out_dir
+        atomic_write_bytes(out.prediction_example, _npz(pred["example"]))
+    atomic_write_json(out.metrics, metrics)
+    atomic_write_text(out.metrics_table, metrics_markdown(metrics, cfg.eval.horizons))
+    return out.path
 
 
 def _npz(arrays: dict[str, np.ndarray]) -> bytes:

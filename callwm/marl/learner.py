@@ -1,18 +1,17 @@
-"""The learner half of a run, shared by both rollout paths (in-process, ``callwm.marl.train``,
-and Ray workers, ``callwm.marl.distributed``): the replay, the updates the train ratio
-owes, curves, TensorBoard and checkpoints.
+"""The learner half of a run, shared by both sources of env steps (in-process,
+``callwm.marl.train``, and Ray workers, ``callwm.marl.distributed``): the replay, the
+updates the train ratio owes, validations, curves and TensorBoard. The training loop
+(``callwm.marl.loop``) decides when it validates and logs, and checkpoints it.
 """
 
 from __future__ import annotations
 
 import json
 from collections import defaultdict
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.progress import Progress, TaskID
 from torch.utils.tensorboard import SummaryWriter
 
 from callwm.config import Config
@@ -20,20 +19,13 @@ from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
+from callwm.layout import CheckpointDir, RunDir
 from callwm.log import get_logger
-from callwm.marl.checkpoints import (
-    load_progress,
-    load_trainer,
-    restore_rng,
-    save_checkpoint,
-)
+from callwm.marl.checkpoints import load_trainer, restore_rng, saved_value
 from callwm.marl.rollout import StepLog
 from callwm.marl.selection import Selection
-from callwm.runs import create_run_dir
 
 log = get_logger(__name__)
-
-CURVES = "curves.jsonl"  # one JSON record per log interval, read by the report
 
 
 class _Window:
@@ -73,55 +65,62 @@ def _truncate_curves(path: Path, step: int) -> None:
     atomic_write_text(path, "".join(line + "\n" for line in keep))
 
 
-def open_run(cfg: Config, out: str | Path | None, resume: str | Path | None) -> Path:
-    """The run's directory: the resumed one, or a fresh one holding the config."""
-    if resume is not None:
-        return Path(resume)
-    return create_run_dir(cfg, f"train-{cfg.setting}", out)
-
-
 class Learner:
     """The learner half of a run: the replay, the updates the train ratio owes, curves,
-    TensorBoard and checkpoints. ``step`` counts environment steps (summed over workers)."""
+    TensorBoard and model selection. ``step`` counts environment steps (summed over
+    workers). A checkpoint part: its step, debt of updates and generator, with the
+    trainer's weights and the replay as files."""
 
-    def __init__(
-        self,
-        cfg: Config,
-        run_dir: Path,
-        trainer: AgentProtocol,
-        replay: Replay,
-        ckpt: Path | None,
-    ):
+    def __init__(self, cfg: Config, run_dir: Path, trainer: AgentProtocol, replay: Replay):
         self.cfg, self.run_dir, self.trainer, self.replay = cfg, run_dir, trainer, replay
+        self.run = RunDir(run_dir)
         self.tcfg = cfg.train
         self.step, self.owed = 0, 0.0
         self.rng = np.random.default_rng(cfg.seed + 1)
-        self.progress: dict[str, Any] = {}  # the resumed checkpoint's progress record
         self.selection = Selection(cfg, run_dir)
-        if ckpt is not None:
-            load_trainer(trainer, ckpt)
-            self.replay = Replay.load(ckpt / "replay.npz")
-            if self.replay.streams != replay.streams:
-                raise UserError(
-                    f"checkpoint '{ckpt}' holds {self.replay.streams} replay streams, the "
-                    f"run's config makes {replay.streams} (train.workers x sim.agents); "
-                    f"was its config.yaml edited?"
-                )
-            self.progress = load_progress(ckpt)
-            self.step, self.owed = self.progress["step"], self.progress["owed"]
-            restore_rng(self.rng, self.progress, "rng", ckpt)
-            self.selection.restore(self.progress.get("selection"), ckpt)
-            _truncate_curves(run_dir / CURVES, self.step)
-            log.info("resuming %s from step %d (%s)", run_dir, self.step, ckpt.name)
-        self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=self.step if ckpt else None)
+        self.resumed_at: int | None = None  # the step of the checkpoint resumed from
+        self.writer: SummaryWriter | None = None  # open while the learner is entered
         self.window = _Window()
         self.last: dict[str, float] = {}
 
     def __enter__(self) -> Learner:
+        self.writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.resumed_at)
         return self
 
     def __exit__(self, *exc) -> None:
         self.writer.close()
+
+    # ------------------------------------------------------------------ checkpoint part
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"step": self.step, "owed": self.owed, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        step = saved_value(state, "step", int)
+        if step < 0:
+            raise UserError(f"'step' is {step}")
+        owed = saved_value(state, "owed", float)
+        restore_rng(self.rng, state, "rng")
+        self.step, self.owed, self.resumed_at = step, owed, step
+
+    def save_files(self, folder: CheckpointDir) -> None:
+        self.trainer.save(folder.trainer)
+        self.replay.save(folder.replay)
+
+    def load_files(self, folder: CheckpointDir) -> None:
+        load_trainer(self.trainer, folder.trainer)
+        replay = Replay.load(folder.replay)
+        if replay.streams != self.replay.streams:
+            raise UserError(
+                f"checkpoint '{folder.path}' holds {replay.streams} replay streams, the "
+                f"run's config makes {self.replay.streams} (train.workers x sim.agents); "
+                f"was its config.yaml edited?"
+            )
+        self.replay = replay
+        _truncate_curves(self.run.curves, self.step)  # the curves go back to the checkpoint
+        log.info("resuming %s from step %d (%s)", self.run_dir, self.step, folder.path.name)
+
+    # ------------------------------------------------------------------ the loop's steps
 
     @property
     def prefill(self) -> bool:
@@ -162,51 +161,30 @@ class Learner:
             for k, v in self.trainer.update(batch, behavior=False).items():
                 self.window.add(k, [v])
 
-    def end_step(
-        self,
-        bar: Progress,
-        task: TaskID,
-        progress: Callable[[], dict[str, Any]],
-        record: dict[str, float] | None = None,
-        ranges: Callable[[], dict[str, Any] | None] = lambda: None,
-    ) -> None:
-        """Validate, write the log line and the checkpoint when due. ``progress``: what
-        the rollout side needs to resume (asked for only when a checkpoint is written);
-        ``record``: values every log line carries as they are; ``ranges``: the range
-        policy's state a validation listens at (``callwm.marl.selection``)."""
-        step, tcfg = self.step, self.tcfg
-        if self.selection.due(step, self.trainer.updates):
-            point = self.selection.validate(self.trainer, step, bar, ranges())
-            for k in ("success_rate", "collision_rate", "avg_return"):
-                self.window.add(f"val/{k}", [point[k]])
-        if step % tcfg.log_every == 0 or step == tcfg.steps:
-            self.last = {**self.window.means(), **(record or {})}
-            line = {"step": step, "updates": self.trainer.updates, **self.last}
-            for k, v in self.last.items():
-                self.writer.add_scalar(k, v, step)
-            with open(self.run_dir / CURVES, "a") as f:
-                f.write(json.dumps(line) + "\n")
-            ret = self.last.get("train/return")
-            bar.update(task, status=f"return {ret:.1f}" if ret is not None else "")
-        if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
-            own = {
-                "step": step,
-                "owed": self.owed,
-                "rng": self.rng.bit_generator.state,
-                "selection": self.selection.state_dict(),
-            }
-            state = {**own, **progress()}
-            files = self.selection.files()
-            save_checkpoint(self.run_dir, step, self.trainer, self.replay, state, files)
-        bar.update(task, completed=step)
+    def validate(self, bar, ranges: dict[str, Any] | None) -> None:
+        """Drive the current policy on the validation seed, listening at ``ranges``
+        (``callwm.marl.selection``); the next log line carries its scores."""
+        point = self.selection.validate(self.trainer, self.step, bar, ranges)
+        for k in ("success_rate", "collision_rate", "avg_return"):
+            self.window.add(f"val/{k}", [point[k]])
+
+    def write_log(self, record: dict[str, float]) -> dict[str, float]:
+        """This step's log line: the means of everything logged since the last one, then
+        ``record`` as it is; into ``curves.jsonl`` and TensorBoard. Returns its values."""
+        self.last = {**self.window.means(), **record}
+        line = {"step": self.step, "updates": self.trainer.updates, **self.last}
+        for k, v in self.last.items():
+            self.writer.add_scalar(k, v, self.step)
+        with open(self.run.curves, "a") as f:
+            f.write(json.dumps(line) + "\n")
+        return self.last
 
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
         """The final model (the selected one, with ``train.validate_every``) and
         ``train_summary.json``; returns the run directory."""
-        model = self.run_dir / "model.pt"
-        selected = self.selection.finish(model)
+        selected = self.selection.finish(self.run.model)
         if not selected:
-            self.trainer.save(model)
+            self.trainer.save(self.run.model)
         summary = {"steps": self.step, "updates": self.trainer.updates, **self.last, **selected}
-        atomic_write_json(self.run_dir / "train_summary.json", {**summary, **(extra or {})})
+        atomic_write_json(self.run.summary, {**summary, **(extra or {})})
         return self.run_dir

@@ -10,6 +10,12 @@ to the learner's slot, not to one agent's life, so it survives episodes and resp
 Every step the policy gets each slot's prediction error and each live agent listens at
 its slot's range.
 
+The rollout publishes what it makes to its subscribers (``on_step``, ``on_episode``):
+each batch of transitions (``Transitions``: the first observations of agents that join,
+and each env step of the agents that acted) and each agent episode that ends
+(``Episode``). The learner's replay, evaluation's metrics and sequence records and a Ray
+worker's chunk are such subscribers.
+
 Replay convention (DreamerV3): each entry is an observation, the action that led to it,
 the reward received on arriving at it, and whether it is the first of an episode or
 terminal (collision, off road, destination). A time-limit truncation is not terminal.
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -28,8 +35,8 @@ from callwm.comm.sharing import Sharing
 from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
+from callwm.marl.checkpoints import restore_rng, saved_value
 from callwm.marl.metering import Metering, prediction_errors
-from callwm.marl.metrics import MetricsRecorder
 from callwm.sim.env import TrafficEnv, vehicle_id
 
 
@@ -72,33 +79,68 @@ class StepLog:
     collisions: int = 0
 
 
-# names (n,), images (n, C, H, W), the actions that led to them (n,), is_first (n,)
-Tap = Callable[[list[str], np.ndarray, np.ndarray, np.ndarray], None]
+@dataclass(frozen=True)
+class Measures:
+    """What the simulator measured of the agents that acted in one env step (the testing
+    metrics, ``callwm.marl.metrics``)."""
+
+    ttc: np.ndarray  # (n,) s, capped
+    closing: np.ndarray  # (n,) bool: some vehicle in the agent's path closes in
+    collision: np.ndarray  # (n,) bool
+    sent_bytes: float  # what the scene sent on the channel this step
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """One batch of transitions as the rollout makes them: the first observations of the
+    agents that join (``is_first``, no action, no reward), or one env step of the agents
+    that acted. Row i is agent ``names[i]`` in slot ``slots[i]``."""
+
+    names: list[str]  # (n,)
+    slots: np.ndarray  # (n,) int64
+    image: np.ndarray  # (n, C, H, W) uint8 at the model's resolution
+    action: np.ndarray  # (n,) int64: the action that led to the image
+    reward: np.ndarray  # (n,): received on arriving at it
+    is_first: np.ndarray  # (n,) bool
+    is_terminal: np.ndarray  # (n,) bool: collision, off road, destination
+    measures: Measures | None = None  # None on a join
+
+    def add_to(self, replay: Replay, first_stream: int = 0) -> None:
+        """Append the batch to ``replay``, slot s to stream ``first_stream + s``."""
+        streams = first_stream + self.slots
+        replay.add(self.image, self.action, self.reward, self.is_first, self.is_terminal, streams)
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One agent episode that ended (or was cut, see ``Rollout.close_open_episodes``)."""
+
+    slot: int
+    ret: float  # undiscounted return
+    reached: int  # waypoints reached
+    planned: int  # waypoints planned, or those due by then for an episode cut short
+    steps: int  # agent-steps
+    collided: bool  # it ended in a collision
 
 
 class Rollout:
-    """Steps one env with all its agents; writes transitions into a replay.
-
-    ``tap``, when set, sees every observation the agents receive (evaluation records
-    sequences through it).
-    """
+    """Steps one env with all its agents and publishes what it makes to its subscribers:
+    ``on_step`` gets every batch of transitions, ``on_episode`` every agent episode."""
 
     def __init__(
         self,
         cfg: Config,
         env: TrafficEnv,
         trainer: AgentProtocol,
-        replay: Replay | None,
         seed: int,
-        recorder: MetricsRecorder | None = None,
         metering: Metering | None = None,
         sharing: Sharing | None = None,
     ):
-        self.cfg, self.env, self.trainer, self.replay = cfg, env, trainer, replay
-        self.recorder = recorder
+        self.cfg, self.env, self.trainer = cfg, env, trainer
         self.metering = metering if metering is not None else Metering()
         self.sharing = sharing if sharing is not None else Sharing()
-        self.tap: Tap | None = None
+        self._step_subscribers: list[Callable[[Transitions], None]] = []
+        self._episode_subscribers: list[Callable[[Episode], None]] = []
         self.n = cfg.sim.agents
         self.image = cfg.model.image
         self.rng = np.random.default_rng(seed)
@@ -124,6 +166,20 @@ class Rollout:
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self.errors = np.full(self.n, np.nan)  # (A,) the latest prediction errors
 
+    # ------------------------------------------------------------------ subscribers
+
+    def on_step(self, fn: Callable[[Transitions], None]) -> None:
+        """Call ``fn`` with every batch of transitions from now on, in the order made."""
+        self._step_subscribers.append(fn)
+
+    def on_episode(self, fn: Callable[[Episode], None]) -> None:
+        """Call ``fn`` with every agent episode that ends from now on."""
+        self._episode_subscribers.append(fn)
+
+    def _publish(self, batch: Transitions) -> None:
+        for fn in self._step_subscribers:
+            fn(batch)
+
     # ------------------------------------------------------------------ episode plumbing
 
     def reset(self) -> None:
@@ -142,6 +198,37 @@ class Rollout:
         self.live[:] = False
         self.running = False
 
+    def set_task(self, vehicles: int, ego_path: str, waypoints: bool) -> None:
+        """Drive in another world from here on (a curriculum stage): ``vehicles``
+        background vehicles, agents' routes of kind ``ego_path``, BEVs with or without
+        waypoints; the open episodes end here (``restart``)."""
+        self.env.set_task(vehicles, ego_path, waypoints)
+        self.restart()
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a resumed run goes on from: the generator, the next episode's seed and
+        the V2V link's clock and sequence numbers (None: no link). The range policy
+        (``ranges``) is a part of its own."""
+        return {
+            "rng": self.rng.bit_generator.state,
+            "episode_seed": self.episode_seed,
+            "link": self.link_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        restore_rng(self.rng, state, "rng")
+        self.episode_seed = saved_value(state, "episode_seed", int)
+        if state.get("link") is not None:
+            self.load_link_state(state["link"])
+
+    def link_state(self) -> dict[str, Any] | None:
+        """The V2V link's run clock and sequence numbers (None: no link)."""
+        return self.sharing.clock_state()
+
+    def load_link_state(self, state: dict[str, Any]) -> None:
+        """Go on from ``link_state``: the clock never runs back."""
+        self.sharing.load_clock_state(state)
+
     def _join(self, obs: dict[str, np.ndarray], names: list[str]) -> None:
         if not names:
             return
@@ -159,11 +246,9 @@ class Rollout:
         self.ep_hit[slots] = False
         self.hold_left[slots] = 0
         k = len(slots)
-        no_action, first = np.zeros(k, np.int64), np.ones(k, bool)
-        if self.replay is not None:
-            self.replay.add(imgs, no_action, np.zeros(k, np.float32), first, ~first, slots)
-        if self.tap is not None:
-            self.tap(names, imgs, no_action, first)
+        first = np.ones(k, bool)
+        no_action, no_reward = np.zeros(k, np.int64), np.zeros(k, np.float32)
+        self._publish(Transitions(names, slots, imgs, no_action, no_reward, first, ~first))
 
     # ------------------------------------------------------------------ acting
 
@@ -217,11 +302,6 @@ class Rollout:
             act = np.array([actions[n] for n in acted], np.int64)
             rew = np.array([rewards[n] for n in acted])
             terminal = np.array([term[n] for n in acted])
-            not_first = np.zeros(len(acted), bool)
-            if self.replay is not None:
-                self.replay.add(imgs, act, rew, not_first, terminal, slots)
-            if self.tap is not None:
-                self.tap(acted, imgs, act, not_first)
             self.obs[slots] = imgs
             self.prev_action[slots] = act
             self.ep_return[slots] += rew
@@ -240,10 +320,9 @@ class Rollout:
             log.collisions = int(np.sum(hit))
             self.ep_steps[slots] += 1
             self.ep_hit[slots] |= np.array(hit, bool)
-            if self.recorder is not None:
-                self.recorder.add_step(
-                    np.array(ttc), np.array(closing), np.array(hit), log.sent_bytes, act
-                )
+            measures = Measures(np.array(ttc), np.array(closing), np.array(hit), log.sent_bytes)
+            not_first = np.zeros(len(acted), bool)
+            self._publish(Transitions(acted, slots, imgs, act, rew, not_first, terminal, measures))
 
         # agents whose episode ended leave their slot
         for n in acted:
@@ -286,13 +365,15 @@ class Rollout:
         evaluation) is scored on the waypoints due by then (``Fleet.due_waypoints``)."""
         planned = max(int(self.ep_due[slot] if cut else self.ep_planned[slot]), 1)
         reached = min(int(self.ep_reached[slot]), planned)
+        ret = float(self.ep_return[slot])
         if log is not None:
-            log.episode_returns.append(float(self.ep_return[slot]))
+            log.episode_returns.append(ret)
             log.episode_success.append(100.0 * reached / planned)
-        if self.recorder is not None:
-            self.recorder.add_episode(
-                self.ep_return[slot], reached, planned, self.ep_steps[slot], self.ep_hit[slot]
-            )
+        episode = Episode(
+            slot, ret, reached, planned, int(self.ep_steps[slot]), bool(self.ep_hit[slot])
+        )
+        for fn in self._episode_subscribers:
+            fn(episode)
 
     def close_open_episodes(self) -> None:
         """Record the agents still driving as episodes (evaluation over a fixed number of

@@ -17,6 +17,7 @@ resumed run selects among the same points.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -24,12 +25,11 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json
+from callwm.layout import CheckpointDir, RunDir
 from callwm.marl.evaluate import measure
 
 VALIDATION_SEED_OFFSET = 20_000  # training seeds count up from the run's seed; evaluation
 # traffic is at EVAL_SEED_OFFSET (10,000)
-BEST = "best.pt"  # the selected weights, in the run directory and in every checkpoint
-SELECTION = "selection.json"
 KEPT = ("success_rate", "collision_rate", "avg_return", "episodes")  # per validation
 
 
@@ -38,20 +38,17 @@ def _score(point: dict[str, Any]) -> tuple[float, float]:
 
 
 class Selection:
-    """The validations so far and the best of them; ``state_dict`` goes into checkpoints."""
+    """The validations so far and the best of them; a checkpoint part, with the best
+    weights (``best.pt``) as its file."""
 
     def __init__(self, cfg: Config, run_dir: Path):
         steps = cfg.eval.validation_steps
         if steps is not None:  # validations as long as eval.validation_steps
             cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, steps=steps))
-        self.cfg, self.run_dir = cfg, Path(run_dir)
-        self.every = cfg.train.validate_every
+        self.cfg, self.run = cfg, RunDir(run_dir)
         self.seed = cfg.seed + VALIDATION_SEED_OFFSET
         self.points: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
-
-    def due(self, step: int, updates: int) -> bool:
-        return self.every > 0 and updates > 0 and step % self.every == 0
 
     def validate(
         self, trainer: AgentProtocol, step: int, bar, ranges: dict[str, Any] | None
@@ -61,37 +58,37 @@ class Selection:
         point = {"step": step, "updates": trainer.updates, **{k: metrics[k] for k in KEPT}}
         self.points.append(point)
         if self.best is None or _score(point) > _score(self.best):
-            trainer.save(self.run_dir / BEST)
+            trainer.save(self.run.best)
             self.best = point
-        atomic_write_json(self.run_dir / SELECTION, self.state_dict())
+        atomic_write_json(self.run.selection, self.state_dict())
         return point
 
     def state_dict(self) -> dict[str, Any]:
         return {"validation_seed": self.seed, "points": self.points, "best": self.best}
 
-    def restore(self, state: dict[str, Any] | None, ckpt: Path) -> None:
-        """The selection a checkpoint holds (none for a checkpoint written without it)."""
-        if not state:
-            return
-        try:
-            points, best = list(state["points"]), state["best"]
-        except (KeyError, TypeError):
-            raise UserError(f"'{ckpt / 'progress.json'}' is damaged: 'selection'") from None
-        if best is not None:
-            if not (ckpt / BEST).is_file():
-                raise UserError(f"checkpoint '{ckpt}' is incomplete: it has no {BEST}")
-            atomic_write_bytes(self.run_dir / BEST, (ckpt / BEST).read_bytes())
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        points, best = state.get("points"), state.get("best")
+        if not isinstance(points, list) or not isinstance(best, dict | None):
+            raise UserError("'points' is not a list or 'best' not a record")
         self.points, self.best = points, best
-        atomic_write_json(self.run_dir / SELECTION, self.state_dict())
 
-    def files(self) -> tuple[Path, ...]:
-        """What a checkpoint copies beside the learner's own state."""
-        return (self.run_dir / BEST,) if self.best is not None else ()
+    def save_files(self, folder: CheckpointDir) -> None:
+        if self.best is not None:
+            shutil.copyfile(self.run.best, folder.copy_of(self.run.best))
+
+    def load_files(self, folder: CheckpointDir) -> None:
+        """The best weights so far back into the run directory, beside ``selection.json``."""
+        if self.best is not None:
+            saved = folder.copy_of(self.run.best)
+            if not saved.is_file():
+                raise UserError(f"checkpoint '{folder.path}' is incomplete: it has no {saved.name}")
+            atomic_write_bytes(self.run.best, saved.read_bytes())
+        atomic_write_json(self.run.selection, self.state_dict())
 
     def finish(self, model: Path) -> dict[str, Any]:
         """Write the selected weights to ``model`` (nothing without a validation yet);
         returns the summary's entries."""
         if self.best is None:
             return {}
-        atomic_write_bytes(model, (self.run_dir / BEST).read_bytes())
+        atomic_write_bytes(model, self.run.best.read_bytes())
         return {"selected_step": self.best["step"], "selected_updates": self.best["updates"]}

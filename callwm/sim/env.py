@@ -232,13 +232,14 @@ class TrafficEnv(ParallelEnv):
 
     # ------------------------------------------------------------ episodes
 
-    def set_task(self, vehicles: int, ego_path: str) -> None:
-        """From the next ``reset`` on, ``vehicles`` background vehicles (``sim.vehicles``)
-        and agents' routes of kind ``ego_path`` (``sim.ego_path``): what a curriculum
-        stage changes."""
+    def set_task(self, vehicles: int, ego_path: str, waypoints: bool) -> None:
+        """From the next ``reset`` on, ``vehicles`` background vehicles (``sim.vehicles``),
+        agents' routes of kind ``ego_path`` (``sim.ego_path``) and BEVs with or without
+        waypoints (``bev.waypoints``): what a curriculum stage changes."""
         self.cfg = dataclasses.replace(self.cfg, vehicles=vehicles, ego_path=ego_path)
         self.world.cfg = self.cfg
         self.state_space = self._state_space()
+        self.observer.waypoints = waypoints
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:

@@ -40,7 +40,7 @@ CHECKPOINTS = (50, 100, 200, 400, 800, 1200)
 def collect(cfg, seed: int, steps: int) -> Replay:
     rt = build_runtime(cfg, seed=seed)
     replay = Replay(cfg.sim.agents, 100_000, rt.rollout.obs.shape[1:])
-    rt.rollout.replay = replay
+    rt.rollout.on_step(lambda batch: batch.add_to(replay))
     try:
         for _ in range(steps):
             rt.rollout.step(explore=True, random=True)

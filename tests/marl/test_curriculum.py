@@ -9,7 +9,8 @@ import pytest
 from callwm.bev.frame import CHANNEL_INDEX
 from callwm.config import CurriculumStage, load_config
 from callwm.errors import ConfigError
-from callwm.marl.curriculum import STAGE_FILE, Stage, stages
+from callwm.layout import RunDir
+from callwm.marl.curriculum import Stage, stages
 from callwm.marl.distributed import RolloutWorker
 from callwm.marl.train import train
 
@@ -134,7 +135,7 @@ def test_the_world_changes_at_the_stage_boundary_and_learning_carries_on(staged_
     curves = [json.loads(line) for line in (run / "curves.jsonl").read_text().splitlines()]
     assert [(c["step"], c["curriculum/stage"]) for c in curves] == [(20, 0), (40, 1), (60, 1)]
     assert [c["curriculum/vehicles"] for c in curves] == [4, 12, 12]
-    assert json.loads((run / STAGE_FILE).read_text()) == {
+    assert json.loads(RunDir(run).curriculum.read_text()) == {
         "index": 1,
         "step": BOUNDARY,
         "vehicles": 12,
@@ -147,13 +148,13 @@ def test_resume_continues_in_the_stage_of_its_checkpoint(staged_run, tmp_path):
     finished, _ = staged_run
     run = shutil.copytree(finished, tmp_path / "run")
     (run / "checkpoints" / "latest").write_text("step-000000030\n")  # in stage 1
-    (run / STAGE_FILE).unlink()
+    RunDir(run).curriculum.unlink()
     seen = []
     train(None, resume=run, on_step=_watch(seen))
     assert seen[0]["step"] == 31 and len(seen) == 30
     assert 4 < seen[0]["vehicles"] <= 12  # stage 1's traffic, not 4 nor the config's 20
     assert seen[0]["route_px"] > 0
-    assert json.loads((run / STAGE_FILE).read_text())["index"] == 1
+    assert json.loads(RunDir(run).curriculum.read_text())["index"] == 1
 
 
 def test_a_ray_worker_applies_the_stage_of_the_steps_it_collects():

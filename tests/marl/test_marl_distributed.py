@@ -183,14 +183,14 @@ def test_worker_chunk_replays_like_an_in_process_rollout(smoke_cfg):
     rt = build_runtime(cfg, seed=5)  # a second world in this process: traci, same traffic
     try:
         direct = Replay(cfg.sim.agents, 1000, rt.rollout.obs.shape[1:])
-        rt.rollout.replay = direct
+        rt.rollout.on_step(lambda batch: batch.add_to(direct))
         for _ in range(30):
             rt.rollout.step(random=True)
         chunked = Replay(cfg.sim.agents, 1000, rt.rollout.obs.shape[1:])
         for i in range(3):
-            for adds, _log in worker.collect(10, random_steps=10, start=10 * i).steps():
-                for *fields, slots in adds:
-                    chunked.add(*fields, streams=slots)
+            for batches, _log in worker.collect(10, random_steps=10, start=10 * i).steps():
+                for batch in batches:
+                    batch.add_to(chunked)
     finally:
         rt.close()
         worker.rt.close()

@@ -66,21 +66,25 @@ def _curves_middle_line(run):
 
 
 DAMAGE = {
-    "no rng": (lambda r: _progress(r, lambda d: d.pop("rng")), "progress.json", "'rng' is missing"),
+    "no rng": (
+        lambda r: _progress(r, lambda d: d["learner"].pop("rng")),
+        "progress.json",
+        "in 'learner', 'rng' is missing",
+    ),
     "bad rng": (
-        lambda r: _progress(r, lambda d: d.update(rng={"state": 1})),
+        lambda r: _progress(r, lambda d: d["learner"].update(rng={"state": 1})),
         "progress.json",
         "not a generator state",
     ),
     "step text": (
-        lambda r: _progress(r, lambda d: d.update(step="ten")),
+        lambda r: _progress(r, lambda d: d["learner"].update(step="ten")),
         "progress.json",
-        "'step' is 'ten'",
+        "in 'learner', 'step' is 'ten'",
     ),
     "no episode seed": (
-        lambda r: _progress(r, lambda d: d.pop("episode_seed")),
+        lambda r: _progress(r, lambda d: d["rollout"].pop("episode_seed")),
         "progress.json",
-        "'episode_seed' is missing",
+        "in 'rollout', 'episode_seed' is missing",
     ),
     "trainer without wm": (_trainer_without_wm, "trainer.pt", "no 'wm'"),
     "replay shapes": (_replay_short_reward, "replay.npz", "'reward' has shape"),

@@ -33,9 +33,9 @@ def test_rollout_streams_respect_agent_lives(smoke_cfg):
     cfg = smoke_cfg
     rt = build_runtime(cfg, seed=3)
     replay = Replay(cfg.sim.agents, 4000, rt.rollout.obs.shape[1:])
-    rt.rollout.replay = replay
+    rt.rollout.on_step(lambda batch: batch.add_to(replay))
     taps = []
-    rt.rollout.tap = lambda names, imgs, acts, first: taps.extend(first.tolist())
+    rt.rollout.on_step(lambda batch: taps.extend(batch.is_first.tolist()))
     ended = 0
     try:
         for _ in range(120):  # crosses the 100-step time limit once

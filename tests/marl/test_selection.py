@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from callwm.config import with_overrides
-from callwm.marl.selection import BEST, SELECTION, VALIDATION_SEED_OFFSET
+from callwm.layout import RunDir
+from callwm.marl.selection import VALIDATION_SEED_OFFSET
 from callwm.marl.train import train
 
 
@@ -36,46 +37,49 @@ def selected(tmp_path_factory):
 
 def test_every_validation_is_recorded_on_its_own_seed(selected):
     cfg, run = selected
-    record = json.loads((run / SELECTION).read_text())
+    record = json.loads(RunDir(run).selection.read_text())
     assert record["validation_seed"] == cfg.seed + VALIDATION_SEED_OFFSET
     steps = [p["step"] for p in record["points"]]
     assert steps == [40, 60]  # step 20 is in the prefill: nothing learned to validate yet
     best = max(record["points"], key=lambda p: (p["success_rate"], p["avg_return"]))
     assert record["best"] == best
     assert all(p["episodes"] > 0 for p in record["points"])
-    curves = [json.loads(line) for line in (run / "curves.jsonl").read_text().splitlines()]
+    curves = [json.loads(line) for line in RunDir(run).curves.read_text().splitlines()]
     assert [c["step"] for c in curves if "val/success_rate" in c] == [40, 60]
 
 
 def test_the_final_model_is_the_selected_one(selected):
     _, run = selected
-    record = json.loads((run / SELECTION).read_text())
-    summary = json.loads((run / "train_summary.json").read_text())
+    layout = RunDir(run)
+    record = json.loads(layout.selection.read_text())
+    summary = json.loads(layout.summary.read_text())
     assert summary["selected_step"] == record["best"]["step"]
-    assert (run / "model.pt").read_bytes() == (run / BEST).read_bytes()
-    _, updates = weights(run / "model.pt")
+    assert layout.model.read_bytes() == layout.best.read_bytes()
+    _, updates = weights(layout.model)
     assert updates == record["best"]["updates"]
 
 
 def test_a_checkpoint_carries_the_selection_into_a_resume(selected, tmp_path):
-    cfg, run = selected
-    ckpt = run / "checkpoints" / (run / "checkpoints" / "latest").read_text().strip()
-    progress = json.loads((ckpt / "progress.json").read_text())
-    assert progress["selection"] == json.loads((run / SELECTION).read_text())
-    assert (ckpt / BEST).read_bytes() == (run / BEST).read_bytes()
-    (run / BEST).unlink()
-    (run / SELECTION).unlink()
-    (run / "model.pt").unlink()
+    _, run = selected
+    layout = RunDir(run)
+    ckpt = layout.checkpoint_named(layout.latest.read_text().strip())
+    progress = json.loads(ckpt.progress.read_text())
+    assert progress["selection"] == json.loads(layout.selection.read_text())
+    saved = ckpt.copy_of(layout.best)
+    assert saved.read_bytes() == layout.best.read_bytes()
+    for file in (layout.best, layout.selection, layout.model):
+        file.unlink()
     train(None, resume=run)  # at its last step already: restores, then finishes
-    assert json.loads((run / SELECTION).read_text()) == progress["selection"]
-    assert (run / "model.pt").read_bytes() == (ckpt / BEST).read_bytes()
+    assert json.loads(layout.selection.read_text()) == progress["selection"]
+    assert layout.model.read_bytes() == saved.read_bytes()
 
 
 def test_without_validation_the_final_model_is_the_last(smoke_cfg, tmp_path):
     cfg = with_overrides(smoke_cfg, ["train.steps=30", "train.checkpoint_every=30"])
     assert dataclasses.asdict(cfg)["train"]["validate_every"] == 0
-    run = train(cfg, out=tmp_path / "run")
-    assert not (run / BEST).exists() and not (run / SELECTION).exists()
-    assert "selected_step" not in json.loads((run / "train_summary.json").read_text())
-    _, updates = weights(run / "model.pt")
-    assert updates == json.loads((run / "train_summary.json").read_text())["updates"]
+    layout = RunDir(train(cfg, out=tmp_path / "run"))
+    assert not layout.best.exists() and not layout.selection.exists()
+    summary = json.loads(layout.summary.read_text())
+    assert "selected_step" not in summary
+    _, updates = weights(layout.model)
+    assert updates == summary["updates"]

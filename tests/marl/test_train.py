@@ -36,7 +36,7 @@ def test_resume_after_sigkill(tmp_path):
     assert not (run / "model.pt").exists()
     killed_at = json.loads(
         (run / "checkpoints" / latest.read_text().strip() / "progress.json").read_text()
-    )["step"]
+    )["learner"]["step"]
     assert 15 <= killed_at < 60
 
     resumed = cli("train", "--resume", str(run))
