@@ -8,7 +8,7 @@ stage's missing keys and before the first stage's step. When the stage in force 
 the rollout's open episodes end there (cut, as by the time limit) and the next episode
 starts in the new world; the replay, the model, its optimisers and the communication
 ranges carry on. A resumed run puts the stage of its checkpoint's step in force before its
-first step.
+first step: the step decides the stage, so a checkpoint holds nothing of the curriculum.
 
 The stage in force goes into every curve record (``curriculum/stage``, its index in the
 list, -1 before the first; ``curriculum/vehicles``) and, each time it changes, into
