@@ -200,6 +200,8 @@ def test_a_second_agent_trains_and_evaluates_through_the_seam(
 
 def test_an_unregistered_agent_is_a_one_line_error(smoke_cfg, tmp_path):
     cfg = dataclasses.replace(smoke_cfg, model=dataclasses.replace(smoke_cfg.model, agent="nope"))
-    with pytest.raises(UserError, match="unknown agent model.agent='nope'; registered: 'dreamerv3'"):
+    with pytest.raises(
+        UserError, match="unknown agent model.agent='nope'; registered: 'dreamerv3'"
+    ):
         train(cfg, out=tmp_path / "never")
     assert not (tmp_path / "never").exists()
