@@ -6,8 +6,6 @@ import ast
 import inspect
 from pathlib import Path
 
-import pytest
-
 from callwm import layout
 from callwm.layout import CheckpointDir, EvalDir, ExperimentDir, RunDir
 
@@ -75,7 +73,6 @@ def test_the_check_finds_a_spelled_name():
     assert sorted(found) == [(1, "model.pt"), (2, "eval-"), (4, "tb")]
 
 
-@pytest.mark.xfail(strict=False, reason="callwm.marl's training loop still spells its run files")
 def test_no_module_spells_a_run_file_name():
     names = layout_names()
     found = []

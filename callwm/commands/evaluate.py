@@ -14,8 +14,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from callwm.layout import EvalDir
     from callwm.marl.evaluate import evaluate
 
-    out = evaluate(args.run_dir, args.map)
-    print((out / "metrics.md").read_text())
+    print(EvalDir(evaluate(args.run_dir, args.map)).metrics_table.read_text())
     return 0

@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from callwm.errors import UserError
+    from callwm.layout import RunDir
     from callwm.marl.train import summary_rows, train
 
     if args.resume:
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         if args.workers is not None:
             args.overrides.append(f"train.workers={args.workers}")
         run_dir = train(config_from_args(args), out=args.out, ray_address=args.ray_address)
-    summary = json.loads((run_dir / "train_summary.json").read_text())
+    summary = json.loads(RunDir(run_dir).summary.read_text())
     table = Table(title=f"callwm train: {run_dir}")
     table.add_column("metric")
     table.add_column("value", justify="right")
