@@ -93,6 +93,11 @@ class Checkpoint:
             raise UserError(f"checkpoint '{path}' has an unreadable progress.json: {exc}") from None
         if not isinstance(progress, dict):
             raise UserError(f"'{file}' is damaged: it holds no record")
+        if "step" in progress and "learner" not in progress:
+            raise UserError(
+                f"'{file}' is of an earlier callwm (one record, not one per part); resume it "
+                "with that version, or start a new run"
+            )
         for name, part in self.parts.items():
             try:
                 state = saved_value(progress, name, dict)

@@ -86,6 +86,11 @@ DAMAGE = {
         "progress.json",
         "in 'rollout', 'episode_seed' is missing",
     ),
+    "earlier format": (
+        lambda r: _progress(r, lambda d: [d.update(d.pop("learner")), d.pop("rollout")]),
+        "progress.json",
+        "of an earlier callwm",
+    ),
     "trainer without wm": (_trainer_without_wm, "trainer.pt", "no 'wm'"),
     "replay shapes": (_replay_short_reward, "replay.npz", "'reward' has shape"),
     "curves middle": (_curves_middle_line, "curves.jsonl", "line 2"),
