@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from callwm.bev.frame import CHANNEL_INDEX, OCCUPANCY_CHANNELS
+from callwm.bev.frame import CHANNEL_INDEX, OCCUPANCY_CHANNELS, BevFrame
 from callwm.bev.observer import make_observer
 from callwm.config import Config, load_run_config
 from callwm.dreamer.protocol import AgentProtocol
@@ -46,13 +46,11 @@ from callwm.layout import RunDir
 from callwm.marl.checkpoints import load_ranges, load_trainer
 from callwm.marl.metrics import (
     MetricsRecorder,
-    average_precision,
+    OccupancyScore,
     latent_accuracy,
-    occupancy_overlap,
     pixel_error,
-    pooled_iou,
-    score_counts,
 )
+from callwm.marl.persistence import ego_compensated, held
 from callwm.marl.rollout import Episode, Rollout, Transitions, model_view
 from callwm.marl.runtime import Runtime, build_runtime, make_trainer
 from callwm.progress import progress_bar
@@ -65,6 +63,9 @@ EVAL_SEED_OFFSET = 10_000  # evaluation traffic never repeats a training seed
 # the pixel-error curves (0-255, at every step 1..K) of metrics.json: vehicle occupancy
 # against the full observation's, and the whole BEV open-loop and one step ahead
 PREDICTION_CURVES = ("pixel_error_curve", "pixel_error_accumulated", "pixel_error_single_step")
+# the persistence baselines scored beside the model (``callwm.marl.persistence``), by the
+# prefix of their metrics: the last observed frame held, and held with the ego's motion
+FLOORS = ("hold_", "hold_ego_")
 
 
 @dataclasses.dataclass
@@ -72,6 +73,7 @@ class Sequence:
     images: list[np.ndarray] = dataclasses.field(default_factory=list)  # (C, H, W) uint8
     actions: list[int] = dataclasses.field(default_factory=list)  # action that led here
     truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
+    poses: list[np.ndarray] = dataclasses.field(default_factory=list)  # (3,) x, y, yaw
 
 
 def trained_agent(run_dir: Path, cfg: Config) -> AgentProtocol:
@@ -104,8 +106,11 @@ def _runtime(
     return rt
 
 
-def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int) -> dict[str, Any]:
-    """Open-loop and one-step predictions from every start of every sequence long enough."""
+def _predict(
+    trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int, frame: BevFrame
+) -> dict[str, Any]:
+    """Open-loop and one-step predictions from every start of every sequence long enough,
+    and the persistence baselines' from the same starts (``frame``: the images' geometry)."""
     starts = [
         (s, t)
         for s, seq in enumerate(seqs)
@@ -113,9 +118,10 @@ def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int)
     ]
     if not starts:
         return {}
-    inter, union, counts, example = 0, 0, 0, None
+    example = None
+    scores = {prefix: OccupancyScore() for prefix in ("", *FLOORS)}  # the model's: ""
     errors: dict[str, list[np.ndarray]] = {key: [] for key in PREDICTION_CURVES}
-    accuracy = []
+    accuracy, held_accuracy = [], []
 
     def tensor(x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=trainer.device)
@@ -140,9 +146,12 @@ def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int)
             real = trainer.wm.filter_frames(tensor(frames), tensor(prev), tensor(first))
         image = out["image"].float().cpu().numpy()  # (B, K, C, H, W) probabilities
         occ = image[:, :, list(OCCUPANCY_CHANNELS)].max(axis=2)  # (B, K, H, W)
-        i, u = occupancy_overlap(occ, occupied)  # (K,) pixel counts
-        inter, union = inter + i, union + u
-        counts = counts + score_counts(occ, occupied)
+        scores[""].add(occ, occupied)
+        last = frames[:, context - 1, list(OCCUPANCY_CHANNELS)].max(axis=1) / 255.0  # (B, H, W)
+        start = np.stack([seqs[s].poses[t] for s, t in part])  # (B, 3)
+        ahead = np.stack([np.stack(seqs[s].poses[t + 1 : t + 1 + k]) for s, t in part])
+        scores["hold_"].add(held(last, k), occupied)
+        scores["hold_ego_"].add(ego_compensated(last, start, ahead, frame), occupied)
         # (B, K) each; the whole BEV is scored against the agent's own frames
         errors["pixel_error_curve"].append(pixel_error(occ[:, :, None] * 255.0, truth[:, :, None]))
         future = frames[:, context:]
@@ -151,12 +160,15 @@ def _predict(trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int)
         errors["pixel_error_single_step"].append(pixel_error(one_step * 255.0, future))
         posterior = real["z"][:, context:].cpu().numpy()
         accuracy.append(latent_accuracy(out["z"].cpu().numpy(), posterior))  # (B, K)
+        context_z = real["z"][:, context - 1 : context].cpu().numpy()  # (B, 1, S) held
+        held_accuracy.append(latent_accuracy(context_z, posterior))
         if example is None:
             example = {"context": frames[0, :context], "predicted": image[0], "truth": truth[0]}
     return {
-        "iou": pooled_iou(inter, union),  # (K,)
-        "occupancy_ap": average_precision(counts),  # (K,)
+        **{f"{prefix}iou": score.iou() for prefix, score in scores.items()},  # (K,) each
+        **{f"{prefix}occupancy_ap": score.average_precision() for prefix, score in scores.items()},
         "latent_accuracy": np.concatenate(accuracy),  # (N, K) percent
+        "hold_latent_accuracy": np.concatenate(held_accuracy),  # (N, K) percent
         **{key: np.concatenate(e) for key, e in errors.items()},  # (N, K) each
         "example": example,
         "starts": len(starts),
@@ -186,15 +198,20 @@ def _drive(
     open_seqs: dict[str, Sequence] = {}  # agent name -> its sequence in this episode
     cache: dict[str, Any] = {"step": None}
 
-    def truth_of(name: str) -> np.ndarray:
+    def truth_of(name: str) -> tuple[np.ndarray, np.ndarray]:
+        """The agent's full-observation occupancy (H, W) and its pose (3,) this step."""
         state = rt.env.world_state
         if cache["step"] is None:
             truth_observer.reset(state)
         if cache["step"] != state.step:
             batch = truth_observer.observe(state)
-            cache.update(step=state.step, views=batch)
-        full = cache["views"][vehicle_id(name)][None]
-        return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]]
+            rows = {int(v): r for r, v in enumerate(state.ids)}
+            cache.update(step=state.step, views=batch, rows=rows)
+        vid = vehicle_id(name)
+        full = cache["views"][vid][None]
+        row = cache["rows"][vid]
+        pose = np.array([*state.pos[row], state.yaw[row]])
+        return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]], pose
 
     def tap(batch: Transitions) -> None:
         rows = zip(batch.names, batch.image, batch.action, batch.is_first, strict=True)
@@ -205,7 +222,9 @@ def _drive(
             seq = open_seqs[name]
             seq.images.append(img)
             seq.actions.append(int(act))
-            seq.truth.append(truth_of(name))
+            truth, pose = truth_of(name)
+            seq.truth.append(truth)
+            seq.poses.append(pose)
 
     if record:
         truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
@@ -273,7 +292,8 @@ def measure(
     }
     pred: dict[str, Any] = {}
     if prediction:
-        pred = _predict(trainer, seqs, ecfg.context, max(ecfg.horizons))
+        frame = BevFrame(cfg.model.image, cfg.bev.meters, cfg.bev.ego_offset)
+        pred = _predict(trainer, seqs, ecfg.context, max(ecfg.horizons), frame)
         metrics["prediction_drive"] = ecfg.prediction_drive
         metrics["prediction_starts"] = pred.get("starts", 0)
         if pred:
@@ -284,12 +304,16 @@ def measure(
 def _prediction_metrics(pred: dict[str, Any], horizons) -> dict[str, Any]:
     """The metrics.json entries of a prediction record: at each horizon, and curves."""
     out: dict[str, Any] = {}
-    accuracy = pred["latent_accuracy"].mean(axis=0)  # (K,) percent over all windows
-    for h in horizons:
-        out[f"iou@{h}"] = float(pred["iou"][h - 1])
-        out[f"latent_accuracy@{h}"] = float(accuracy[h - 1])
-        if np.isfinite(pred["occupancy_ap"][h - 1]):  # undefined with no vehicle pixel
-            out[f"occupancy_ap@{h}"] = float(pred["occupancy_ap"][h - 1])
+    for prefix in ("", "hold_"):
+        accuracy = pred[f"{prefix}latent_accuracy"].mean(axis=0)  # (K,) % over all windows
+        for h in horizons:
+            out[f"{prefix}latent_accuracy@{h}"] = float(accuracy[h - 1])
+    for prefix in ("", *FLOORS):
+        for h in horizons:
+            out[f"{prefix}iou@{h}"] = float(pred[f"{prefix}iou"][h - 1])
+            ap = pred[f"{prefix}occupancy_ap"][h - 1]
+            if np.isfinite(ap):  # undefined with no vehicle pixel
+                out[f"{prefix}occupancy_ap@{h}"] = float(ap)
     for key in PREDICTION_CURVES:
         out[key] = pred[key].mean(axis=0).tolist()
     return out
@@ -352,14 +376,26 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
     ]
     if m.get("collapsed"):
         rows.append(["evaluates as one action (collapsed)", f"{m['action_share']:.1f} %"])
+    drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}[m["prediction_drive"]]
+    rows.append([f"prediction windows (on the {drive})", m["prediction_starts"]])
+    head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "
+    head += f"{m['steps']} steps, traffic seed {m['eval_seed']}\n\n"
+    prediction = []
     for name, key in (
         ("latent accuracy (% of the 32 latents)", "latent_accuracy"),
         ("vehicle-occupancy IoU", "iou"),
         ("vehicle-occupancy average precision", "occupancy_ap"),
     ):
-        rows += [[f"{name} at {h} steps", m[f"{key}@{h}"]] for h in horizons if f"{key}@{h}" in m]
-    drive = {"keep": "keep-lane drive", "policy": "the policy's drive"}[m["prediction_drive"]]
-    rows.append([f"prediction windows (on the {drive})", m["prediction_starts"]])
-    head = f"# Evaluation of {m['run']}\n\nsetting `{m['setting']}`, map `{m['map']}`, "
-    head += f"{m['steps']} steps, traffic seed {m['eval_seed']}\n\n"
-    return head + markdown_table(["metric", "value"], rows)
+        for h in horizons:
+            if f"{key}@{h}" in m:
+                floors = [_or_dash(m.get(f"{p}{key}@{h}")) for p in FLOORS]
+                prediction.append([f"{name} at {h} steps", m[f"{key}@{h}"], *floors])
+    if not prediction:
+        return head + markdown_table(["metric", "value"], rows)
+    floor_head = ["last frame held", "held, ego motion compensated"]
+    return (
+        head
+        + markdown_table(["metric", "value"], rows)
+        + "\nPrediction, beside the persistence baselines from the same starts:\n\n"
+        + markdown_table(["metric", "world model", *floor_head], prediction)
+    )

@@ -237,3 +237,23 @@ def average_precision(counts: np.ndarray) -> np.ndarray:
     total = pos.sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return (pos * precision).sum(-1) / np.where(total > 0, total, np.nan)
+
+
+class OccupancyScore:
+    """IoU and average precision of occupancy predictions, pooled over every batch added
+    (``occupancy_overlap``, ``score_counts``): one per predictor scored."""
+
+    def __init__(self) -> None:
+        self.inter, self.union, self.counts = 0, 0, 0
+
+    def add(self, prob: np.ndarray, true: np.ndarray) -> None:
+        """prob, true (B, K, H, W) in [0, 1]."""
+        i, u = occupancy_overlap(prob, true)
+        self.inter, self.union = self.inter + i, self.union + u
+        self.counts = self.counts + score_counts(prob, true)
+
+    def iou(self) -> np.ndarray:
+        return pooled_iou(self.inter, self.union)  # (K,)
+
+    def average_precision(self) -> np.ndarray:
+        return average_precision(self.counts)  # (K,)
