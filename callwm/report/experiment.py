@@ -21,7 +21,13 @@ from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
 from callwm.io import atomic_write_text  # noqa: E402
 from callwm.layout import ExperimentDir, RunDir  # noqa: E402
-from callwm.report.intervals import cell, paired_difference, run_interval  # noqa: E402
+from callwm.report.intervals import (  # noqa: E402
+    Interval,
+    cell,
+    paired_difference,
+    run_interval,
+    seed_interval,
+)
 from callwm.report.paper import (  # noqa: E402
     ACCURACY_DIFFERENCE,
     TESTING_DIFFERENCE,
@@ -249,6 +255,7 @@ def write_report(
     ]
     lines += ["## Vehicle-occupancy prediction", "", markdown_table(header, rows)]
     lines += [OCCUPANCY_NOTE, ""]
+    lines += _against_persistence(metrics, horizons)
 
     figure = _horizon_curves(
         metrics,
@@ -280,6 +287,70 @@ def write_report(
                 lines += _section(f"BEV prediction, {label(s)}", figure)
     atomic_write_text(experiment.report, "\n".join(lines) + "\n")
     return experiment.report
+
+
+FLOORS = {"hold_": "held", "hold_ego_": "held, ego-compensated"}  # callwm.marl.persistence
+PERSISTENCE_NOTE = (
+    "Persistence baselines, scored from the same starts against the same truth: the last"
+    " observed frame held (`held`), and held with the ego's own motion compensated"
+    " (`held, ego-compensated`). `model - floor`: the world model's IoU minus the better"
+    " of the two, per run, mean and 95 % interval over seeds."
+)
+
+
+def persistence_margin(ms: list[dict[str, Any]], key: str, h: int) -> Interval | None:
+    """The world model's ``key@h`` minus the better persistence baseline's, per run,
+    with its interval over seeds; None where no run has both."""
+    margins = []
+    for m in ms:
+        floors = [m.get(f"{p}{key}@{h}") for p in FLOORS]
+        if m.get(f"{key}@{h}") is not None and all(f is not None for f in floors):
+            margins.append(m[f"{key}@{h}"] - max(floors))
+    return seed_interval(margins)
+
+
+def _against_persistence(metrics: dict[str, list[dict[str, Any]]], horizons) -> list[str]:
+    """Each setting's occupancy IoU beside the persistence baselines' (``FLOORS``)."""
+    if not any(f"hold_iou@{h}" in m for ms in metrics.values() for m in ms for h in horizons):
+        return []
+    header = ["setting"]
+    for h in horizons:
+        header += [f"IoU @{h}: {name}" for name in FLOORS.values()] + [f"model - floor @{h}"]
+    rows = []
+    for s, ms in metrics.items():
+        row = [label(s)]
+        for h in horizons:
+            row += [_cell(ms, f"{p}iou@{h}") for p in FLOORS]
+            row.append(cell(persistence_margin(ms, "iou", h)))
+        rows.append(row)
+    return ["## Prediction against persistence", "", markdown_table(header, rows)] + [
+        PERSISTENCE_NOTE,
+        "",
+    ]
+
+
+def _beats_persistence(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
+    """A sentence: at which horizons each setting's IoU beats the persistence baseline
+    (its margin's interval above 0)."""
+    said = []
+    for s, ms in metrics.items():
+        margins = {h: persistence_margin(ms, "iou", h) for h in horizons}
+        known = [iv for iv in margins.values() if iv is not None]
+        if not known:
+            continue
+        if all(iv.low == iv.high for iv in known):
+            said.append(f"{label(s)} not resolved (one seed: no interval)")
+            continue
+        ahead = [str(h) for h, iv in margins.items() if iv is not None and iv.low > 0]
+        said.append(f"{label(s)} at {', '.join(ahead) if ahead else 'no horizon'}")
+    if not said:
+        return ""
+    return (
+        " Vehicle-occupancy IoU above the persistence baseline (the better of the last"
+        " frame held and held with the ego's motion; interval over seeds above 0), in steps: "
+        + "; ".join(said)
+        + "."
+    )
 
 
 def _section(title: str, figure: Path, alt: str = "") -> list[str]:
@@ -424,6 +495,7 @@ def finding(metrics: dict[str, list[dict[str, Any]]], horizons) -> str:
             " this run cannot tell the settings apart on prediction; train longer"
             " (train.steps) or with a larger model."
         )
+    text += _beats_persistence(metrics, horizons)
     collapsed = collapsed_runs(metrics)
     if collapsed:
         text += " Evaluates as one action, whatever it sees: " + "; ".join(collapsed) + "."

@@ -59,3 +59,19 @@ def test_finding_flags_collapsed_policies_and_empty_predictions():
     )
     assert "one seed and no episode records: no interval" in text  # IoU with one seed
     assert finding({"lsi": [_m(1, 1)]}, [5]).startswith("LSI and local were not both run")
+
+
+def test_finding_says_where_each_setting_beats_holding_its_last_frame():
+    def floors(held, moved):
+        return {"hold_iou@5": held, "hold_ego_iou@5": moved}
+
+    metrics = {  # lsi beats the better floor in both seeds, local only in one
+        "lsi": [_m(1, 5, 0.30, **floors(0.2, 0.25)), _m(2, 5, 0.32, **floors(0.2, 0.22))],
+        "local": [_m(1, 5, 0.20, **floors(0.1, 0.25)), _m(2, 5, 0.30, **floors(0.2, 0.22))],
+    }
+    text = finding(metrics, [5])
+    assert "IoU above the persistence baseline" in text
+    assert "LSI (CALL) at 5;" in text and "Local obs. at no horizon" in text
+    one = {s: ms[:1] for s, ms in metrics.items()}  # one seed ranks nothing
+    assert "LSI (CALL) not resolved (one seed: no interval)" in finding(one, [5])
+    assert "persistence" not in finding({s: [_m(1, 5)] for s in ("lsi", "local")}, [5])
