@@ -39,6 +39,9 @@ def compare(data: dict) -> str:
     header = ["setting", "success %", "collision %", "return", "TTC closing in (s)"]
     header += ["MB / 0.1 s", *[f"latent acc. @{h} %" for h in meta["horizons"]]]
     header += [f"IoU @{k.split('@')[1]}" for k in iou]
+    # the persistence baseline (the last frame held with the ego's motion), where filed
+    floor = [f"hold_ego_{k}" for k in iou if any(f"hold_ego_{k}" in m for m in _all(settings))]
+    header += [f"held frame IoU @{k.split('@')[1]}" for k in floor]
     header += ["paper: success / MB / " + " / ".join(f"@{h}" for h in meta["horizons"])]
     digits = {"bandwidth_mb": 4, "collision_rate": 2, "avg_ttc_closing": 2}
     rows = []
@@ -47,10 +50,15 @@ def compare(data: dict) -> str:
         rows.append(
             [s]
             + [cell(ms, k, digits.get(k, 1)) for k in (*COMPARE_KEYS, *acc)]
-            + [mean_std([m.get(k) for m in ms], 3) for k in iou]
+            + [mean_std([m.get(k) for m in ms], 3) for k in (*iou, *floor)]
             + [paper_cell(s, ("success_rate", "bandwidth_mb", *acc))]
         )
     return table(header, rows) + source(data)
+
+
+def _all(settings: dict[str, list[dict]]) -> list[dict]:
+    """Every run's metrics on every road."""
+    return [m for runs in settings.values() for r in runs for m in r["roads"].values()]
 
 
 def rise(data: dict) -> str:
