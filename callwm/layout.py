@@ -115,6 +115,12 @@ class RunDir(EvalDir, _Made):
         return self.path / "ranges.json"
 
     @property
+    def range_decisions(self) -> Path:
+        """One JSON record per decision of an adapting range policy: each slot's window
+        error and its range before and after (``callwm.comm.ranges.Decision``)."""
+        return self.path / "range_decisions.jsonl"
+
+    @property
     def curves(self) -> Path:
         """One JSON record per log interval (the report's learning curves)."""
         return self.path / "curves.jsonl"
@@ -169,7 +175,7 @@ class RunDir(EvalDir, _Made):
 
 
 class ExperimentDir(_Made):
-    """An experiment (``callwm compare``, ``callwm sweep``): its runs and its report."""
+    """An experiment (``callwm compare``, ``sweep``, ``frontier``): its runs and its report."""
 
     @property
     def report(self) -> Path:
@@ -188,6 +194,16 @@ class ExperimentDir(_Made):
     @property
     def sweep_figure(self) -> Path:
         return self.path / "sweep.png"
+
+    @property
+    def frontier_table(self) -> Path:
+        """``callwm frontier``'s points (each metric's interval over the seeds) and its
+        comparison of call with the fixed-range curve."""
+        return self.path / "frontier.json"
+
+    @property
+    def frontier_figure(self) -> Path:
+        return self.path / "frontier.png"
 
     @property
     def runs(self) -> Path:

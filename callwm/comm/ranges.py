@@ -22,6 +22,7 @@ measure fed to ``observe`` (``callwm.comm.error``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -31,10 +32,30 @@ from callwm.errors import UserError
 from callwm.registry import RANGE_POLICIES
 
 
+@dataclass(frozen=True)
+class Decision:
+    """One decision of an adapting policy, per range it keeps (one per slot, or one for
+    the population): the mean error of the window it was decided on (NaN: no error
+    observed, the range kept), and the range before and after."""
+
+    errors: list[float]
+    before: list[float]
+    after: list[float]
+    first_slot: int = 0  # the run's slot of the first range (a Ray worker's offset)
+
+    def record(self, step: int) -> dict[str, Any]:
+        """The JSON line of this decision, taken at the run's env step ``step``."""
+        nan_free = [None if np.isnan(e) else e for e in self.errors]
+        return {"step": step, "first_slot": self.first_slot, "errors": nan_free,
+                "before": self.before, "after": self.after}  # fmt: skip
+
+
 class RangePolicy:
-    """A static range for every slot; subclasses that adapt override ``observe``."""
+    """A static range for every slot; subclasses that adapt override ``observe``.
+    ``decision`` is the decision the latest ``observe`` took (None: it took none)."""
 
     name: ClassVar[str]
+    decision: Decision | None = None
 
     def __init__(self, cfg: CommConfig, slots: int) -> None:
         self.cfg, self.slots = cfg, slots
@@ -151,9 +172,11 @@ class CallRange(RangePolicy):
             self._sum += np.where(seen, errors, 0.0)
             self._count += seen
         self.step += 1
+        self.decision = None
         if self.step % self.cfg.eval_every == 0:
             err = self.window_error()
-            self._ranges = self._decide(self._ranges, err)
+            before, self._ranges = self._ranges, self._decide(self._ranges, err)
+            self.decision = Decision(err.tolist(), before.tolist(), self._ranges.tolist())
             self._sum[:], self._count[:] = 0.0, 0
 
     def _decide(self, r: np.ndarray, err: np.ndarray) -> np.ndarray:

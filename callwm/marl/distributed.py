@@ -28,7 +28,7 @@ import os
 import socket
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -304,6 +304,8 @@ class OnRay:
                 t = time.perf_counter()
                 for batch in batches:
                     batch.add_to(learner.replay, first_stream=w * agents)
+                if step_log.decision is not None:  # worker w keeps the run's slots w * agents on
+                    step_log.decision = replace(step_log.decision, first_slot=w * agents)
                 curriculum.apply(learner.step)
                 yield step_log
                 learning += time.perf_counter() - t

@@ -43,9 +43,10 @@ class _Window:
         return out
 
 
-def _truncate_curves(path: Path, step: int) -> None:
-    """Drop curve records written after the checkpoint a resumed run restarts from, and a
-    last line torn by a kill mid-write (the checkpoint decides where the run goes on)."""
+def _truncate_records(path: Path, step: int) -> None:
+    """Drop the records (curves, range decisions) written after the checkpoint a resumed
+    run restarts from, and a last line torn by a kill mid-write (the checkpoint decides
+    where the run goes on)."""
     if not path.is_file():
         return
     lines = path.read_text().splitlines()
@@ -59,7 +60,7 @@ def _truncate_curves(path: Path, step: int) -> None:
             if n == len(lines):
                 log.warning("%s: dropped a torn last line (%d bytes)", path, len(line))
                 break
-            raise UserError(f"'{path}' is damaged: line {n} is not a curve record") from None
+            raise UserError(f"'{path}' is damaged: line {n} is not a step's record") from None
         if record["step"] <= step:
             keep.append(line)
     atomic_write_text(path, "".join(line + "\n" for line in keep))
@@ -117,7 +118,8 @@ class Learner:
                 f"was its config.yaml edited?"
             )
         self.replay = replay
-        _truncate_curves(self.run.curves, self.step)  # the curves go back to the checkpoint
+        for records in (self.run.curves, self.run.range_decisions):  # back to the checkpoint
+            _truncate_records(records, self.step)
         log.info("resuming %s from step %d (%s)", self.run_dir, self.step, folder.path.name)
 
     # ------------------------------------------------------------------ the loop's steps
@@ -142,14 +144,18 @@ class Learner:
             window.add(k, [v])
         for k, v in out_log.reward_terms.items():
             window.add(f"reward/{k}", v)
+        if out_log.decision is not None:
+            with open(self.run.range_decisions, "a") as f:
+                f.write(json.dumps(out_log.decision.record(self.step)) + "\n")
         tcfg = self.tcfg
         if not prefill and self.replay.can_sample(tcfg.length):
             if self.trainer.updates == 0:
                 self._pretrain()
             self.owed += tcfg.train_ratio * out_log.agents / (tcfg.batch * tcfg.length)
+            behavior = tcfg.mode == "full"  # world_model: the world model's update alone
             while self.owed >= 1.0:
                 batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
-                for k, v in self.trainer.update(batch).items():
+                for k, v in self.trainer.update(batch, behavior=behavior).items():
                     window.add(k, [v])
                 self.owed -= 1.0
 

@@ -30,13 +30,14 @@ from typing import Any
 import numpy as np
 
 from callwm.comm.latent_view import model_input
-from callwm.comm.ranges import make_range_policy
+from callwm.comm.ranges import Decision, make_range_policy
 from callwm.comm.sharing import Sharing
 from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import restore_rng, saved_value
-from callwm.marl.metering import Metering, prediction_errors
+from callwm.marl.metering import Metering
+from callwm.marl.slot_errors import SlotErrors
 from callwm.sim.env import TrafficEnv, vehicle_id
 
 
@@ -77,6 +78,7 @@ class StepLog:
     episode_returns: list[float] = field(default_factory=list)
     episode_success: list[float] = field(default_factory=list)
     collisions: int = 0
+    decision: Decision | None = None  # the range policy's, when it took one this step
 
 
 @dataclass(frozen=True)
@@ -165,6 +167,7 @@ class Rollout:
         self.ranges = make_range_policy(cfg.comm, self.n)  # each slot's range, kept over lives
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self.errors = np.full(self.n, np.nan)  # (A,) the latest prediction errors
+        self.slot_errors = SlotErrors(cfg.comm, self.n)  # what measures them (comm.error)
 
     # ------------------------------------------------------------------ subscribers
 
@@ -256,9 +259,9 @@ class Rollout:
         """(A,) actions of every slot: random, sampled or the policy's mode, or ``fixed``
         for all (the world model still filters and the range policy still sees its
         errors, as under the policy)."""
-        errors = np.full(self.n, np.nan)  # (A,) NaN: no prediction for that slot
         if random:  # the prefill: no world-model step, no errors
-            self.ranges.observe(errors)
+            self.slot_errors.skip()
+            self.ranges.observe(np.full(self.n, np.nan))
             renew = self.hold_left <= 0  # each slot's random action, held train.prefill_hold
             self.held[renew] = self.rng.integers(self.actions, size=int(renew.sum()))
             self.hold_left[renew] = self.cfg.train.prefill_hold
@@ -267,14 +270,10 @@ class Rollout:
         action, self.state = self.trainer.policy_step(
             self.obs, self.state, self.prev_action, self.is_first, sample=explore
         )
-        live = np.flatnonzero(self.live)
-        if len(live):
-            errors[live] = prediction_errors(
-                self.trainer.wm, self.state.index(live), self.obs[live], self.cfg.comm.error
-            )
-        errors[self.is_first] = np.nan  # nothing was predicted for a first step
-        self.errors = errors
-        self.ranges.observe(errors)
+        self.errors = self.slot_errors(
+            self.trainer.wm, self.state, self.obs, self.prev_action, self.is_first, self.live
+        )
+        self.ranges.observe(self.errors)
         if fixed is not None:
             return np.full(self.n, fixed, np.int64)
         return action.cpu().numpy()
@@ -292,6 +291,8 @@ class Rollout:
         obs, rewards, term, trunc, infos = self.env.step(actions)
         self.running = bool(self.env.agents)
         log = StepLog(agents=len(names), sent_bytes=self.metering.step_bytes(self.env.world_state))
+        if self.sharing.uses_ranges:  # where the ranges decide what the agents receive
+            log.decision = self.ranges.decision
         log.comm = {**self.metering.metrics(), **self._comm_metrics()}
 
         # transitions of the agents that acted

@@ -16,6 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
 
 from callwm.bev.frame import OCCUPANCY_CHANNELS  # noqa: E402
 from callwm.bev.rgb import to_rgb  # noqa: E402
@@ -209,6 +210,8 @@ def write_report(
             )
             lines += _section(title, fig_dir / name, title)
 
+    lines += _slot_ranges(runs, fig_dir)
+
     header = [
         "setting",
         "success rate (%)",
@@ -287,6 +290,45 @@ def write_report(
                 lines += _section(f"BEV prediction, {label(s)}", figure)
     atomic_write_text(experiment.report, "\n".join(lines) + "\n")
     return experiment.report
+
+
+def _slot_ranges(runs: dict[str, list[Path]], fig_dir: Path) -> list[str]:
+    """Per setting whose ranges adapt, its first run's range decisions: each slot's
+    range and the window error it was decided on, against training steps, with c."""
+    lines = []
+    for s, dirs in runs.items():
+        run = RunDir(dirs[0]) if dirs else None
+        if run is None or not run.range_decisions.is_file():
+            continue
+        records = [json.loads(line) for line in run.range_decisions.read_text().splitlines()]
+        if not records:
+            continue
+        comm = yaml.safe_load(run.config.read_text())["comm"]
+        step = np.array([r["step"] for r in records])
+        first = records[0]["first_slot"]
+        errors = np.array([[np.nan if e is None else e for e in r["errors"]] for r in records])
+        after = np.array([r["after"] for r in records])
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+        for k in range(after.shape[1]):
+            name = f"slot {first + k}" if after.shape[1] > 1 else "population"
+            top.step(step, after[:, k], where="post", label=name)
+            bottom.plot(step, errors[:, k], ".-", markersize=3, label=name)
+        bottom.axhline(comm["c"], color="k", linestyle="--", linewidth=1, label=f"c = {comm['c']}")
+        top.set_ylabel("range (m)")
+        bottom.set_ylabel(f"window error ({comm['error']})")
+        bottom.set_xlabel("env step")
+        bottom.legend(fontsize="x-small", ncol=4)
+        title = f"{label(s)}: range and prediction error per slot"
+        fig.suptitle(title)
+        name = f"slot_ranges_{s}.png"
+        save_figure(fig, fig_dir / name)
+        lines += _section(title, fig_dir / name, title)
+        lines += [
+            f"Each dot is one decision window of `comm.eval_every` steps ({run.path.name}):"
+            " a slot whose mean error lies above c widens by `comm.range_step`.",
+            "",
+        ]
+    return lines
 
 
 FLOORS = {"hold_": "held", "hold_ego_": "held, ego-compensated"}  # callwm.marl.persistence

@@ -25,6 +25,8 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
         "## Pixel error of the whole BEV",
         "## Finding",
         "## Generalisation to other roads",
+        "## Prediction against persistence",
+        "## LSI (CALL): range and prediction error per slot",
     ):
         assert heading in report
     for column in ("avg TTC, every step (s)", "avg TTC, closing in (s)", "latent accuracy @5 (%)"):
@@ -33,7 +35,7 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
     assert "LSI against Local obs.: success " in report  # a paired difference, with interval
     assert "95 % interval" in report
     figures = ("learning_curves.png", "prediction_error.png", "bev_pixel_error.png")
-    for fig in (*figures, "prediction_strip_lsi.png"):
+    for fig in (*figures, "prediction_strip_lsi.png", "slot_ranges_lsi.png"):
         assert (out / "figures" / fig).read_bytes()[:4] == b"\x89PNG"
     for setting in ("local", "lsi"):
         run = out / "runs" / f"{setting}-seed0"
@@ -45,6 +47,7 @@ def test_smoke_compare_trains_evaluates_and_reports(smoke_cfg, tmp_path):
         for h in smoke_cfg.eval.horizons:
             assert 0.0 <= m[f"iou@{h}"] <= 1.0 and 0.0 <= m[f"occupancy_ap@{h}"] <= 1.0
             assert 0.0 <= m[f"latent_accuracy@{h}"] <= 100.0
+            assert 0.0 <= m[f"hold_iou@{h}"] <= 1.0 and 0.0 <= m[f"hold_ego_iou@{h}"] <= 1.0
         k = max(smoke_cfg.eval.horizons)
         for curve in ("pixel_error_curve", "pixel_error_accumulated", "pixel_error_single_step"):
             assert len(m[curve]) == k and all(0.0 <= e <= 255.0 for e in m[curve])

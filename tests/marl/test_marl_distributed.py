@@ -157,6 +157,9 @@ def test_the_driver_validates_and_ends_with_the_selected_policy(ray, smoke_cfg, 
     summary = json.loads((run_dir / "train_summary.json").read_text())
     assert summary["selected_step"] == record["best"]["step"]
     assert (run_dir / "model.pt").read_bytes() == (run_dir / "best.pt").read_bytes()
+    # each worker's range decisions name the run's slots its own slots are
+    lines = (run_dir / "range_decisions.jsonl").read_text().splitlines()
+    assert {json.loads(line)["first_slot"] for line in lines} == {0, cfg.sim.agents}
 
 
 def test_resume_with_another_worker_count_is_a_clear_error(two_workers, tmp_path):

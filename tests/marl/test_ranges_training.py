@@ -79,3 +79,27 @@ def test_oracle_follows_the_same_ranges_as_lsi(tmp_path):
         assert sent > 0  # oracle: what its sharing would cost as raw-BEV messages
     assert np.array_equal(ranges["lsi"], ranges["oracle"])
     assert ranges["lsi"][-1].min() > 5.0  # they did adapt
+
+
+def _decisions(run):
+    return [json.loads(line) for line in (run / "range_decisions.jsonl").read_text().splitlines()]
+
+
+def test_each_decision_records_every_slots_error_and_range(tmp_path):
+    run = train(smoke(tmp_path, "comm.c=0", "comm.range_max=100"), out=tmp_path / "run")
+    records = _decisions(run)
+    assert [r["step"] for r in records] == list(range(5, 61, 5))  # every comm.eval_every
+    for r in records:
+        assert len(r["errors"]) == len(r["before"]) == len(r["after"]) == 2
+        for err, before, after in zip(r["errors"], r["before"], r["after"], strict=True):
+            assert after == (before + 5.0 if err is not None and err > 0 else before)
+    assert all(e is None for e in records[0]["errors"])  # the prefill predicts nothing
+    assert records[-1]["after"] == load_ranges(run)["ranges"]
+    # a resume drops the decisions after its checkpoint and takes them again (on new
+    # episodes, so with other errors)
+    (run / "checkpoints" / "latest").write_text("step-000000030\n")
+    (run / "model.pt").unlink()
+    train(None, resume=run)
+    again = _decisions(run)
+    assert again[:6] == records[:6]
+    assert [(r["step"], r["after"]) for r in again] == [(r["step"], r["after"]) for r in records]
