@@ -102,8 +102,11 @@ class CommConfig:
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
     c: float = 4.0  # prediction-error threshold, in the unit of `error` (docs/communication.md)
-    # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| or BEV pixel MAE
-    error: Literal["kl", "latent", "bev"] = "kl"
+    # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| one step ahead, BEV
+    # pixel MAE, or the paper's ||X_hat - X|| over the last error_window steps
+    error: Literal["kl", "latent", "bev", "paper"] = "kl"
+    error_window: int = 10  # paper: K, the steps its open-loop predictions span
+    intention_weight: float = 1.0  # paper: weight of the ego-route pixels' squared error
     eval_every: int = 20  # training steps between range decisions (the mean error of those)
     range_scope: Literal["slot", "population"] = "slot"  # a range per agent slot, or one for all
     narrow_below: float | None = None  # beyond the paper: shrink r_i when error < this
@@ -273,6 +276,8 @@ RANGES: dict[str, str] = {
     "comm.fixed_range": "[0, 10000]",
     "comm.c": "[0, 1000000]",
     "comm.eval_every": "[1, 1000000]",
+    "comm.error_window": "[1, 1000]",
+    "comm.intention_weight": "[0, 1000000]",
     "comm.narrow_below": "[0, 1000000]",
     "comm.tag_bytes": "[8, 32]",
     "comm.keyframe_every": "[1, 100000]",

@@ -16,6 +16,14 @@ error that no accuracy gets below.
   32 m window) adds d^2.
 - ``bev_error`` (``bev``): the appendix's pixel error, the mean over pixels and channels
   of |P - G| with masks on a 0-255 scale, in grey levels per pixel.
+- ``paper_error`` (``paper``): Algorithm 1's E = ||X_hat - X|| over the last K steps
+  (``comm.error_window``): X_hat the latent states the world model predicted open loop
+  from the posterior K steps back under the actions then taken, with the intention it
+  predicted (the ego-route channel decoded from those states, probabilities), X the
+  posterior modes then observed with the ego-route channel observed (0/1). The latent
+  term counts as in ``latent_error`` at every step; the intention term is the squared
+  error summed over the route pixels, times ``comm.intention_weight``
+  (``callwm.marl.prediction_window`` keeps each slot's history).
 
 c is compared with the mean of whichever measure ``comm.error`` names over each decision
 window (``callwm.comm.ranges``).
@@ -37,6 +45,13 @@ C_SWEEP: dict[str, tuple[float, ...]] = {
 }
 
 
+def latent_sq(z_pred: np.ndarray, z_true: np.ndarray) -> np.ndarray:
+    """z_pred (A, ..., C) class probabilities, z_true (A, ...) the indices observed -> (A,)
+    the squared distance of the prediction from the one-hot observation, summed."""
+    d2 = (z_pred - np.eye(z_pred.shape[-1])[z_true]) ** 2
+    return d2.reshape(len(d2), -1).sum(axis=1)
+
+
 def latent_error(
     z_pred: np.ndarray,
     z_true: np.ndarray,
@@ -46,10 +61,29 @@ def latent_error(
 ) -> np.ndarray:
     """z_pred (A, G, C) class probabilities, z_true (A, G) indices, w_pred / w_true
     (A, W, 2) grid cells, w_valid (A, W) where both exist. Returns (A,)."""
-    onehot = np.eye(z_pred.shape[-1])[z_true]  # (A, G, C)
-    dz2 = ((z_pred - onehot) ** 2).sum(axis=(1, 2))
     dw2 = (((w_pred - w_true) ** 2).sum(axis=-1) * w_valid).sum(axis=1)
-    return np.sqrt(dz2 + dw2)
+    return np.sqrt(latent_sq(z_pred, z_true) + dw2)
+
+
+def route_sq(route_pred: np.ndarray, route_true: np.ndarray) -> np.ndarray:
+    """route_pred (A, ...) ego-route probabilities, route_true (A, ...) 0/1 -> (A,) the
+    squared error summed over the pixels."""
+    d2 = (route_pred - route_true) ** 2
+    return d2.reshape(len(d2), -1).sum(axis=1)
+
+
+def paper_error(
+    z_pred: np.ndarray,
+    z_true: np.ndarray,
+    route_pred: np.ndarray,
+    route_true: np.ndarray,
+    weight: float,
+) -> np.ndarray:
+    """z_pred (A, K, G, C) class probabilities predicted for each of the last K steps,
+    z_true (A, K, G) the posterior modes observed, route_pred (A, K, H, W) the ego-route
+    channel predicted (probabilities), route_true (A, K, H, W) observed (0/1), ``weight``
+    of the route term. Returns (A,)."""
+    return np.sqrt(latent_sq(z_pred, z_true) + weight * route_sq(route_pred, route_true))
 
 
 def kl_error(post_logp: np.ndarray, prior_logp: np.ndarray) -> np.ndarray:

@@ -16,48 +16,19 @@ Each step the rollout asks its setting's metering the bytes the step put on the 
 Who listens at what range, and the actions the fusion's senders follow, belong to the
 sharing side (``callwm.comm.sharing``). The ranges come from the rollout's range policy
 (``callwm.comm.ranges``), which the rollout feeds each training step with every agent's
-prediction error (``prediction_errors``; paper, "Prediction-Accuracy-Driven Information
-Sharing"): the world model's one-step prediction of the agent's latent state (the prior
-from h_t) against the posterior given what it then saw, measured as ``comm.error`` says
-(``callwm.comm.error``). The intention term of the ``latent`` error is zero here: an
-agent's planned waypoints are fixed between replans, so its own prediction of them is
-exact (docs/communication.md, "Range policies").
+prediction error (``callwm.marl.slot_errors``).
 """
 
 from __future__ import annotations
 
-import numpy as np
-import torch
-
 from callwm.bev.frame import CHANNELS
 from callwm.bev.observer import BevObserver
 from callwm.comm.bev_message import BevCodec
-from callwm.comm.error import bev_error, kl_error, latent_error
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.link import V2VLink, within_reach
 from callwm.config import Config
-from callwm.dreamer.protocol import State, WorldModelProtocol
 from callwm.settings import setting_named
 from callwm.sim.world_state import WorldState
-
-
-@torch.inference_mode()
-def prediction_errors(
-    wm: WorldModelProtocol, state: State, obs: np.ndarray, measure: str
-) -> np.ndarray:
-    """(A,) one-step prediction errors of posterior ``state`` (A,) given obs (A, C, H, W)."""
-    prior = wm.prior_logp(state.h)  # (A, S, K)
-    if measure == "bev":
-        mode = torch.nn.functional.one_hot(prior.argmax(-1), prior.shape[-1]).to(state.h.dtype)
-        pred = torch.sigmoid(wm.decode(mode, state.h).float()) * 255.0
-        return bev_error(pred.cpu().numpy(), obs)
-    post = wm.posterior_logp(torch.as_tensor(obs, device=state.h.device), state.h)
-    post, prior = post.float().cpu().numpy(), prior.float().cpu().numpy()
-    if measure == "kl":
-        return kl_error(post, prior)
-    z = post.argmax(-1)  # (A, S) the posterior's mode
-    none = np.zeros((len(z), 1, 2))
-    return latent_error(np.exp(prior), z, none, none, np.zeros((len(z), 1), bool))
 
 
 class Metering:
