@@ -200,6 +200,10 @@ class TrainConfig:
     chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
     # stages by training step (vehicles, ego path, waypoints; docs/training.md, "Curriculum")
     curriculum: tuple[CurriculumStage, ...] = ()
+    # full: the world model and the actor-critic learn, the actor drives; world_model:
+    # after the random prefill every agent keeps its lane and speed and only the world
+    # model learns (the prediction axes of callwm frontier, docs/frontier.md)
+    mode: Literal["full", "world_model"] = "full"
 
 
 @dataclass
@@ -555,6 +559,11 @@ def validate(cfg: Config) -> None:
             f"raise train.replay_capacity or lower train.length"
         )
     _check_curriculum(t.curriculum)
+    if t.mode == "world_model" and (t.workers > 0 or t.validate_every > 0):
+        raise ConfigError(
+            "train.mode=world_model trains no policy, in process: set train.workers=0 "
+            "and train.validate_every=0"
+        )
 
 
 def _check_curriculum(stages: tuple[CurriculumStage, ...]) -> None:

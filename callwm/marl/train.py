@@ -25,6 +25,7 @@ from callwm.marl.loop import run
 from callwm.marl.rollout import Rollout, StepLog
 from callwm.marl.runtime import build_runtime
 from callwm.runs import refuse_existing_run
+from callwm.sim.dynamics import IDLE
 
 # sees the learner and the rollout after every env step; True ends training there
 StepHook = Callable[[Learner, Rollout], bool]
@@ -71,6 +72,8 @@ class InProcess:
         self.trainer = self.rt.trainer
         self.streams = cfg.sim.agents
         self.label = f"train {cfg.setting}"
+        # world_model: after the prefill every agent keeps its lane and speed
+        self.driver = IDLE if cfg.train.mode == "world_model" else None
 
     def __enter__(self) -> InProcess:
         return self
@@ -88,7 +91,7 @@ class InProcess:
         self.rollout.on_step(lambda batch: batch.add_to(learner.replay))
         while learner.step < self.cfg.train.steps:
             curriculum.apply(learner.step, self.rollout)
-            yield self.rollout.step(explore=True, random=learner.prefill)
+            yield self.rollout.step(explore=True, random=learner.prefill, fixed=self.driver)
             if self.on_step is not None and self.on_step(learner, self.rollout):
                 return
 
