@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "evaluate a trained run: success, TTC, collisions, bandwidth, prediction accuracy",
     "compare": "train and evaluate every information setting; write the report",
     "sweep": "sweep one config value (e.g. comm.c) and plot return and bandwidth",
+    "frontier": "fixed ranges against call: prediction accuracy against bandwidth",
     "render": "render agents' BEVs and a top-down overview to a GIF, an MP4 or a PNG",
     "bench": "benchmarks (throughput, a learning curve), printed as JSON",
     "maps": "list, import and show road networks",
