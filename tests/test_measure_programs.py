@@ -44,7 +44,7 @@ def test_every_program_is_run_here():
 
 
 ARGS = {
-    "errors": lambda run: [str(run), "--steps", "10"],
+    "errors": lambda run: [str(run), "--checkpoints", "--steps", "12", "--window", "3"],
     "keyframe_drift": lambda run: ["--steps", "10", "--sizes", "XS"],
     "policy_misses": lambda run: [str(run), "--steps", "40"],
     "reward_learning": lambda run: [
@@ -60,10 +60,14 @@ ARGS = {
 }
 
 
-def test_errors_reports_each_measure(smoke_run):
+def test_errors_reports_each_measure_per_model_and_their_separation(smoke_run):
     out = _run("errors", *ARGS["errors"](smoke_run))
-    assert set(out["measures"]) == {"kl", "latent", "latent_sampled"}
-    assert out["measures"]["kl"]["step_mean"] > 0
+    assert [m["step"] for m in out["models"]] == [30]  # the final model (no earlier checkpoint)
+    measures = out["models"][0]["measures"]
+    paper = {"paper_w1", "paper_latent", "paper_route"}
+    assert set(measures) == {"kl", "latent", "bev", "iou", *paper}
+    assert measures["kl"]["step_mean"] > 0 and measures["paper_w1"]["step_mean"] > 0
+    assert set(out["separation"]) == set(measures) - {"iou"}
 
 
 def test_keyframe_drift_rolls_h_within_float16_rounding(smoke_run):

@@ -9,7 +9,16 @@ import re
 from collections.abc import Callable
 
 from scripts.filing import read
-from scripts.renderers import bench, compare, flood, information, keyframes, learn, misses
+from scripts.renderers import (
+    bench,
+    compare,
+    errors,
+    flood,
+    information,
+    keyframes,
+    learn,
+    misses,
+)
 
 BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", re.S)
 
@@ -32,6 +41,8 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "learn": learn.learn,
     "route_reward": misses.route_reward,
     "policy_misses": misses.policy_misses,
+    "range_errors": errors.range_errors,
+    "error_separation": errors.error_separation,
 }
 SUMMARIES: dict[str, Callable[[list[dict]], str]] = {
     "budget": learn.budget,
