@@ -101,10 +101,10 @@ class CommConfig:
     range_step: float = 5.0  # m added when the prediction error exceeds c
     range_max: float = 60.0  # m: r_max
     fixed_range: float = 30.0  # m: range of the "fixed" policy
-    c: float = 4.0  # prediction-error threshold, in the unit of `error` (docs/communication.md)
-    # measure behind c: KL(posterior || prior) in nats, ||X_hat - X|| one step ahead, BEV
-    # pixel MAE, or the paper's ||X_hat - X|| over the last error_window steps
-    error: Literal["kl", "latent", "bev", "paper"] = "kl"
+    c: float = 21.0  # prediction-error threshold, in the unit of `error` (docs/communication.md)
+    # measure behind c: the paper's ||X_hat - X|| over the last error_window steps,
+    # KL(posterior || prior) in nats, ||X_hat - X|| one step ahead or BEV pixel MAE
+    error: Literal["paper", "kl", "latent", "bev"] = "paper"
     error_window: int = 10  # paper: K, the steps its open-loop predictions span
     intention_weight: float = 1.0  # paper: weight of the ego-route pixels' squared error
     eval_every: int = 20  # training steps between range decisions (the mean error of those)

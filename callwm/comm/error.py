@@ -1,29 +1,28 @@
 """Prediction-error measures that drive the CALL range policy.
 
-Each compares the world model's one-step prediction of an agent's latent state (the
-prior from h_t) with what the agent then saw (the posterior given its observation),
-distribution against distribution or mode against mode, never against a sampled z: a
-sample differs from any prediction by chance alone, which would put a floor under the
-error that no accuracy gets below.
+Each compares what the world model predicted of an agent's latent state with what the
+agent then saw (the posterior given its observation), distribution against distribution
+or mode against mode, never against a sampled z: a sample differs from any prediction by
+chance alone, which would put a floor under the error that no accuracy gets below.
 
-- ``kl_error`` (``comm.error: kl``, the default): KL(posterior || prior) summed over the
-  32 latents, in nats. 0 when the prediction is exact; it grows with every category the
-  observation made more (or less) likely than predicted.
+- ``paper_error`` (``comm.error: paper``, the default): Algorithm 1's E = ||X_hat - X||
+  over the last K steps (``comm.error_window``). X_hat: the latent states the world model
+  predicted open loop from the posterior K steps back under the actions then taken, and
+  the intention it predicted (the ego-route channel decoded from those states,
+  probabilities); X: the posterior modes then observed and the ego-route channel
+  observed (0/1). The latent term counts as in ``latent_error`` at every step, the
+  intention term is the squared error summed over the route pixels times
+  ``comm.intention_weight`` (``callwm.marl.slot_errors`` keeps each slot's history).
+- ``kl_error`` (``kl``): KL(posterior || prior) of one step (the prior from h_t), summed
+  over the 32 latents, in nats. 0 when the prediction is exact; it grows with every
+  category the observation made more (or less) likely than predicted.
 - ``latent_error`` (``latent``): the paper's E = ||X_hat - X|| for one step: X
   concatenates the one-hot posterior mode z (G x C) and the intention w (the waypoints as
   cells of the 128x128 waypoint grid). A wrong category of z adds 2 to the squared norm
   (less for a soft prediction), a waypoint off by d grid cells (d x 0.25 m at the default
   32 m window) adds d^2.
-- ``bev_error`` (``bev``): the appendix's pixel error, the mean over pixels and channels
-  of |P - G| with masks on a 0-255 scale, in grey levels per pixel.
-- ``paper_error`` (``paper``): Algorithm 1's E = ||X_hat - X|| over the last K steps
-  (``comm.error_window``): X_hat the latent states the world model predicted open loop
-  from the posterior K steps back under the actions then taken, with the intention it
-  predicted (the ego-route channel decoded from those states, probabilities), X the
-  posterior modes then observed with the ego-route channel observed (0/1). The latent
-  term counts as in ``latent_error`` at every step; the intention term is the squared
-  error summed over the route pixels, times ``comm.intention_weight``
-  (``callwm.marl.prediction_window`` keeps each slot's history).
+- ``bev_error`` (``bev``): the appendix's pixel error of one step, the mean over pixels
+  and channels of |P - G| with masks on a 0-255 scale, in grey levels per pixel.
 
 c is compared with the mean of whichever measure ``comm.error`` names over each decision
 window (``callwm.comm.ranges``).
@@ -34,11 +33,12 @@ from __future__ import annotations
 import numpy as np
 
 # c values ``callwm sweep --param comm.c`` takes without --values, per measure: from 0
-# (every window exceeds it: always widen) through the measured window means of a
-# ``quick`` model over training (results/2026-12-15-range-error.json,
-# results/2026-12-15-quick-lsi-ranges.json: the KL rises from about 1 to 11 nats as the
-# model learns) to above any of them (never widen)
+# (every window exceeds it: always widen) through the window means of ``quick`` models
+# over training (results/2026-12-21-range-error-paper.json: paper's 5th-95th percentile
+# of trained slots 18.7-21.8; the KL rises with training, 4 to 13 nats) to above any of
+# them (never widen; an untrained model's paper error is 55)
 C_SWEEP: dict[str, tuple[float, ...]] = {
+    "paper": (0.0, 19.0, 20.0, 21.0, 22.0, 23.0, 60.0),
     "kl": (0.0, 2.0, 4.0, 6.0, 8.0, 12.0, 50.0),
     "latent": (0.0, 2.0, 3.0, 4.0, 5.0, 9.0),
     "bev": (0.0, 5.0, 10.0, 20.0, 40.0, 256.0),

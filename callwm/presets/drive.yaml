@@ -43,7 +43,7 @@ train:
   validate_every: 500  # the run ends with its best policy on a validation seed: a short
   # run's success moves by tens of points between evaluations (callwm.marl.selection)
 comm:
-  c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
+  c: 21.0  # the paper error, as quick (docs/communication.md, "The prediction error and c")
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
   steps: 3200  # ~160 agent episodes; the scripted driver's success interval: +-5 points

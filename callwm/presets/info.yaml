@@ -42,7 +42,7 @@ train:
   checkpoint_every: 1000
   validate_every: 500
 comm:
-  c: 4.0
+  c: 21.0  # the paper error, as quick (docs/communication.md, "The prediction error and c")
   eval_every: 100
 eval:
   steps: 3200  # ~160 agent episodes per run

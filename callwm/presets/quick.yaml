@@ -35,7 +35,7 @@ train:
   log_every: 50
   checkpoint_every: 1000
 comm:
-  c: 4.0  # nats of KL(posterior || prior); docs/communication.md says why (unit of c)
+  c: 21.0  # the paper error (K = 10) of the worst quarter of slots; docs/communication.md
   eval_every: 100  # 20 range decisions in a run (the paper: 150 in 300k steps)
 eval:
   steps: 3200  # ~160 agent episodes; the scripted driver's success interval: +-5 points

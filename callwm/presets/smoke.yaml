@@ -11,6 +11,10 @@ bev:
   ego_offset: 12.0
 comm:
   eval_every: 5  # range decisions within a short run
+  # the one-step KL: it has a value from the first policy step, where the paper error
+  # waits comm.error_window (10) steps, two decisions of a 60-step run
+  error: kl
+  c: 4.0  # nats
 model:
   size: XS
   image: 32

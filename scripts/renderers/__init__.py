@@ -42,7 +42,6 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "route_reward": misses.route_reward,
     "policy_misses": misses.policy_misses,
     "range_errors": errors.range_errors,
-    "error_separation": errors.error_separation,
 }
 SUMMARIES: dict[str, Callable[[list[dict]], str]] = {
     "budget": learn.budget,

@@ -1,12 +1,13 @@
-"""Tables of ``scripts.measure.errors``: each prediction error's distribution per model
-and per slot (``range_errors``), and how well each separates slots at one training step
-from the change across training (``error_separation``)."""
+"""The tables of ``scripts.measure.errors`` (``range_errors``): each prediction error's
+distribution per model and per slot, and how well each separates slots at one training
+step from the change across training."""
 
 from __future__ import annotations
 
 from scripts.renderers.format import fmt, source, table
 
 MEASURES = ("kl", "latent", "bev", "paper_w1")
+SEPARATED = (*MEASURES, "paper_latent", "paper_route")  # the paper's at weight 1, its terms
 NAMES = {
     "paper_w1": "paper",
     "paper_latent": "paper, latents only",
@@ -15,10 +16,15 @@ NAMES = {
 
 
 def _name(measure: str) -> str:
-    return NAMES.get(measure, measure.replace("paper_w", "paper, weight "))
+    return NAMES.get(measure, measure)
 
 
 def range_errors(data: dict) -> str:
+    """The distributions, then the separation, above one source line."""
+    return _distributions(data) + "\n" + _separation(data) + source(data)
+
+
+def _distributions(data: dict) -> str:
     """Per model of the first run: each measure's mean over slots and steps, with the
     spread across slots (the standard deviation of the slots' window means) in brackets."""
     res = data["runs"][0]["result"]
@@ -32,10 +38,10 @@ def range_errors(data: dict) -> str:
         ]
         step = "untrained" if m["step"] == 0 else f"step {m['step']}"
         rows.append([f"{m['setting']}, {step}", m["updates"], *cells])
-    return table(["model", "updates", *names], rows) + source(data)
+    return table(["model", "updates", *names], rows)
 
 
-def error_separation(data: dict) -> str:
+def _separation(data: dict) -> str:
     """Per measure (of the first run; the paper's at every run's window K): the spread
     across slots at one training step, its ratio to the change across training, the rank
     correlation of a model's mean with its training step per setting, and that of the
@@ -43,9 +49,8 @@ def error_separation(data: dict) -> str:
     rows = []
     for i, r in enumerate(data["runs"]):
         res = r["result"]
-        for name, s in res["separation"].items():
-            if i and name != "paper_w1":
-                continue  # the one-step measures do not depend on K
+        for name in SEPARATED if i == 0 else ("paper_w1",):  # one-step ones need no K
+            s = res["separation"][name]
             clocks = ", ".join(f"{k} {fmt(c, 2)}" for k, c in s["mean_vs_step"].items())
             k = res["window"] if name.startswith("paper") else "-"
             cells = [s["slot_spread"], s["spread_over_change"]]
@@ -53,4 +58,4 @@ def error_separation(data: dict) -> str:
             rows[-1].append(fmt(s["vs_iou"], 2))
     header = ["measure", "K", "slot spread", "spread / change over training"]
     header += ["rank corr. with step", "rank corr. with IoU"]
-    return table(header, rows) + source(data)
+    return table(header, rows)
