@@ -211,7 +211,8 @@ class Rollout:
     def state_dict(self) -> dict[str, Any]:
         """What a resumed run goes on from: the generator, the next episode's seed and
         the V2V link's clock and sequence numbers (None: no link). The range policy
-        (``ranges``) is a part of its own."""
+        (``ranges``) is a part of its own; the paper error's window (``slot_errors``) is
+        not saved, and a resumed run refills it in ``comm.error_window`` steps."""
         return {
             "rng": self.rng.bit_generator.state,
             "episode_seed": self.episode_seed,

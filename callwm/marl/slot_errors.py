@@ -136,17 +136,9 @@ class PredictionWindow:
             observed=self.obs[at, 1:].cpu().numpy(),
         )
 
-    def errors(
-        self,
-        wm: WorldModelProtocol,
-        rows: np.ndarray,
-        state: State,
-        obs: np.ndarray,
-        prev_action: np.ndarray,
-        is_first: np.ndarray,
-    ) -> np.ndarray:
-        """``push`` the step, then (n,) the paper's error of each slot (NaN: no window)."""
-        self.push(wm, rows, state, obs, prev_action, is_first)
+    def errors(self, wm: WorldModelProtocol, rows: np.ndarray) -> np.ndarray:
+        """(n,) the paper's error of each of slots ``rows`` since the last ``push`` (NaN:
+        its window holds fewer than K + 1 steps)."""
         out = np.full(len(rows), np.nan)
         if not (self.count[rows] > self.steps).any():
             return out
@@ -193,8 +185,7 @@ class SlotErrors:
             if self.window is None:
                 errors[rows] = prediction_errors(wm, st, obs[rows], self.measure)
             else:
-                errors[rows] = self.window.errors(
-                    wm, rows, st, obs[rows], prev_action[rows], is_first[rows]
-                )
+                self.window.push(wm, rows, st, obs[rows], prev_action[rows], is_first[rows])
+                errors[rows] = self.window.errors(wm, rows)
         errors[is_first] = np.nan  # nothing was predicted for a first step
         return errors

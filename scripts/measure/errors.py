@@ -14,7 +14,9 @@ what a range decision compares with c.
     python -m scripts.measure.errors [RUN_DIR ...] [--checkpoints] [--untrained SETTING]
         [--preset quick] [--steps 300] [--window 10] [--weights 1] > out.json
 
-``--checkpoints`` measures every saved checkpoint of each run before its ``model.pt``;
+``ms_per_step`` is what each measure cost per acting step (``env_step``: the whole step,
+measures included). ``--checkpoints`` measures every saved checkpoint of each run before
+its ``model.pt``;
 ``--untrained lsi`` an untrained model in that setting (the default without runs). The
 ``separation`` of each measure: the spread across slots at one training step (the
 standard deviation of the slots' window means, averaged over windows and trained
