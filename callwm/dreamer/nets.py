@@ -162,6 +162,93 @@ def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:
     return out + onehot_linear(layer, x.z, d)
 
 
+class _GatherGrads(torch.autograd.Function):
+    """The weight (and bias) gradient of a ``StepLinear``: reached after every step."""
+
+    @staticmethod
+    def forward(ctx, linear: StepLinear, weight: torch.Tensor, bias: torch.Tensor | None):
+        ctx.linear = linear
+        return weight.new_zeros(())  # the token every step takes as an input
+
+    @staticmethod
+    def backward(ctx, _):
+        lin = ctx.linear
+        steps = sorted(lin.grads)  # steps whose output reached the loss
+        if not steps:
+            return None, None, None
+        grad = torch.cat([lin.grads[i] for i in steps])  # (steps * B, O)
+        x = torch.cat([lin.inputs[i] for i in steps])  # (steps * B, I)
+        lin.grads.clear()
+        grad_w = (grad.t() @ x.to(grad.dtype)).to(lin.weight.dtype)
+        grad_b = grad.sum(0).to(lin.weight.dtype) if lin.bias is not None else None
+        return None, grad_w, grad_b
+
+
+class _Step(torch.autograd.Function):
+    """One step's ``add + x @ w.T (+ b)`` of a ``StepLinear``; its backward stores the
+    output's gradient for the weight's and computes only x's (and add's)."""
+
+    @staticmethod
+    def forward(ctx, x, add, token, linear: StepLinear):
+        ctx.linear, ctx.index = linear, len(linear.inputs)
+        ctx.x_dtype, ctx.add_dtype = x.dtype, add.dtype if add is not None else None
+        linear.inputs.append(x.detach())
+        return linear.apply(x, add)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        lin = ctx.linear
+        lin.grads[ctx.index] = grad
+        grad_x = grad_add = None
+        if ctx.needs_input_grad[0]:
+            grad_x = (grad.to(lin.w.dtype) @ lin.w).to(ctx.x_dtype)
+        if ctx.needs_input_grad[1]:
+            grad_add = grad.to(ctx.add_dtype)
+        return grad_x, grad_add, lin.zero, None
+
+
+class StepLinear:
+    """A linear layer (``weight`` (O, I), optional ``bias``) applied at every step of a
+    loop, in ``dtype``: its weight is cast once, and its gradient is one matmul over all
+    steps' inputs and output gradients, instead of one outer product a step.
+
+    ``weight`` may be a slice of a parameter (the gradient flows back through it once).
+    Under ``torch.no_grad`` it is a plain matmul."""
+
+    def __init__(
+        self,
+        weight: torch.Tensor,
+        bias: torch.Tensor | None = None,
+        dtype: torch.dtype | None = None,
+    ):
+        self.weight, self.bias = weight, bias
+        dtype = dtype or weight.dtype
+        self.w = weight.detach().to(dtype)
+        self.b = None if bias is None else bias.detach().to(dtype)
+        self.inputs: list[torch.Tensor] = []
+        self.grads: dict[int, torch.Tensor] = {}
+        needs = weight.requires_grad or (bias is not None and bias.requires_grad)
+        if torch.is_grad_enabled() and needs:
+            self.token = _GatherGrads.apply(self, weight, bias)
+            self.zero = weight.new_zeros(())
+        else:
+            self.token = None
+
+    def apply(self, x: torch.Tensor, add: torch.Tensor | None) -> torch.Tensor:
+        x = x.to(self.w.dtype)
+        if self.b is not None:
+            add = self.b if add is None else add + self.b
+        if add is None:
+            return x @ self.w.t()
+        return torch.addmm(add.to(self.w.dtype), x, self.w.t())
+
+    def __call__(self, x: torch.Tensor, add: torch.Tensor | None = None) -> torch.Tensor:
+        """x (N, I), add (N, O) or None -> (N, O) ``add + x @ weight.T (+ bias)``."""
+        if self.token is None:
+            return self.apply(x, add)
+        return _Step.apply(x, add, self.token, self)
+
+
 def dense(inp: int, out: int) -> nn.Sequential:
     """Linear -> LayerNorm -> SiLU."""
     return nn.Sequential(nn.Linear(inp, out, bias=False), nn.LayerNorm(out, eps=1e-3), nn.SiLU())

@@ -13,7 +13,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from callwm.dreamer.dists import mode_onehot, sample_onehot, unimix_logits
-from callwm.dreamer.nets import dense, init_weights, onehot_linear
+from callwm.dreamer.nets import StepLinear, dense, init_weights, onehot_linear
 from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import Size
 
@@ -68,12 +68,15 @@ class RSSM(nn.Module):
         x = act(
             norm(onehot_linear(linear, prev.z, 0) + F.linear(prev_action, linear.weight[:, sk:]))
         )
-        # the gates and h stay float32 under bf16 autocast: h is summed over many steps
-        parts = self.gru_norm(self.gru(torch.cat([x, prev.h], -1))).float()
-        reset, cand, update = parts.split(self.deter, -1)
+        return self._gru(self.gru(torch.cat([x, prev.h], -1)), prev.h)
+
+    def _gru(self, gates: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """(B, 3D) GRU matmul output, h (B, D) -> the next h (B, D). The gates and h stay
+        float32 under bf16 autocast: h is summed over many steps."""
+        reset, cand, update = self.gru_norm(gates).float().split(self.deter, -1)
         cand = torch.tanh(torch.sigmoid(reset) * cand)
         update = torch.sigmoid(update - 1.0)
-        return update * cand + (1.0 - update) * prev.h
+        return update * cand + (1.0 - update) * h
 
     def reset(
         self,
@@ -133,17 +136,38 @@ class RSSM(nn.Module):
         b, t = embed.shape[:2]
         init = self.initial(b)
         state = start if start is not None else init
-        e = self.obs_e(embed)  # (B, T, U): the embed half of obs_out, batched over time
-        hs, zs, logps = [], [], []
-        for i in range(t):
-            state, a = self.reset(state, prev_action[:, i], is_first[:, i], init)
-            h = self.recurrent(state, a)
-            logp = self._logp(self.obs_logits(self.obs_norm(self.obs_h(h) + e[:, i])))
-            z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
-            state = State(h, z)
-            hs.append(h)
-            zs.append(z)
-            logps.append(logp)
+        linear, norm, act = self.img_in
+        sk = self.stoch * self.classes
+        # what does not depend on the state, batched over time: the embed half of obs_out
+        # and img_in's action columns (the action that led to an is_first frame is zero)
+        e = self.obs_e(embed)  # (B, T, U)
+        a = F.linear(prev_action * (~is_first)[..., None], linear.weight[:, sk:])  # (B, T, U)
+        firsts = is_first.any(0).tolist()
+        # the loop's weights are cast once (to the autocast dtype, if any) and each one's
+        # gradient is one matmul for all steps (StepLinear)
+        device = embed.device.type
+        dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
+        with torch.autocast(device, enabled=False):
+            e, a = e.float(), a.float()
+            z_in = StepLinear(linear.weight[:, :sk], dtype=dtype)
+            gru = StepLinear(self.gru.weight, dtype=dtype)
+            obs_h = StepLinear(self.obs_h.weight, dtype=dtype)
+            logits = StepLinear(self.obs_logits.weight, self.obs_logits.bias, dtype=dtype)
+            h, z = state.h.float(), state.z.float()
+            init_h, init_z = init.h.float(), init.z.float()
+            hs, zs, logps = [], [], []
+            for i in range(t):
+                if firsts[i]:
+                    first = is_first[:, i, None]
+                    h = torch.where(first, init_h, h)
+                    z = torch.where(first[..., None], init_z, z)
+                x = act(norm(z_in(z.flatten(1), a[:, i])))
+                h = self._gru(gru(torch.cat([x, h], -1)), h)
+                logp = self._logp(logits(self.obs_norm(obs_h(h, e[:, i]))))
+                z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
+                hs.append(h)
+                zs.append(z)
+                logps.append(logp)
         h, z, post = torch.stack(hs, 1), torch.stack(zs, 1), torch.stack(logps, 1)
         prior = self.prior_logp(h)  # (B, T, S, K): batched over time, after the loop
         return State(h, z), post, prior
