@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from callwm.config import ModelConfig
-from callwm.dreamer.dists import TwoHot, sample_onehot, unimix_logits
+from callwm.dreamer.dists import TwoHot, sample_classes, sample_onehot, unimix_logits, unimix_probs
 from callwm.dreamer.nets import MLP
 from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
@@ -69,6 +69,10 @@ class Actor(nn.Module):
     def forward(self, state: State | torch.Tensor) -> torch.Tensor:
         return unimix_logits(self.net(state), self.unimix)
 
+    def probs(self, state: State | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, A) unimix probabilities and their logs."""
+        return unimix_probs(self.net(state), self.unimix)
+
 
 class Behavior(nn.Module):
     """The actor and critic on the features of ``wm``: MLPs of ``units`` x ``layers``; the
@@ -96,18 +100,19 @@ class Behavior(nn.Module):
         states 0..H-1 as one-hot (H, N, A), and their log-probs with gradient (H, N, A).
         """
         state = start.detach()
-        hs, zs, actions, logps = [state.h], [state.z], [], []
-        for _ in range(self.horizon):
-            logp = self.actor(state)  # grad flows into the actor only
-            with torch.no_grad():
-                action = sample_onehot(logp.detach(), generator)
+        hs, zs, cs, actions = [state.h], [state.z], [state.z_indices], []
+        with torch.no_grad():  # the actor's gradient: batched over the trajectory below
+            for _ in range(self.horizon):
+                probs, _ = self.actor.probs(state)
+                action, _ = sample_classes(probs, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
-            hs.append(state.h)
-            zs.append(state.z)
-            actions.append(action)
-            logps.append(logp)
-        traj = State(torch.stack(hs), torch.stack(zs))
-        return traj, torch.stack(actions), torch.stack(logps)
+                hs.append(state.h)
+                zs.append(state.z)
+                cs.append(state.classes)
+                actions.append(action)
+        traj = State(torch.stack(hs), torch.stack(zs), torch.stack(cs))
+        logp = self.actor(traj.index(slice(None, -1)))  # (H, N, A), grad into the actor only
+        return traj, torch.stack(actions), logp
 
     def loss(
         self,

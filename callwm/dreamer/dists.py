@@ -66,32 +66,54 @@ class TwoHot:
 
 def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
     """Log-probabilities of (1 - unimix) * softmax(logits) + unimix * uniform."""
+    return unimix_probs(logits, unimix)[1]
+
+
+def unimix_probs(logits: torch.Tensor, unimix: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The probabilities (1 - unimix) * softmax(logits) + unimix * uniform and their logs."""
     if unimix <= 0.0:
-        return F.log_softmax(logits.float(), -1)
+        logp = F.log_softmax(logits.float(), -1)
+        return logp.exp(), logp
     probs = torch.softmax(logits.float(), -1)
     probs = (1.0 - unimix) * probs + unimix / logits.shape[-1]
-    return torch.log(probs)
+    return probs, torch.log(probs)
 
 
-def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-    """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients.
+def sample_classes(
+    probs: torch.Tensor, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., K) probabilities -> a (..., K) one-hot sample with straight-through gradients
+    (where ``probs`` has a gradient) and its (...,) int64 class.
 
     The class is found by inverting the cumulative distribution at one uniform number
     per categorical (K times fewer random numbers than Gumbel-max, and no argmax, which
     is slow over a short last dimension on a CPU)."""
-    probs = logp.exp()
-    k = logp.shape[-1]
-    u = torch.rand((*logp.shape[:-1], 1), device=logp.device, generator=generator)
+    k = probs.shape[-1]
+    u = torch.rand((*probs.shape[:-1], 1), device=probs.device, generator=generator)
     # the first class whose cumulative probability reaches u (rounding may leave the
     # last cumulative value a little under 1: such a u takes the last class)
     index = (probs.detach().cumsum(-1) < u).sum(-1).clamp_(max=k - 1)
-    hard = F.one_hot(index, k).to(logp.dtype)
-    return hard + probs - probs.detach()
+    hard = F.one_hot(index, k).to(probs.dtype)
+    if probs.requires_grad:
+        hard = hard + probs - probs.detach()
+    return hard, index
+
+
+def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients
+    (``sample_classes``)."""
+    return sample_classes(logp.exp(), generator)[0]
+
+
+def mode_classes(logp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., K) log-probs -> (..., K) one-hot of the most likely class, and the class."""
+    index = logp.argmax(-1)
+    return F.one_hot(index, logp.shape[-1]).to(logp.dtype), index
 
 
 def mode_onehot(logp: torch.Tensor) -> torch.Tensor:
     """(..., K) log-probs -> (..., K) one-hot of the most likely class."""
-    return F.one_hot(logp.argmax(-1), logp.shape[-1]).to(logp.dtype)
+    return mode_classes(logp)[0]
 
 
 def categorical_kl(logp: torch.Tensor, logq: torch.Tensor) -> torch.Tensor:

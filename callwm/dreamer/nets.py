@@ -61,10 +61,11 @@ class ChannelNorm(nn.Module):
         return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
 
 
-# each layer's z columns transposed to (S*K, O) rows, while ``onehot_lookup`` is active
+# while ``onehot_lookup`` is active: each layer's z columns transposed to (S*K, O) rows,
+# and (without grad) its weight's slices cast to the autocast dtype
 _rows: dict[tuple, torch.Tensor] | None = None
-# rows below which a one-hot is multiplied even inside ``onehot_lookup``: a small batch's
-# matmul (in bf16 above all) costs less than the lookup's fixed work
+# rows below which a one-hot whose classes are not known is multiplied even inside
+# ``onehot_lookup``: a small batch's matmul costs less than finding its classes
 LOOKUP_ROWS = 512
 _EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_add
 
@@ -72,8 +73,9 @@ _EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_ad
 @contextlib.contextmanager
 def onehot_lookup() -> Iterator[None]:
     """Within this block the weights must not change: one-hot inputs are looked up in a
-    transposed copy of each layer's z columns, made once per layer. Outside it they are
-    multiplied (a copy per call would cost more than a small batch's matmul)."""
+    transposed copy of each layer's z columns, made once per layer, and the slices of a
+    weight that a loop without grad reads are cast once. Outside it they are multiplied
+    (a copy per call would cost more than a small batch's matmul)."""
     global _rows
     if _rows is not None:  # nested: the outer block's copies stay valid
         yield
@@ -94,21 +96,32 @@ def _rows_of(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
     return rows
 
 
+def weight_columns(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
+    """``layer.weight[:, start:stop]``; inside ``onehot_lookup`` and without grad, cast
+    once to the autocast dtype (autocast caches the cast of a whole weight only)."""
+    w = layer.weight[:, start:stop]
+    if _rows is None or torch.is_grad_enabled():
+        return w
+    device = w.device.type
+    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else w.dtype
+    key = (id(layer), start, stop, dtype)
+    cast = _rows.get(key)
+    if cast is None:
+        cast = _rows[key] = w.detach().to(dtype)
+    return cast
+
+
 class _OneHotLinear(torch.autograd.Function):
-    """z (N, S, K) one-hot, the layer's z columns w (O, S*K) -> (N, O) = flatten(z) @ w.T
-    by lookup (``rows`` is w transposed, from ``_rows_of``).
+    """z (N, S, K) one-hot with classes ``cols`` (N, S) offset by the latent's first
+    column, the layer's z columns w (O, S*K) -> (N, O) = flatten(z) @ w.T by lookup
+    (``rows`` is w transposed, from ``_rows_of``).
 
     The weight's gradient is scattered to the S looked-up columns of each row; z's
     gradient (the straight-through path of a sampled latent) is the dense
     ``grad @ w``, computed only when z needs one."""
 
     @staticmethod
-    def forward(ctx, z: torch.Tensor, w: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        s, k = z.shape[-2:]
-        # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
-        # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
-        classes = (z @ torch.arange(k, dtype=z.dtype, device=z.device)).round_()  # (N, S)
-        cols = classes.long() + torch.arange(0, s * k, k, device=z.device)
+    def forward(ctx, z, w, rows, cols):
         ctx.save_for_backward(cols, w)
         ctx.z_dtype = z.dtype
         device = z.device.type
@@ -136,19 +149,29 @@ class _OneHotLinear(torch.autograd.Function):
                 for i in range(s):
                     grad_rows.index_add_(0, cols[:, i], grad)
             grad_w = grad_rows.t()
-        return grad_z, grad_w, None
+        return grad_z, grad_w, None, None
 
 
-def onehot_linear(layer: nn.Linear, z: torch.Tensor, start: int) -> torch.Tensor:
+def onehot_linear(
+    layer: nn.Linear, z: torch.Tensor, start: int, classes: torch.Tensor | None = None
+) -> torch.Tensor:
     """z (..., S, K) one-hot (values; any gradient is straight-through) through the
     columns ``start:start + S*K`` of ``layer``'s weight -> (..., O), equal to
-    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias)."""
-    stop = start + z.shape[-2] * z.shape[-1]
+    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias). ``classes`` (..., S), z's
+    classes where known, make the lookup cheap at any batch."""
+    s, k = z.shape[-2:]
+    stop = start + s * k
     w = layer.weight[:, start:stop]
-    if _rows is None or z[..., 0, 0].numel() < LOOKUP_ROWS:
-        return F.linear(z.flatten(-2), w)
+    if _rows is None or (classes is None and z[..., 0, 0].numel() < LOOKUP_ROWS):
+        return F.linear(z.flatten(-2), weight_columns(layer, start, stop))
     lead = z.shape[:-2]
-    out = _OneHotLinear.apply(z.reshape(-1, *z.shape[-2:]), w, _rows_of(layer, start, stop))
+    z = z.reshape(-1, s, k)
+    if classes is None:
+        # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
+        # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
+        classes = (z @ torch.arange(k, dtype=z.dtype, device=z.device)).round_().long()
+    cols = classes.reshape(-1, s) + torch.arange(0, s * k, k, device=z.device)
+    out = _OneHotLinear.apply(z, w, _rows_of(layer, start, stop), cols)
     return out.reshape(*lead, w.shape[0])
 
 
@@ -158,8 +181,8 @@ def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:
     if not isinstance(x, State):
         return layer(x)
     d = x.h.shape[-1]
-    out = F.linear(x.h, layer.weight[:, :d], layer.bias)
-    return out + onehot_linear(layer, x.z, d)
+    out = F.linear(x.h, weight_columns(layer, 0, d), layer.bias)
+    return out + onehot_linear(layer, x.z, d, x.classes)
 
 
 class _GatherGrads(torch.autograd.Function):

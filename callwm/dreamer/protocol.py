@@ -40,20 +40,23 @@ class State:
 
     h: torch.Tensor  # (B, D) float
     z: torch.Tensor  # (B, S, K) one-hot (straight-through in training)
+    # (B, S) int64 z's classes where the model knows them (a layer then looks z up)
+    classes: torch.Tensor | None = None
 
     @property
     def z_indices(self) -> torch.Tensor:
         """(B, S) int64 class index of each latent: what a vehicle sends."""
-        return self.z.argmax(-1)
+        return self.classes if self.classes is not None else self.z.argmax(-1)
 
     def feat(self) -> torch.Tensor:
         return torch.cat([self.h, self.z.flatten(-2)], -1)  # (B, D + S*K)
 
     def detach(self) -> State:
-        return State(self.h.detach(), self.z.detach())
+        return State(self.h.detach(), self.z.detach(), self.classes)
 
     def index(self, idx) -> State:
-        return State(self.h[idx], self.z[idx])
+        classes = self.classes[idx] if self.classes is not None else None
+        return State(self.h[idx], self.z[idx], classes)
 
 
 @runtime_checkable

@@ -12,8 +12,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from callwm.dreamer.dists import mode_onehot, sample_onehot, unimix_logits
-from callwm.dreamer.nets import StepLinear, dense, init_weights, onehot_linear
+from callwm.dreamer.dists import mode_classes, sample_classes, unimix_logits, unimix_probs
+from callwm.dreamer.nets import StepLinear, dense, init_weights, onehot_linear, weight_columns
 from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import Size
 
@@ -47,6 +47,15 @@ class RSSM(nn.Module):
         """(..., S*K) logits -> (..., S, K) unimix log-probabilities."""
         return unimix_logits(x.unflatten(-1, (self.stoch, self.classes)), self.unimix)
 
+    def _latent(
+        self, x: torch.Tensor, sample: bool, generator=None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(..., S*K) logits -> z (..., S, K) one-hot, its classes (..., S) and the unimix
+        log-probabilities (..., S, K) it was drawn from (their mode, unless ``sample``)."""
+        probs, logp = unimix_probs(x.unflatten(-1, (self.stoch, self.classes)), self.unimix)
+        z, classes = sample_classes(probs, generator) if sample else mode_classes(logp)
+        return z, classes, logp
+
     def prior_logp(self, h: torch.Tensor) -> torch.Tensor:
         """(..., D) -> (..., S, K) prior log-probs."""
         return self._logp(self.img_logits(self.img_out(h)))
@@ -58,16 +67,16 @@ class RSSM(nn.Module):
     def initial(self, batch: int) -> State:
         """The learned initial state: h = tanh(h0), z = mode of its prior."""
         h = torch.tanh(self.h0).expand(batch, -1)
-        return State(h, mode_onehot(self.prior_logp(h)))
+        z, classes = mode_classes(self.prior_logp(h))
+        return State(h, z, classes)
 
     def recurrent(self, prev: State, prev_action: torch.Tensor) -> torch.Tensor:
         """h_t = GRU(h_{t-1}, z_{t-1}, a_{t-1}); prev_action (B, A) one-hot -> (B, D)."""
         # img_in(concat(flatten(z), action)), the one-hot z part by lookup
         linear, norm, act = self.img_in
         sk = self.stoch * self.classes
-        x = act(
-            norm(onehot_linear(linear, prev.z, 0) + F.linear(prev_action, linear.weight[:, sk:]))
-        )
+        a = F.linear(prev_action, weight_columns(linear, sk, sk + self.actions))
+        x = act(norm(onehot_linear(linear, prev.z, 0, prev.classes) + a))
         return self._gru(self.gru(torch.cat([x, prev.h], -1)), prev.h)
 
     def _gru(self, gates: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -88,20 +97,22 @@ class RSSM(nn.Module):
         """Swap in the initial state and a zero action where ``is_first`` (B,) is set."""
         if not bool(is_first.any()):
             return prev, prev_action
-        keep = (~is_first).to(prev.h.dtype)
         init = init if init is not None else self.initial(prev.h.shape[0])
-        h = prev.h * keep[:, None] + init.h * (1 - keep[:, None])
-        z = prev.z * keep[:, None, None] + init.z * (1 - keep[:, None, None])
-        return State(h, z), prev_action * keep[:, None]
+        first = is_first[:, None]
+        h = torch.where(first, init.h, prev.h)
+        z = torch.where(first[..., None], init.z, prev.z)
+        classes = None
+        if prev.classes is not None:
+            classes = torch.where(first, init.classes, prev.classes)
+        return State(h, z, classes), prev_action * ~first
 
     def imagine_step(
         self, prev: State, action: torch.Tensor, sample: bool = True, generator=None
     ) -> State:
         """One prior step: (B,) state + (B, A) one-hot action -> next (B,) state."""
         h = self.recurrent(prev, action)
-        logp = self.prior_logp(h)
-        z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
-        return State(h, z)
+        z, classes, _ = self._latent(self.img_logits(self.img_out(h)), sample, generator)
+        return State(h, z, classes)
 
     def obs_step(
         self,
@@ -115,9 +126,9 @@ class RSSM(nn.Module):
         """One posterior step -> (state, (B, S, K) posterior log-probs)."""
         prev, prev_action = self.reset(prev, prev_action, is_first)
         h = self.recurrent(prev, prev_action)
-        logp = self.posterior_logp(h, embed)
-        z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
-        return State(h, z), logp
+        x = self.obs_logits(self.obs_norm(self.obs_h(h) + self.obs_e(embed)))
+        z, classes, logp = self._latent(x, sample, generator)
+        return State(h, z, classes), logp
 
     def observe(
         self,
@@ -153,24 +164,26 @@ class RSSM(nn.Module):
             gru = StepLinear(self.gru.weight, dtype=dtype)
             obs_h = StepLinear(self.obs_h.weight, dtype=dtype)
             logits = StepLinear(self.obs_logits.weight, self.obs_logits.bias, dtype=dtype)
-            h, z = state.h.float(), state.z.float()
-            init_h, init_z = init.h.float(), init.z.float()
-            hs, zs, logps = [], [], []
+            h, z, classes = state.h.float(), state.z.float(), state.z_indices
+            hs, zs, cs, logps = [], [], [], []
             for i in range(t):
                 if firsts[i]:
                     first = is_first[:, i, None]
-                    h = torch.where(first, init_h, h)
-                    z = torch.where(first[..., None], init_z, z)
+                    h = torch.where(first, init.h.float(), h)
+                    z = torch.where(first[..., None], init.z.float(), z)
+                    classes = torch.where(first, init.classes, classes)
                 x = act(norm(z_in(z.flatten(1), a[:, i])))
                 h = self._gru(gru(torch.cat([x, h], -1)), h)
-                logp = self._logp(logits(self.obs_norm(obs_h(h, e[:, i]))))
-                z = sample_onehot(logp, generator) if sample else mode_onehot(logp)
+                x = logits(self.obs_norm(obs_h(h, e[:, i])))
+                z, classes, logp = self._latent(x, sample, generator)
                 hs.append(h)
                 zs.append(z)
+                cs.append(classes)
                 logps.append(logp)
         h, z, post = torch.stack(hs, 1), torch.stack(zs, 1), torch.stack(logps, 1)
+        classes = torch.stack(cs, 1)
         prior = self.prior_logp(h)  # (B, T, S, K): batched over time, after the loop
-        return State(h, z), post, prior
+        return State(h, z, classes), post, prior
 
     def one_hot(self, action: torch.Tensor) -> torch.Tensor:
         """(...,) int actions -> (..., A) float one-hot."""

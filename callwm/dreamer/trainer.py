@@ -128,7 +128,8 @@ class Trainer:
             self.updates += 1
             return metrics
 
-        start = State(post.h.detach().flatten(0, 1), post.z.detach().flatten(0, 1))  # (B*T,)
+        post = post.detach()
+        start = State(post.h.flatten(0, 1), post.z.flatten(0, 1), post.classes.flatten(0, 1))
         start_cont = 1.0 - data["is_terminal"].flatten().float()
         with self._autocast(), onehot_lookup():
             actor_loss, critic_loss, ac = self.behavior.loss(

@@ -148,7 +148,7 @@ class WorldModel(nn.Module):
             sample,
             generator,
         )
-        state = State(post.h[:, -1], post.z[:, -1])
+        state = post.index((slice(None), -1))
         context = state
         hs, zs = [], []
         for k in range(future_action.shape[1]):
@@ -205,7 +205,7 @@ class WorldModel(nn.Module):
             True,
             generator,
         )
-        flat = State(post.h.flatten(0, 1), post.z.flatten(0, 1))  # (B*T,)
+        flat = State(post.h.flatten(0, 1), post.z.flatten(0, 1), post.classes.flatten(0, 1))
         recon = bce_sum(self.decoder(flat), image.reshape(b * t, *image.shape[2:]), self.pos_weight)
         reward = -self.twohot.log_prob(self.reward(flat), batch["reward"].reshape(-1))
         cont_target = 1.0 - batch["is_terminal"].reshape(-1).float()
