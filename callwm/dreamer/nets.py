@@ -58,7 +58,8 @@ class ChannelNorm(nn.Module):
         self.norm = nn.LayerNorm(channels, eps=eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
+        # in float32: over a few channels, a bfloat16 LayerNorm is ~2x slower
+        return self.norm(x.permute(0, 2, 3, 1).float()).permute(0, 3, 1, 2)
 
 
 # while ``onehot_lookup`` is active: each layer's z columns transposed to (S*K, O) rows,
@@ -152,17 +153,29 @@ class _OneHotLinear(torch.autograd.Function):
         return grad_z, grad_w, None, None
 
 
+def _looks_up(z: torch.Tensor, classes: torch.Tensor | None) -> bool:
+    """Whether a one-hot z (..., S, K) is looked up rather than multiplied: inside
+    ``onehot_lookup`` from ``LOOKUP_ROWS`` rows, and at any batch without grad where its
+    classes are known (with grad, a small batch's two matmuls cost less than the
+    lookup's scattered weight gradient)."""
+    if _rows is None:
+        return False
+    if z[..., 0, 0].numel() >= LOOKUP_ROWS:
+        return True
+    return classes is not None and not torch.is_grad_enabled()
+
+
 def onehot_linear(
     layer: nn.Linear, z: torch.Tensor, start: int, classes: torch.Tensor | None = None
 ) -> torch.Tensor:
     """z (..., S, K) one-hot (values; any gradient is straight-through) through the
     columns ``start:start + S*K`` of ``layer``'s weight -> (..., O), equal to
-    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias). ``classes`` (..., S), z's
-    classes where known, make the lookup cheap at any batch."""
+    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias). ``classes`` (..., S) are
+    z's classes where known (see ``_looks_up``)."""
     s, k = z.shape[-2:]
     stop = start + s * k
     w = layer.weight[:, start:stop]
-    if _rows is None or (classes is None and z[..., 0, 0].numel() < LOOKUP_ROWS):
+    if not _looks_up(z, classes):
         return F.linear(z.flatten(-2), weight_columns(layer, start, stop))
     lead = z.shape[:-2]
     z = z.reshape(-1, s, k)
@@ -177,9 +190,11 @@ def onehot_linear(
 
 def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:
     """``layer(x)``; for a ``State`` (h (..., D), one-hot z (..., S, K)),
-    ``layer(x.feat())`` with the h columns by matmul and the z columns by lookup."""
+    ``layer(x.feat())``, with the z columns looked up where ``_looks_up`` says so."""
     if not isinstance(x, State):
         return layer(x)
+    if not _looks_up(x.z, x.classes):  # one matmul: no slices of the weight
+        return layer(torch.cat([x.h, x.z.flatten(-2).to(x.h.dtype)], -1))
     d = x.h.shape[-1]
     out = F.linear(x.h, weight_columns(layer, 0, d), layer.bias)
     return out + onehot_linear(layer, x.z, d, x.classes)
