@@ -69,10 +69,6 @@ class Actor(nn.Module):
     def forward(self, state: State | torch.Tensor) -> torch.Tensor:
         return unimix_logits(self.net(state), self.unimix)
 
-    def probs(self, state: State | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, A) unimix probabilities and their logs."""
-        return unimix_probs(self.net(state), self.unimix)
-
 
 class Behavior(nn.Module):
     """The actor and critic on the features of ``wm``: MLPs of ``units`` x ``layers``; the
@@ -103,7 +99,7 @@ class Behavior(nn.Module):
         hs, zs, cs, actions = [state.h], [state.z], [state.z_indices], []
         with torch.no_grad():  # the actor's gradient: batched over the trajectory below
             for _ in range(self.horizon):
-                probs, _ = self.actor.probs(state)
+                probs, _ = unimix_probs(self.actor.net(state), self.actor.unimix, False)
                 action, _ = sample_classes(probs, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
                 hs.append(state.h)

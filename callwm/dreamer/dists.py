@@ -69,14 +69,19 @@ def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
     return unimix_probs(logits, unimix)[1]
 
 
-def unimix_probs(logits: torch.Tensor, unimix: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """The probabilities (1 - unimix) * softmax(logits) + unimix * uniform and their logs."""
+def unimix_probs(
+    logits: torch.Tensor, unimix: float, log: bool = True
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The probabilities (1 - unimix) * softmax(logits) + unimix * uniform, and (where
+    ``log``) their logs."""
     if unimix <= 0.0:
+        if not log:
+            return torch.softmax(logits.float(), -1), None
         logp = F.log_softmax(logits.float(), -1)
         return logp.exp(), logp
     probs = torch.softmax(logits.float(), -1)
     probs = (1.0 - unimix) * probs + unimix / logits.shape[-1]
-    return probs, torch.log(probs)
+    return probs, torch.log(probs) if log else None
 
 
 def sample_classes(
@@ -92,11 +97,25 @@ def sample_classes(
     u = torch.rand((*probs.shape[:-1], 1), device=probs.device, generator=generator)
     # the first class whose cumulative probability reaches u (rounding may leave the
     # last cumulative value a little under 1: such a u takes the last class)
-    index = (probs.detach().cumsum(-1) < u).sum(-1).clamp_(max=k - 1)
-    hard = F.one_hot(index, k).to(probs.dtype)
+    cdf = probs.detach().cumsum(-1)
+    index = torch.searchsorted(cdf, u).squeeze(-1).clamp_(max=k - 1)
+    hard = torch.zeros_like(cdf).scatter_(-1, index.unsqueeze(-1), 1.0)
     if probs.requires_grad:
-        hard = hard + probs - probs.detach()
+        hard = _StraightThrough.apply(hard, probs)
     return hard, index
+
+
+class _StraightThrough(torch.autograd.Function):
+    """``hard``'s values with ``probs``' gradient: hard + probs - probs.detach() in one
+    node (and exactly one-hot)."""
+
+    @staticmethod
+    def forward(ctx, hard: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
+        return hard.view_as(hard)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return None, grad
 
 
 def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -106,7 +125,8 @@ def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) 
 
 
 def mode_classes(logp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(..., K) log-probs -> (..., K) one-hot of the most likely class, and the class."""
+    """(..., K) log-probs (or probabilities) -> (..., K) one-hot of the most likely
+    class, and the class."""
     index = logp.argmax(-1)
     return F.one_hot(index, logp.shape[-1]).to(logp.dtype), index
 

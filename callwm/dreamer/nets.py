@@ -58,8 +58,9 @@ class ChannelNorm(nn.Module):
         self.norm = nn.LayerNorm(channels, eps=eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # in float32: over a few channels, a bfloat16 LayerNorm is ~2x slower
-        return self.norm(x.permute(0, 2, 3, 1).float()).permute(0, 3, 1, 2)
+        # in float32 (over a few channels, a bfloat16 LayerNorm is ~2x slower), the result
+        # in x's dtype
+        return self.norm(x.permute(0, 2, 3, 1).float()).to(x.dtype).permute(0, 3, 1, 2)
 
 
 # while ``onehot_lookup`` is active: each layer's z columns transposed to (S*K, O) rows,

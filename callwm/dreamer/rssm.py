@@ -49,12 +49,11 @@ class RSSM(nn.Module):
 
     def _latent(
         self, x: torch.Tensor, sample: bool, generator=None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(..., S*K) logits -> z (..., S, K) one-hot, its classes (..., S) and the unimix
-        log-probabilities (..., S, K) it was drawn from (their mode, unless ``sample``)."""
-        probs, logp = unimix_probs(x.unflatten(-1, (self.stoch, self.classes)), self.unimix)
-        z, classes = sample_classes(probs, generator) if sample else mode_classes(logp)
-        return z, classes, logp
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(..., S*K) logits -> z (..., S, K) one-hot drawn from their unimix
+        probabilities (their mode, unless ``sample``) and its classes (..., S)."""
+        probs, _ = unimix_probs(x.unflatten(-1, (self.stoch, self.classes)), self.unimix, False)
+        return sample_classes(probs, generator) if sample else mode_classes(probs)
 
     def prior_logp(self, h: torch.Tensor) -> torch.Tensor:
         """(..., D) -> (..., S, K) prior log-probs."""
@@ -84,8 +83,7 @@ class RSSM(nn.Module):
         float32 under bf16 autocast: h is summed over many steps."""
         reset, cand, update = self.gru_norm(gates).float().split(self.deter, -1)
         cand = torch.tanh(torch.sigmoid(reset) * cand)
-        update = torch.sigmoid(update - 1.0)
-        return update * cand + (1.0 - update) * h
+        return torch.lerp(h, cand, torch.sigmoid(update - 1.0))  # u * cand + (1 - u) * h
 
     def reset(
         self,
@@ -111,7 +109,7 @@ class RSSM(nn.Module):
     ) -> State:
         """One prior step: (B,) state + (B, A) one-hot action -> next (B,) state."""
         h = self.recurrent(prev, action)
-        z, classes, _ = self._latent(self.img_logits(self.img_out(h)), sample, generator)
+        z, classes = self._latent(self.img_logits(self.img_out(h)), sample, generator)
         return State(h, z, classes)
 
     def obs_step(
@@ -127,8 +125,8 @@ class RSSM(nn.Module):
         prev, prev_action = self.reset(prev, prev_action, is_first)
         h = self.recurrent(prev, prev_action)
         x = self.obs_logits(self.obs_norm(self.obs_h(h) + self.obs_e(embed)))
-        z, classes, logp = self._latent(x, sample, generator)
-        return State(h, z, classes), logp
+        z, classes = self._latent(x, sample, generator)
+        return State(h, z, classes), self._logp(x)
 
     def observe(
         self,
@@ -159,29 +157,29 @@ class RSSM(nn.Module):
         device = embed.device.type
         dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
         with torch.autocast(device, enabled=False):
-            e, a = e.float(), a.float()
+            e, a = e.to(dtype or e.dtype).unbind(1), a.to(dtype or a.dtype).unbind(1)
             z_in = StepLinear(linear.weight[:, :sk], dtype=dtype)
             gru = StepLinear(self.gru.weight, dtype=dtype)
             obs_h = StepLinear(self.obs_h.weight, dtype=dtype)
             logits = StepLinear(self.obs_logits.weight, self.obs_logits.bias, dtype=dtype)
             h, z, classes = state.h.float(), state.z.float(), state.z_indices
-            hs, zs, cs, logps = [], [], [], []
+            hs, zs, cs, xs = [], [], [], []
             for i in range(t):
                 if firsts[i]:
                     first = is_first[:, i, None]
                     h = torch.where(first, init.h.float(), h)
                     z = torch.where(first[..., None], init.z.float(), z)
                     classes = torch.where(first, init.classes, classes)
-                x = act(norm(z_in(z.flatten(1), a[:, i])))
+                x = act(norm(z_in(z.flatten(1), a[i])))
                 h = self._gru(gru(torch.cat([x, h], -1)), h)
-                x = logits(self.obs_norm(obs_h(h, e[:, i])))
-                z, classes, logp = self._latent(x, sample, generator)
+                x = logits(self.obs_norm(obs_h(h, e[i])))
+                z, classes = self._latent(x, sample, generator)
                 hs.append(h)
                 zs.append(z)
                 cs.append(classes)
-                logps.append(logp)
-        h, z, post = torch.stack(hs, 1), torch.stack(zs, 1), torch.stack(logps, 1)
-        classes = torch.stack(cs, 1)
+                xs.append(x)
+        h, z, classes = torch.stack(hs, 1), torch.stack(zs, 1), torch.stack(cs, 1)
+        post = self._logp(torch.stack(xs, 1))  # (B, T, S, K): batched over time
         prior = self.prior_logp(h)  # (B, T, S, K): batched over time, after the loop
         return State(h, z, classes), post, prior
 
