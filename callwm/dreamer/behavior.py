@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from callwm.config import ModelConfig
-from callwm.dreamer.dists import TwoHot, sample_classes, sample_onehot, unimix_logits, unimix_probs
+from callwm.dreamer.dists import TwoHot, sample_onehot, sample_unimix, unimix_logits
 from callwm.dreamer.nets import MLP
 from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
@@ -99,8 +99,7 @@ class Behavior(nn.Module):
         hs, zs, cs, actions = [state.h], [state.z], [state.z_indices], []
         with torch.no_grad():  # the actor's gradient: batched over the trajectory below
             for _ in range(self.horizon):
-                probs, _ = unimix_probs(self.actor.net(state), self.actor.unimix, False)
-                action, _ = sample_classes(probs, generator)
+                action, _ = sample_unimix(self.actor.net(state), self.actor.unimix, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
                 hs.append(state.h)
                 zs.append(state.z)

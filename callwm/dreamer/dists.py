@@ -118,6 +118,23 @@ class _StraightThrough(torch.autograd.Function):
         return None, grad
 
 
+def sample_unimix(
+    logits: torch.Tensor, unimix: float, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., K) logits -> a (..., K) float32 one-hot drawn from their unimix
+    probabilities, and its (...,) int64 class; no gradient. ``sample_classes`` of
+    ``unimix_probs``, with the mixture applied to the cumulative distribution (two
+    passes fewer over the probabilities)."""
+    k = logits.shape[-1]
+    u = torch.rand((*logits.shape[:-1], 1), device=logits.device, generator=generator)
+    cdf = torch.softmax(logits.detach(), -1, dtype=torch.float32).cumsum_(-1)
+    if unimix > 0.0:
+        ramp = torch.arange(1, k + 1, device=logits.device) * (unimix / k)
+        cdf = torch.add(ramp, cdf, alpha=1.0 - unimix)
+    index = torch.searchsorted(cdf, u).squeeze(-1).clamp_(max=k - 1)
+    return torch.zeros_like(cdf).scatter_(-1, index.unsqueeze(-1), 1.0), index
+
+
 def sample_onehot(logp: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """(..., K) log-probs -> (..., K) one-hot sample with straight-through gradients
     (``sample_classes``)."""

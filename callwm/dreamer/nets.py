@@ -89,27 +89,43 @@ def onehot_lookup() -> Iterator[None]:
         _rows = None
 
 
+def _autocast_dtype(t: torch.Tensor) -> torch.dtype:
+    """The dtype autocast gives a matmul of ``t`` (``t``'s own where it is off)."""
+    device = t.device.type
+    return torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else t.dtype
+
+
 def _rows_of(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
-    """(stop - start, O) contiguous copy of the weight's columns start:stop, no grad."""
-    key = (id(layer), start, stop)
+    """(stop - start, O) contiguous copy of the weight's columns start:stop, no grad, in
+    the autocast dtype (a lookup then rounds as a matmul of the one-hot would)."""
+    dtype = _autocast_dtype(layer.weight)
+    key = (id(layer), start, stop, dtype, "rows")
     rows = _rows.get(key)
     if rows is None:
-        rows = _rows[key] = layer.weight.detach()[:, start:stop].t().contiguous()
+        rows = layer.weight.detach()[:, start:stop].t().to(dtype).contiguous()
+        _rows[key] = rows
     return rows
+
+
+def _offsets(s: int, k: int, device: torch.device) -> torch.Tensor:
+    """(S,) first column of each latent's K in a flattened one-hot."""
+    key = (s, k, device)
+    offsets = _rows.get(key)
+    if offsets is None:
+        offsets = _rows[key] = torch.arange(0, s * k, k, device=device)
+    return offsets
 
 
 def weight_columns(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
     """``layer.weight[:, start:stop]``; inside ``onehot_lookup`` and without grad, cast
     once to the autocast dtype (autocast caches the cast of a whole weight only)."""
-    w = layer.weight[:, start:stop]
     if _rows is None or torch.is_grad_enabled():
-        return w
-    device = w.device.type
-    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else w.dtype
+        return layer.weight[:, start:stop]
+    dtype = _autocast_dtype(layer.weight)
     key = (id(layer), start, stop, dtype)
     cast = _rows.get(key)
     if cast is None:
-        cast = _rows[key] = w.detach().to(dtype)
+        cast = _rows[key] = layer.weight.detach()[:, start:stop].to(dtype)
     return cast
 
 
@@ -161,7 +177,7 @@ def _looks_up(z: torch.Tensor, classes: torch.Tensor | None) -> bool:
     lookup's scattered weight gradient)."""
     if _rows is None:
         return False
-    if z[..., 0, 0].numel() >= LOOKUP_ROWS:
+    if z.shape[:-2].numel() >= LOOKUP_ROWS:
         return True
     return classes is not None and not torch.is_grad_enabled()
 
@@ -175,18 +191,22 @@ def onehot_linear(
     z's classes where known (see ``_looks_up``)."""
     s, k = z.shape[-2:]
     stop = start + s * k
-    w = layer.weight[:, start:stop]
     if not _looks_up(z, classes):
         return F.linear(z.flatten(-2), weight_columns(layer, start, stop))
     lead = z.shape[:-2]
-    z = z.reshape(-1, s, k)
     if classes is None:
         # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
         # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
-        classes = (z @ torch.arange(k, dtype=z.dtype, device=z.device)).round_().long()
-    cols = classes.reshape(-1, s) + torch.arange(0, s * k, k, device=z.device)
-    out = _OneHotLinear.apply(z, w, _rows_of(layer, start, stop), cols)
-    return out.reshape(*lead, w.shape[0])
+        arange = torch.arange(k, dtype=z.dtype, device=z.device)
+        classes = (z.reshape(-1, s, k) @ arange).round_().long()
+    cols = classes.reshape(-1, s) + _offsets(s, k, z.device)
+    rows = _rows_of(layer, start, stop)
+    if torch.is_grad_enabled() and (z.requires_grad or layer.weight.requires_grad):
+        w = layer.weight[:, start:stop]
+        out = _OneHotLinear.apply(z.reshape(-1, s, k), w, rows, cols)
+    else:
+        out = F.embedding_bag(cols, rows, mode="sum")
+    return out if len(lead) == 1 else out.reshape(*lead, rows.shape[1])
 
 
 def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:

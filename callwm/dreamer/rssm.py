@@ -12,7 +12,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from callwm.dreamer.dists import mode_classes, sample_classes, unimix_logits, unimix_probs
+from callwm.dreamer.dists import (
+    mode_classes,
+    sample_classes,
+    sample_unimix,
+    unimix_logits,
+    unimix_probs,
+)
 from callwm.dreamer.nets import StepLinear, dense, init_weights, onehot_linear, weight_columns
 from callwm.dreamer.protocol import State
 from callwm.dreamer.sizes import Size
@@ -27,6 +33,8 @@ class RSSM(nn.Module):
         self.img_in = dense(s * k + actions, u)
         self.gru = nn.Linear(u + d, 3 * d, bias=False)  # LayerNorm GRU: one matmul
         self.gru_norm = nn.LayerNorm(3 * d, eps=1e-3)
+        shift = torch.cat([torch.zeros(2 * d), torch.ones(d)])  # the update gate's -1
+        self.register_buffer("update_shift", shift, persistent=False)
         self.img_out = dense(d, u)
         self.img_logits = nn.Linear(u, s * k)
         # obs_out(concat(h, embed)) split in two so the embed half runs batched over time
@@ -52,7 +60,10 @@ class RSSM(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(..., S*K) logits -> z (..., S, K) one-hot drawn from their unimix
         probabilities (their mode, unless ``sample``) and its classes (..., S)."""
-        probs, _ = unimix_probs(x.unflatten(-1, (self.stoch, self.classes)), self.unimix, False)
+        x = x.unflatten(-1, (self.stoch, self.classes))
+        if sample and not (x.requires_grad and torch.is_grad_enabled()):
+            return sample_unimix(x, self.unimix, generator)
+        probs, _ = unimix_probs(x, self.unimix, False)
         return sample_classes(probs, generator) if sample else mode_classes(probs)
 
     def prior_logp(self, h: torch.Tensor) -> torch.Tensor:
@@ -81,9 +92,13 @@ class RSSM(nn.Module):
     def _gru(self, gates: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """(B, 3D) GRU matmul output, h (B, D) -> the next h (B, D). The gates and h stay
         float32 under bf16 autocast: h is summed over many steps."""
-        reset, cand, update = self.gru_norm(gates).float().split(self.deter, -1)
-        cand = torch.tanh(torch.sigmoid(reset) * cand)
-        return torch.lerp(h, cand, torch.sigmoid(update - 1.0))  # u * cand + (1 - u) * h
+        d, norm = self.deter, self.gru_norm
+        # the update gate's -1 in the norm's bias: one sigmoid for both gates
+        bias = norm.bias - self.update_shift
+        x = F.layer_norm(gates.float(), norm.normalized_shape, norm.weight, bias, norm.eps)
+        gate = torch.sigmoid(x)
+        cand = torch.tanh(gate[..., :d] * x[..., d : 2 * d])
+        return torch.lerp(h, cand, gate[..., 2 * d :])  # u * cand + (1 - u) * h
 
     def reset(
         self,
