@@ -332,7 +332,10 @@ class MLP(nn.Module):
         if not len(self.body):
             return state_linear(self.out, x)
         linear, norm, act = self.body[0]  # dense()
-        return self.out(self.body[1:](act(norm(state_linear(linear, x)))))
+        x = act(norm(state_linear(linear, x)))
+        for i in range(1, len(self.body)):  # no Sequential slice built per call
+            x = self.body[i](x)
+        return self.out(x)
 
 
 def stages(image: int) -> int:

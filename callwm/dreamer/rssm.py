@@ -89,16 +89,22 @@ class RSSM(nn.Module):
         x = act(norm(onehot_linear(linear, prev.z, 0, prev.classes) + a))
         return self._gru(self.gru(torch.cat([x, prev.h], -1)), prev.h)
 
-    def _gru(self, gates: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    def _gru(
+        self, gates: torch.Tensor, h: torch.Tensor, bias: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, 3D) GRU matmul output, h (B, D) -> the next h (B, D). The gates and h stay
-        float32 under bf16 autocast: h is summed over many steps."""
+        float32 under bf16 autocast: h is summed over many steps. ``bias``: the norm's
+        bias with the update gate's -1 (``self.gru_bias()``), where a loop has it."""
         d, norm = self.deter, self.gru_norm
-        # the update gate's -1 in the norm's bias: one sigmoid for both gates
-        bias = norm.bias - self.update_shift
+        bias = self.gru_bias() if bias is None else bias
         x = F.layer_norm(gates.float(), norm.normalized_shape, norm.weight, bias, norm.eps)
         gate = torch.sigmoid(x)
         cand = torch.tanh(gate[..., :d] * x[..., d : 2 * d])
         return torch.lerp(h, cand, gate[..., 2 * d :])  # u * cand + (1 - u) * h
+
+    def gru_bias(self) -> torch.Tensor:
+        """The GRU norm's bias with the update gate's -1 (one sigmoid for both gates)."""
+        return self.gru_norm.bias - self.update_shift
 
     def reset(
         self,
@@ -177,6 +183,7 @@ class RSSM(nn.Module):
             gru = StepLinear(self.gru.weight, dtype=dtype)
             obs_h = StepLinear(self.obs_h.weight, dtype=dtype)
             logits = StepLinear(self.obs_logits.weight, self.obs_logits.bias, dtype=dtype)
+            bias = self.gru_bias()
             h, z, classes = state.h.float(), state.z.float(), state.z_indices
             hs, zs, cs, xs = [], [], [], []
             for i in range(t):
@@ -186,7 +193,7 @@ class RSSM(nn.Module):
                     z = torch.where(first[..., None], init.z.float(), z)
                     classes = torch.where(first, init.classes, classes)
                 x = act(norm(z_in(z.flatten(1), a[i])))
-                h = self._gru(gru(torch.cat([x, h], -1)), h)
+                h = self._gru(gru(torch.cat([x, h], -1)), h, bias)
                 x = logits(self.obs_norm(obs_h(h, e[i])))
                 z, classes = self._latent(x, sample, generator)
                 hs.append(h)
