@@ -248,11 +248,11 @@ class _Step(torch.autograd.Function):
     output's gradient for the weight's and computes only x's (and add's)."""
 
     @staticmethod
-    def forward(ctx, x, add, token, linear: StepLinear):
+    def forward(ctx, x, add, token, linear: StepLinear, cols):
         ctx.linear, ctx.index = linear, len(linear.inputs)
         ctx.x_dtype, ctx.add_dtype = x.dtype, add.dtype if add is not None else None
         linear.inputs.append(x.detach())
-        return linear.apply(x, add)
+        return linear.apply(x, add, cols)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
@@ -263,7 +263,7 @@ class _Step(torch.autograd.Function):
             grad_x = (grad.to(lin.w.dtype) @ lin.w).to(ctx.x_dtype)
         if ctx.needs_input_grad[1]:
             grad_add = grad.to(ctx.add_dtype)
-        return grad_x, grad_add, lin.zero, None
+        return grad_x, grad_add, lin.zero, None, None
 
 
 class StepLinear:
@@ -284,6 +284,7 @@ class StepLinear:
         dtype = dtype or weight.dtype
         self.w = weight.detach().to(dtype)
         self.b = None if bias is None else bias.detach().to(dtype)
+        self.rows: torch.Tensor | None = None  # w transposed, for one-hot inputs
         self.inputs: list[torch.Tensor] = []
         self.grads: dict[int, torch.Tensor] = {}
         needs = weight.requires_grad or (bias is not None and bias.requires_grad)
@@ -293,19 +294,30 @@ class StepLinear:
         else:
             self.token = None
 
-    def apply(self, x: torch.Tensor, add: torch.Tensor | None) -> torch.Tensor:
-        x = x.to(self.w.dtype)
+    def apply(
+        self, x: torch.Tensor, add: torch.Tensor | None, cols: torch.Tensor | None = None
+    ) -> torch.Tensor:
         if self.b is not None:
             add = self.b if add is None else add + self.b
+        if cols is not None:  # x is one-hot: the rows of its ones, summed
+            if self.rows is None:
+                self.rows = self.w.t().contiguous()
+            out = F.embedding_bag(cols, self.rows, mode="sum")
+            return out if add is None else out + add.to(out.dtype)
+        x = x.to(self.w.dtype)
         if add is None:
             return x @ self.w.t()
         return torch.addmm(add.to(self.w.dtype), x, self.w.t())
 
-    def __call__(self, x: torch.Tensor, add: torch.Tensor | None = None) -> torch.Tensor:
-        """x (N, I), add (N, O) or None -> (N, O) ``add + x @ weight.T (+ bias)``."""
+    def __call__(
+        self, x: torch.Tensor, add: torch.Tensor | None = None, cols: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """x (N, I), add (N, O) or None -> (N, O) ``add + x @ weight.T (+ bias)``. Where x
+        is a one-hot (or a sum of them), ``cols`` (N, L) are the columns of its ones: the
+        product is then a lookup (x's gradient is the same matmul)."""
         if self.token is None:
-            return self.apply(x, add)
-        return _Step.apply(x, add, self.token, self)
+            return self.apply(x, add, cols)
+        return _Step.apply(x, add, self.token, self, cols)
 
 
 def dense(inp: int, out: int) -> nn.Sequential:

@@ -184,6 +184,7 @@ class RSSM(nn.Module):
             obs_h = StepLinear(self.obs_h.weight, dtype=dtype)
             logits = StepLinear(self.obs_logits.weight, self.obs_logits.bias, dtype=dtype)
             bias = self.gru_bias()
+            offsets = torch.arange(0, sk, self.classes, device=embed.device)
             h, z, classes = state.h.float(), state.z.float(), state.z_indices
             hs, zs, cs, xs = [], [], [], []
             for i in range(t):
@@ -192,7 +193,7 @@ class RSSM(nn.Module):
                     h = torch.where(first, init.h.float(), h)
                     z = torch.where(first[..., None], init.z.float(), z)
                     classes = torch.where(first, init.classes, classes)
-                x = act(norm(z_in(z.flatten(1), a[i])))
+                x = act(norm(z_in(z.flatten(1), a[i], classes + offsets)))
                 h = self._gru(gru(torch.cat([x, h], -1)), h, bias)
                 x = logits(self.obs_norm(obs_h(h, e[i])))
                 z, classes = self._latent(x, sample, generator)
