@@ -96,16 +96,19 @@ class Behavior(nn.Module):
         states 0..H-1 as one-hot (H, N, A), and their log-probs with gradient (H, N, A).
         """
         state = start.detach()
-        hs, zs, cs, actions = [state.h], [state.z], [state.z_indices], []
+        hs, cs, actions = [state.h], [state.z_indices], []
         with torch.no_grad():  # the actor's gradient: batched over the trajectory below
             for _ in range(self.horizon):
                 action, _ = sample_unimix(self.actor.net(state), self.actor.unimix, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
                 hs.append(state.h)
-                zs.append(state.z)
                 cs.append(state.classes)
                 actions.append(action)
-        traj = State(torch.stack(hs), torch.stack(zs), torch.stack(cs))
+            classes = torch.stack(cs)  # (H+1, N, S)
+            # the trajectory's one-hots from their classes (each step's is freed for the next)
+            z = state.z.new_zeros(*classes.shape, state.z.shape[-1])
+            z.scatter_(-1, classes.unsqueeze(-1), 1.0)
+        traj = State(torch.stack(hs), z, classes)
         logp = self.actor(traj.index(slice(None, -1)))  # (H, N, A), grad into the actor only
         return traj, torch.stack(actions), logp
 
@@ -150,11 +153,9 @@ class Behavior(nn.Module):
         actor_loss = (w * -(logpi * adv + self.entropy * ent)).mean()
         with torch.no_grad():
             slow = self.twohot.mean(self.slow_critic(traj.index(slice(None, -1))))
-        lp = critic_logits[:-1]
-        critic_loss = -self.twohot.log_prob(lp, ret) - self.critic_reg * self.twohot.log_prob(
-            lp, slow
-        )
-        critic_loss = (w * critic_loss).mean()
+        # the returns' and the slow critic's log-likelihoods, through one log-softmax
+        code = self.twohot.encode(ret) + self.critic_reg * self.twohot.encode(slow)
+        critic_loss = (w * -self.twohot.log_likelihood(critic_logits[:-1], code)).mean()
         metrics = {
             "ac/actor_loss": actor_loss.item(),
             "ac/critic_loss": critic_loss.item(),

@@ -61,7 +61,12 @@ class TwoHot:
 
     def log_prob(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """(..., bins) logits, (...,) raw targets -> (...,) two-hot log-likelihood."""
-        return (self.encode(target) * F.log_softmax(logits.float(), -1)).sum(-1)
+        return self.log_likelihood(logits, self.encode(target))
+
+    def log_likelihood(self, logits: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
+        """(..., bins) logits, (..., bins) weights (a two-hot code, or a weighted sum of
+        codes: the same sum of their log-likelihoods) -> (...,)."""
+        return (code * F.log_softmax(logits.float(), -1)).sum(-1)
 
 
 def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:

@@ -98,9 +98,9 @@ class RSSM(nn.Module):
         d, norm = self.deter, self.gru_norm
         bias = self.gru_bias() if bias is None else bias
         x = F.layer_norm(gates.float(), norm.normalized_shape, norm.weight, bias, norm.eps)
-        gate = torch.sigmoid(x)
-        cand = torch.tanh(gate[..., :d] * x[..., d : 2 * d])
-        return torch.lerp(h, cand, gate[..., 2 * d :])  # u * cand + (1 - u) * h
+        reset, _, update = torch.sigmoid(x).split(d, -1)
+        cand = torch.tanh(reset * x.split(d, -1)[1])
+        return torch.lerp(h, cand, update)  # u * cand + (1 - u) * h
 
     def gru_bias(self) -> torch.Tensor:
         """The GRU norm's bias with the update gate's -1 (one sigmoid for both gates)."""
