@@ -251,7 +251,7 @@ class _Step(torch.autograd.Function):
     def forward(ctx, x, add, token, linear: StepLinear, cols):
         ctx.linear, ctx.index = linear, len(linear.inputs)
         ctx.x_dtype, ctx.add_dtype = x.dtype, add.dtype if add is not None else None
-        linear.inputs.append(x.detach())
+        linear.inputs.append(x)
         return linear.apply(x, add, cols)
 
     @staticmethod
@@ -260,10 +260,14 @@ class _Step(torch.autograd.Function):
         lin.grads[ctx.index] = grad
         grad_x = grad_add = None
         if ctx.needs_input_grad[0]:
-            grad_x = (grad.to(lin.w.dtype) @ lin.w).to(ctx.x_dtype)
+            grad_x = _as(_as(grad, lin.w.dtype) @ lin.w, ctx.x_dtype)
         if ctx.needs_input_grad[1]:
-            grad_add = grad.to(ctx.add_dtype)
+            grad_add = _as(grad, ctx.add_dtype)
         return grad_x, grad_add, lin.zero, None, None
+
+
+def _as(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    return x if x.dtype == dtype else x.to(dtype)
 
 
 class StepLinear:
@@ -303,11 +307,11 @@ class StepLinear:
             if self.rows is None:
                 self.rows = self.w.t().contiguous()
             out = F.embedding_bag(cols, self.rows, mode="sum")
-            return out if add is None else out + add.to(out.dtype)
-        x = x.to(self.w.dtype)
+            return out if add is None else out + _as(add, out.dtype)
+        x = _as(x, self.w.dtype)
         if add is None:
             return x @ self.w.t()
-        return torch.addmm(add.to(self.w.dtype), x, self.w.t())
+        return torch.addmm(_as(add, self.w.dtype), x, self.w.t())
 
     def __call__(
         self, x: torch.Tensor, add: torch.Tensor | None = None, cols: torch.Tensor | None = None
@@ -373,7 +377,8 @@ class Encoder(nn.Module):
         init_weights(self)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.to(self.net[0].weight.dtype) / 255.0 - 0.5  # (N, C, H, W) in [-0.5, 0.5]
+        # (N, C, H, W) in [-0.5, 0.5], in the dtype the first conv runs in (autocast's)
+        x = obs.to(_autocast_dtype(self.net[0].weight)).div_(255.0).sub_(0.5)
         return self.net(x).flatten(1)  # (N, E)
 
 
