@@ -97,20 +97,26 @@ class Behavior(nn.Module):
         """
         state = start.detach()
         hs, cs, actions = [state.h], [state.z_indices], []
-        with torch.no_grad():  # the actor's gradient: batched over the trajectory below
+        # the loop records nothing for autograd (the actor's gradient: batched over the
+        # trajectory below); its results are stacked outside, as tensors autograd may use
+        with torch.inference_mode():
             for _ in range(self.horizon):
                 action, _ = sample_unimix(self.actor.net(state), self.actor.unimix, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
                 hs.append(state.h)
                 cs.append(state.classes)
                 actions.append(action)
+        with torch.no_grad():
             classes = torch.stack(cs)  # (H+1, N, S)
             # the trajectory's one-hots from their classes (each step's is freed for the next)
             z = state.z.new_zeros(*classes.shape, state.z.shape[-1])
             z.scatter_(-1, classes.unsqueeze(-1), 1.0)
-        traj = State(torch.stack(hs), z, classes)
+            h = torch.stack(hs)
+        traj = State(h, z, classes)
         logp = self.actor(traj.index(slice(None, -1)))  # (H, N, A), grad into the actor only
-        return traj, torch.stack(actions), logp
+        with torch.no_grad():
+            actions = torch.stack(actions)
+        return traj, actions, logp
 
     def loss(
         self,

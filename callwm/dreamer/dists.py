@@ -81,10 +81,10 @@ def unimix_probs(
     ``log``) their logs."""
     if unimix <= 0.0:
         if not log:
-            return torch.softmax(logits.float(), -1), None
-        logp = F.log_softmax(logits.float(), -1)
+            return torch.softmax(logits, -1, dtype=torch.float32), None
+        logp = F.log_softmax(logits, -1, dtype=torch.float32)
         return logp.exp(), logp
-    probs = torch.softmax(logits.float(), -1)
+    probs = torch.softmax(logits, -1, dtype=torch.float32)
     probs = (1.0 - unimix) * probs + unimix / logits.shape[-1]
     return probs, torch.log(probs) if log else None
 

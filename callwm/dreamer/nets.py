@@ -249,8 +249,9 @@ class _Step(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, add, token, linear: StepLinear, cols):
-        ctx.linear, ctx.index = linear, len(linear.inputs)
+        ctx.linear, ctx.index, ctx.x_shape = linear, len(linear.inputs), x.shape
         ctx.x_dtype, ctx.add_dtype = x.dtype, add.dtype if add is not None else None
+        x = x.reshape(x.shape[0], -1)
         linear.inputs.append(x)
         return linear.apply(x, add, cols)
 
@@ -260,7 +261,7 @@ class _Step(torch.autograd.Function):
         lin.grads[ctx.index] = grad
         grad_x = grad_add = None
         if ctx.needs_input_grad[0]:
-            grad_x = _as(_as(grad, lin.w.dtype) @ lin.w, ctx.x_dtype)
+            grad_x = _as(_as(grad, lin.w.dtype) @ lin.w, ctx.x_dtype).view(ctx.x_shape)
         if ctx.needs_input_grad[1]:
             grad_add = _as(grad, ctx.add_dtype)
         return grad_x, grad_add, lin.zero, None, None
@@ -308,7 +309,7 @@ class StepLinear:
                 self.rows = self.w.t().contiguous()
             out = F.embedding_bag(cols, self.rows, mode="sum")
             return out if add is None else out + _as(add, out.dtype)
-        x = _as(x, self.w.dtype)
+        x = _as(x.reshape(x.shape[0], -1), self.w.dtype)
         if add is None:
             return x @ self.w.t()
         return torch.addmm(_as(add, self.w.dtype), x, self.w.t())
@@ -316,9 +317,10 @@ class StepLinear:
     def __call__(
         self, x: torch.Tensor, add: torch.Tensor | None = None, cols: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """x (N, I), add (N, O) or None -> (N, O) ``add + x @ weight.T (+ bias)``. Where x
-        is a one-hot (or a sum of them), ``cols`` (N, L) are the columns of its ones: the
-        product is then a lookup (x's gradient is the same matmul)."""
+        """x (N, I) (or (N, ...), flattened to I), add (N, O) or None -> (N, O)
+        ``add + x @ weight.T (+ bias)``. Where x is a one-hot (or a sum of them), ``cols``
+        (N, L) are the columns of its ones: the product is then a lookup (x's gradient is
+        the same matmul)."""
         if self.token is None:
             return self.apply(x, add, cols)
         return _Step.apply(x, add, self.token, self, cols)

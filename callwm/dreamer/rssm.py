@@ -193,7 +193,7 @@ class RSSM(nn.Module):
                     h = torch.where(first, init.h.float(), h)
                     z = torch.where(first[..., None], init.z.float(), z)
                     classes = torch.where(first, init.classes, classes)
-                x = act(norm(z_in(z.flatten(1), a[i], classes + offsets)))
+                x = act(norm(z_in(z, a[i], classes + offsets)))
                 h = self._gru(gru(torch.cat([x, h], -1)), h, bias)
                 x = logits(self.obs_norm(obs_h(h, e[i])))
                 z, classes = self._latent(x, sample, generator)
