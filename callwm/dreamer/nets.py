@@ -58,9 +58,16 @@ class ChannelNorm(nn.Module):
         self.norm = nn.LayerNorm(channels, eps=eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # in float32 (over a few channels, a bfloat16 LayerNorm is ~2x slower), the result
-        # in x's dtype
-        return self.norm(x.permute(0, 2, 3, 1).float()).to(x.dtype).permute(0, 3, 1, 2)
+        x = x.permute(0, 2, 3, 1)
+        if x.dtype == torch.float32 or x.shape[-1] % LN_ROW == 0:
+            return self.norm(x).permute(0, 3, 1, 2)
+        return self.norm(x.float()).to(x.dtype).permute(0, 3, 1, 2)
+
+
+# torch's CPU LayerNorm in bfloat16 is 2-3x slower over rows whose length is not a
+# multiple of this (24 channels: 3.1 against 1.4 ms forward in float32 for 786k values);
+# over such rows ChannelNorm normalises in float32 (elsewhere the casts cost more)
+LN_ROW = 16
 
 
 # while ``onehot_lookup`` is active: each layer's z columns transposed to (S*K, O) rows,
@@ -70,6 +77,7 @@ _rows: dict[tuple, torch.Tensor] | None = None
 # ``onehot_lookup``: a small batch's matmul costs less than finding its classes
 LOOKUP_ROWS = 512
 _EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_add
+_GRAD_BLOCK = 1 << 19  # elements of the gradient's rows added a latent at a time
 
 
 @contextlib.contextmanager
@@ -163,9 +171,13 @@ class _OneHotLinear(torch.autograd.Function):
             if n * s * w.shape[0] <= _EXPANDED_GRAD:
                 expanded = grad.unsqueeze(1).expand(n, s, -1).reshape(n * s, -1)
                 grad_rows.index_add_(0, cols.flatten(), expanded)
-            else:  # one latent at a time: no (N*S, O) copy of the gradient
-                for i in range(s):
-                    grad_rows.index_add_(0, cols[:, i], grad)
+            else:  # one latent at a time: no (N*S, O) copy of the gradient, and rows
+                # in blocks that stay in cache across the latents
+                step = max(1, _GRAD_BLOCK // w.shape[0])
+                for lo in range(0, n, step):
+                    block, block_cols = grad[lo : lo + step], cols[lo : lo + step]
+                    for i in range(s):
+                        grad_rows.index_add_(0, block_cols[:, i], block)
             grad_w = grad_rows.t()
         return grad_z, grad_w, None, None
 
