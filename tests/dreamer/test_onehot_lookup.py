@@ -17,10 +17,12 @@ from callwm.host import resolve_precision
 C, A = 7, 15
 
 
-@pytest.mark.parametrize("expanded", [1 << 30, 0])  # one index_add, and one per latent
-def test_lookup_equals_the_dense_layer_forward_and_backward(expanded, monkeypatch):
+# one index_add; one per latent; one per latent and block of 3 rows
+@pytest.mark.parametrize(("expanded", "block"), [(1 << 30, 1 << 19), (0, 1 << 19), (0, 3 * 24)])
+def test_lookup_equals_the_dense_layer_forward_and_backward(expanded, block, monkeypatch):
     monkeypatch.setattr(nets, "LOOKUP_ROWS", 1)
     monkeypatch.setattr(nets, "_EXPANDED_GRAD", expanded)
+    monkeypatch.setattr(nets, "_GRAD_BLOCK", block)
     rows = 40
     torch.manual_seed(0)
     layer = nn.Linear(16 + 8 * 4, 24)
