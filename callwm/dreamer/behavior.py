@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from callwm.config import ModelConfig
-from callwm.dreamer.dists import TwoHot, sample_onehot, unimix_logits
+from callwm.dreamer.dists import TwoHot, sample_onehot, sample_unimix, unimix_logits
 from callwm.dreamer.nets import MLP
 from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
@@ -96,18 +96,27 @@ class Behavior(nn.Module):
         states 0..H-1 as one-hot (H, N, A), and their log-probs with gradient (H, N, A).
         """
         state = start.detach()
-        hs, zs, actions, logps = [state.h], [state.z], [], []
-        for _ in range(self.horizon):
-            logp = self.actor(state)  # grad flows into the actor only
-            with torch.no_grad():
-                action = sample_onehot(logp.detach(), generator)
+        hs, cs, actions = [state.h], [state.z_indices], []
+        # the loop records nothing for autograd (the actor's gradient: batched over the
+        # trajectory below); its results are stacked outside, as tensors autograd may use
+        with torch.inference_mode():
+            for _ in range(self.horizon):
+                action, _ = sample_unimix(self.actor.net(state), self.actor.unimix, generator)
                 state = wm.rssm.imagine_step(state, action, True, generator)
-            hs.append(state.h)
-            zs.append(state.z)
-            actions.append(action)
-            logps.append(logp)
-        traj = State(torch.stack(hs), torch.stack(zs))
-        return traj, torch.stack(actions), torch.stack(logps)
+                hs.append(state.h)
+                cs.append(state.classes)
+                actions.append(action)
+        with torch.no_grad():
+            classes = torch.stack(cs)  # (H+1, N, S)
+            # the trajectory's one-hots from their classes (each step's is freed for the next)
+            z = state.z.new_zeros(*classes.shape, state.z.shape[-1])
+            z.scatter_(-1, classes.unsqueeze(-1), 1.0)
+            h = torch.stack(hs)
+        traj = State(h, z, classes)
+        logp = self.actor(traj.index(slice(None, -1)))  # (H, N, A), grad into the actor only
+        with torch.no_grad():
+            actions = torch.stack(actions)
+        return traj, actions, logp
 
     def loss(
         self,
@@ -150,11 +159,9 @@ class Behavior(nn.Module):
         actor_loss = (w * -(logpi * adv + self.entropy * ent)).mean()
         with torch.no_grad():
             slow = self.twohot.mean(self.slow_critic(traj.index(slice(None, -1))))
-        lp = critic_logits[:-1]
-        critic_loss = -self.twohot.log_prob(lp, ret) - self.critic_reg * self.twohot.log_prob(
-            lp, slow
-        )
-        critic_loss = (w * critic_loss).mean()
+        # the returns' and the slow critic's log-likelihoods, through one log-softmax
+        code = self.twohot.encode(ret) + self.critic_reg * self.twohot.encode(slow)
+        critic_loss = (w * -self.twohot.log_likelihood(critic_logits[:-1], code)).mean()
         metrics = {
             "ac/actor_loss": actor_loss.item(),
             "ac/critic_loss": critic_loss.item(),

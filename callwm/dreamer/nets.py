@@ -58,22 +58,34 @@ class ChannelNorm(nn.Module):
         self.norm = nn.LayerNorm(channels, eps=eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.norm(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
+        x = x.permute(0, 2, 3, 1)
+        if x.dtype == torch.float32 or x.shape[-1] % LN_ROW == 0:
+            return self.norm(x).permute(0, 3, 1, 2)
+        return self.norm(x.float()).to(x.dtype).permute(0, 3, 1, 2)
 
 
-# each layer's z columns transposed to (S*K, O) rows, while ``onehot_lookup`` is active
+# torch's CPU LayerNorm in bfloat16 is 2-3x slower over rows whose length is not a
+# multiple of this (24 channels: 3.1 against 1.4 ms forward in float32 for 786k values);
+# over such rows ChannelNorm normalises in float32 (elsewhere the casts cost more)
+LN_ROW = 16
+
+
+# while ``onehot_lookup`` is active: each layer's z columns transposed to (S*K, O) rows,
+# and (without grad) its weight's slices cast to the autocast dtype
 _rows: dict[tuple, torch.Tensor] | None = None
-# rows below which a one-hot is multiplied even inside ``onehot_lookup``: a small batch's
-# matmul (in bf16 above all) costs less than the lookup's fixed work
+# rows below which a one-hot whose classes are not known is multiplied even inside
+# ``onehot_lookup``: a small batch's matmul costs less than finding its classes
 LOOKUP_ROWS = 512
 _EXPANDED_GRAD = 1 << 21  # elements: below, the weight gradient is one index_add
+_GRAD_BLOCK = 1 << 19  # elements of the gradient's rows added a latent at a time
 
 
 @contextlib.contextmanager
 def onehot_lookup() -> Iterator[None]:
     """Within this block the weights must not change: one-hot inputs are looked up in a
-    transposed copy of each layer's z columns, made once per layer. Outside it they are
-    multiplied (a copy per call would cost more than a small batch's matmul)."""
+    transposed copy of each layer's z columns, made once per layer, and the slices of a
+    weight that a loop without grad reads are cast once. Outside it they are multiplied
+    (a copy per call would cost more than a small batch's matmul)."""
     global _rows
     if _rows is not None:  # nested: the outer block's copies stay valid
         yield
@@ -85,30 +97,57 @@ def onehot_lookup() -> Iterator[None]:
         _rows = None
 
 
+def _autocast_dtype(t: torch.Tensor) -> torch.dtype:
+    """The dtype autocast gives a matmul of ``t`` (``t``'s own where it is off)."""
+    device = t.device.type
+    return torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else t.dtype
+
+
 def _rows_of(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
-    """(stop - start, O) contiguous copy of the weight's columns start:stop, no grad."""
-    key = (id(layer), start, stop)
+    """(stop - start, O) contiguous copy of the weight's columns start:stop, no grad, in
+    the autocast dtype (a lookup then rounds as a matmul of the one-hot would)."""
+    dtype = _autocast_dtype(layer.weight)
+    key = (id(layer), start, stop, dtype, "rows")
     rows = _rows.get(key)
     if rows is None:
-        rows = _rows[key] = layer.weight.detach()[:, start:stop].t().contiguous()
+        rows = layer.weight.detach()[:, start:stop].t().to(dtype).contiguous()
+        _rows[key] = rows
     return rows
 
 
+def _offsets(s: int, k: int, device: torch.device) -> torch.Tensor:
+    """(S,) first column of each latent's K in a flattened one-hot."""
+    key = (s, k, device)
+    offsets = _rows.get(key)
+    if offsets is None:
+        offsets = _rows[key] = torch.arange(0, s * k, k, device=device)
+    return offsets
+
+
+def weight_columns(layer: nn.Linear, start: int, stop: int) -> torch.Tensor:
+    """``layer.weight[:, start:stop]``; inside ``onehot_lookup`` and without grad, cast
+    once to the autocast dtype (autocast caches the cast of a whole weight only)."""
+    if _rows is None or torch.is_grad_enabled():
+        return layer.weight[:, start:stop]
+    dtype = _autocast_dtype(layer.weight)
+    key = (id(layer), start, stop, dtype)
+    cast = _rows.get(key)
+    if cast is None:
+        cast = _rows[key] = layer.weight.detach()[:, start:stop].to(dtype)
+    return cast
+
+
 class _OneHotLinear(torch.autograd.Function):
-    """z (N, S, K) one-hot, the layer's z columns w (O, S*K) -> (N, O) = flatten(z) @ w.T
-    by lookup (``rows`` is w transposed, from ``_rows_of``).
+    """z (N, S, K) one-hot with classes ``cols`` (N, S) offset by the latent's first
+    column, the layer's z columns w (O, S*K) -> (N, O) = flatten(z) @ w.T by lookup
+    (``rows`` is w transposed, from ``_rows_of``).
 
     The weight's gradient is scattered to the S looked-up columns of each row; z's
     gradient (the straight-through path of a sampled latent) is the dense
     ``grad @ w``, computed only when z needs one."""
 
     @staticmethod
-    def forward(ctx, z: torch.Tensor, w: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        s, k = z.shape[-2:]
-        # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
-        # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
-        classes = (z @ torch.arange(k, dtype=z.dtype, device=z.device)).round_()  # (N, S)
-        cols = classes.long() + torch.arange(0, s * k, k, device=z.device)
+    def forward(ctx, z, w, rows, cols):
         ctx.save_for_backward(cols, w)
         ctx.z_dtype = z.dtype
         device = z.device.type
@@ -132,34 +171,171 @@ class _OneHotLinear(torch.autograd.Function):
             if n * s * w.shape[0] <= _EXPANDED_GRAD:
                 expanded = grad.unsqueeze(1).expand(n, s, -1).reshape(n * s, -1)
                 grad_rows.index_add_(0, cols.flatten(), expanded)
-            else:  # one latent at a time: no (N*S, O) copy of the gradient
-                for i in range(s):
-                    grad_rows.index_add_(0, cols[:, i], grad)
+            else:  # one latent at a time: no (N*S, O) copy of the gradient, and rows
+                # in blocks that stay in cache across the latents
+                step = max(1, _GRAD_BLOCK // w.shape[0])
+                for lo in range(0, n, step):
+                    block, block_cols = grad[lo : lo + step], cols[lo : lo + step]
+                    for i in range(s):
+                        grad_rows.index_add_(0, block_cols[:, i], block)
             grad_w = grad_rows.t()
-        return grad_z, grad_w, None
+        return grad_z, grad_w, None, None
 
 
-def onehot_linear(layer: nn.Linear, z: torch.Tensor, start: int) -> torch.Tensor:
+def _looks_up(z: torch.Tensor, classes: torch.Tensor | None) -> bool:
+    """Whether a one-hot z (..., S, K) is looked up rather than multiplied: inside
+    ``onehot_lookup`` from ``LOOKUP_ROWS`` rows, and at any batch without grad where its
+    classes are known (with grad, a small batch's two matmuls cost less than the
+    lookup's scattered weight gradient)."""
+    if _rows is None:
+        return False
+    if z.shape[:-2].numel() >= LOOKUP_ROWS:
+        return True
+    return classes is not None and not torch.is_grad_enabled()
+
+
+def onehot_linear(
+    layer: nn.Linear, z: torch.Tensor, start: int, classes: torch.Tensor | None = None
+) -> torch.Tensor:
     """z (..., S, K) one-hot (values; any gradient is straight-through) through the
     columns ``start:start + S*K`` of ``layer``'s weight -> (..., O), equal to
-    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias)."""
-    stop = start + z.shape[-2] * z.shape[-1]
-    w = layer.weight[:, start:stop]
-    if _rows is None or z[..., 0, 0].numel() < LOOKUP_ROWS:
-        return F.linear(z.flatten(-2), w)
+    ``flatten(z) @ weight[:, start:start + S*K].T`` (no bias). ``classes`` (..., S) are
+    z's classes where known (see ``_looks_up``)."""
+    s, k = z.shape[-2:]
+    stop = start + s * k
+    if not _looks_up(z, classes):
+        return F.linear(z.flatten(-2), weight_columns(layer, start, stop))
     lead = z.shape[:-2]
-    out = _OneHotLinear.apply(z.reshape(-1, *z.shape[-2:]), w, _rows_of(layer, start, stop))
-    return out.reshape(*lead, w.shape[0])
+    if classes is None:
+        # the class of each one-hot latent as round(z @ (0..K-1)), ~10x faster than argmax
+        # over the last dimension on a CPU (a straight-through 1 is 1 within float eps)
+        arange = torch.arange(k, dtype=z.dtype, device=z.device)
+        classes = (z.reshape(-1, s, k) @ arange).round_().long()
+    cols = classes.reshape(-1, s) + _offsets(s, k, z.device)
+    rows = _rows_of(layer, start, stop)
+    if torch.is_grad_enabled() and (z.requires_grad or layer.weight.requires_grad):
+        w = layer.weight[:, start:stop]
+        out = _OneHotLinear.apply(z.reshape(-1, s, k), w, rows, cols)
+    else:
+        out = F.embedding_bag(cols, rows, mode="sum")
+    return out if len(lead) == 1 else out.reshape(*lead, rows.shape[1])
 
 
 def state_linear(layer: nn.Linear, x: torch.Tensor | State) -> torch.Tensor:
     """``layer(x)``; for a ``State`` (h (..., D), one-hot z (..., S, K)),
-    ``layer(x.feat())`` with the h columns by matmul and the z columns by lookup."""
+    ``layer(x.feat())``, with the z columns looked up where ``_looks_up`` says so."""
     if not isinstance(x, State):
         return layer(x)
+    if not _looks_up(x.z, x.classes):  # one matmul: no slices of the weight
+        return layer(torch.cat([x.h, x.z.flatten(-2).to(x.h.dtype)], -1))
     d = x.h.shape[-1]
-    out = F.linear(x.h, layer.weight[:, :d], layer.bias)
-    return out + onehot_linear(layer, x.z, d)
+    out = F.linear(x.h, weight_columns(layer, 0, d), layer.bias)
+    return out + onehot_linear(layer, x.z, d, x.classes)
+
+
+class _GatherGrads(torch.autograd.Function):
+    """The weight (and bias) gradient of a ``StepLinear``: reached after every step."""
+
+    @staticmethod
+    def forward(ctx, linear: StepLinear, weight: torch.Tensor, bias: torch.Tensor | None):
+        ctx.linear = linear
+        return weight.new_zeros(())  # the token every step takes as an input
+
+    @staticmethod
+    def backward(ctx, _):
+        lin = ctx.linear
+        steps = sorted(lin.grads)  # steps whose output reached the loss
+        if not steps:
+            return None, None, None
+        grad = torch.cat([lin.grads[i] for i in steps])  # (steps * B, O)
+        x = torch.cat([lin.inputs[i] for i in steps])  # (steps * B, I)
+        lin.grads.clear()
+        grad_w = (grad.t() @ x.to(grad.dtype)).to(lin.weight.dtype)
+        grad_b = grad.sum(0).to(lin.weight.dtype) if lin.bias is not None else None
+        return None, grad_w, grad_b
+
+
+class _Step(torch.autograd.Function):
+    """One step's ``add + x @ w.T (+ b)`` of a ``StepLinear``; its backward stores the
+    output's gradient for the weight's and computes only x's (and add's)."""
+
+    @staticmethod
+    def forward(ctx, x, add, token, linear: StepLinear, cols):
+        ctx.linear, ctx.index, ctx.x_shape = linear, len(linear.inputs), x.shape
+        ctx.x_dtype, ctx.add_dtype = x.dtype, add.dtype if add is not None else None
+        x = x.reshape(x.shape[0], -1)
+        linear.inputs.append(x)
+        return linear.apply(x, add, cols)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        lin = ctx.linear
+        lin.grads[ctx.index] = grad
+        grad_x = grad_add = None
+        if ctx.needs_input_grad[0]:
+            grad_x = _as(_as(grad, lin.w.dtype) @ lin.w, ctx.x_dtype).view(ctx.x_shape)
+        if ctx.needs_input_grad[1]:
+            grad_add = _as(grad, ctx.add_dtype)
+        return grad_x, grad_add, lin.zero, None, None
+
+
+def _as(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    return x if x.dtype == dtype else x.to(dtype)
+
+
+class StepLinear:
+    """A linear layer (``weight`` (O, I), optional ``bias``) applied at every step of a
+    loop, in ``dtype``: its weight is cast once, and its gradient is one matmul over all
+    steps' inputs and output gradients, instead of one outer product a step.
+
+    ``weight`` may be a slice of a parameter (the gradient flows back through it once).
+    Under ``torch.no_grad`` it is a plain matmul."""
+
+    def __init__(
+        self,
+        weight: torch.Tensor,
+        bias: torch.Tensor | None = None,
+        dtype: torch.dtype | None = None,
+    ):
+        self.weight, self.bias = weight, bias
+        dtype = dtype or weight.dtype
+        self.w = weight.detach().to(dtype)
+        self.b = None if bias is None else bias.detach().to(dtype)
+        self.rows: torch.Tensor | None = None  # w transposed, for one-hot inputs
+        self.inputs: list[torch.Tensor] = []
+        self.grads: dict[int, torch.Tensor] = {}
+        needs = weight.requires_grad or (bias is not None and bias.requires_grad)
+        if torch.is_grad_enabled() and needs:
+            self.token = _GatherGrads.apply(self, weight, bias)
+            self.zero = weight.new_zeros(())
+        else:
+            self.token = None
+
+    def apply(
+        self, x: torch.Tensor, add: torch.Tensor | None, cols: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        if self.b is not None:
+            add = self.b if add is None else add + self.b
+        if cols is not None:  # x is one-hot: the rows of its ones, summed
+            if self.rows is None:
+                self.rows = self.w.t().contiguous()
+            out = F.embedding_bag(cols, self.rows, mode="sum")
+            return out if add is None else out + _as(add, out.dtype)
+        x = _as(x.reshape(x.shape[0], -1), self.w.dtype)
+        if add is None:
+            return x @ self.w.t()
+        return torch.addmm(_as(add, self.w.dtype), x, self.w.t())
+
+    def __call__(
+        self, x: torch.Tensor, add: torch.Tensor | None = None, cols: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """x (N, I) (or (N, ...), flattened to I), add (N, O) or None -> (N, O)
+        ``add + x @ weight.T (+ bias)``. Where x is a one-hot (or a sum of them), ``cols``
+        (N, L) are the columns of its ones: the product is then a lookup (x's gradient is
+        the same matmul)."""
+        if self.token is None:
+            return self.apply(x, add, cols)
+        return _Step.apply(x, add, self.token, self, cols)
 
 
 def dense(inp: int, out: int) -> nn.Sequential:
@@ -186,7 +362,10 @@ class MLP(nn.Module):
         if not len(self.body):
             return state_linear(self.out, x)
         linear, norm, act = self.body[0]  # dense()
-        return self.out(self.body[1:](act(norm(state_linear(linear, x)))))
+        x = act(norm(state_linear(linear, x)))
+        for i in range(1, len(self.body)):  # no Sequential slice built per call
+            x = self.body[i](x)
+        return self.out(x)
 
 
 def stages(image: int) -> int:
@@ -212,7 +391,8 @@ class Encoder(nn.Module):
         init_weights(self)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.to(self.net[0].weight.dtype) / 255.0 - 0.5  # (N, C, H, W) in [-0.5, 0.5]
+        # (N, C, H, W) in [-0.5, 0.5], in the dtype the first conv runs in (autocast's)
+        x = obs.to(_autocast_dtype(self.net[0].weight)).div_(255.0).sub_(0.5)
         return self.net(x).flatten(1)  # (N, E)
 
 
