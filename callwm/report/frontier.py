@@ -154,6 +154,7 @@ def write_frontier_report(experiment: ExperimentDir, runs: Runs, meta: dict[str,
     _figure(experiment, runs, horizons, floor, success)
     main = _main_horizon(horizons)
     finding = " ".join(_finding(findings, f"{m}@{main}") for m in METRICS)
+    finding += "\n\n" + _persistence(runs, prediction)
     atomic_write_json(
         experiment.frontier_table,
         {"meta": meta, "floor": floor, "points": rows, "call_above_fixed": findings,
@@ -247,7 +248,7 @@ def _verdict(iv: Interval) -> str:
         return "above"
     if iv.high < 0:
         return "below"
-    return "not apart from"
+    return "not apart"
 
 
 def _finding(findings: list[dict[str, Any]], key: str) -> str:
@@ -261,14 +262,43 @@ def _finding(findings: list[dict[str, Any]], key: str) -> str:
             verdicts.add("outside")
             continue
         iv, seeds = Interval(**d["interval"]), len(d["seeds"])
-        verdicts.add(_verdict(iv))
+        verdict = _verdict(iv)
+        verdicts.add(verdict)
         how = "one seed, no interval" if seeds == 1 else f"paired by seed, {seeds} seeds"
         left = f", {d['outside']} run(s) beyond the fixed points left out" if d["outside"] else ""
-        parts.append(f"{c} lies {_verdict(iv)} the curve by {iv.cell(3)} ({how}{left})")
+        where = (
+            "is not apart from the curve:"
+            if verdict == "not apart"
+            else f"lies {verdict} the curve by"
+        )
+        parts.append(f"{c} {where} {iv.cell(3)} ({how}{left})")
     every = "every" if verdicts == {"above"} else "not every"
     return (
         f"In {METRICS[metric][1]} at {h} steps, {every} `call` point lies above the "
         f"fixed-range curve at equal bandwidth: " + "; ".join(parts) + "."
+    )
+
+
+def _persistence(runs: Runs, keys: Sequence[str]) -> str:
+    """The sentence on the floor: at each metric, the points above the better of the
+    persistence baselines of the full runs, paired by seed."""
+    full = [m for p, ms in runs.items() if p.kind == "full" for m in ms]
+    parts = []
+    for key in keys:
+        held = [
+            {"eval_seed": m["eval_seed"], key: max(vs)}
+            for m in full
+            if (vs := [m[p + key] for p in PERSISTENCE if m.get(p + key) is not None])
+        ]
+        above = [
+            p.tag
+            for p, ms in runs.items()
+            if (d := paired_difference(ms, held, key)) is not None and d[0].low > 0
+        ]
+        parts.append(f"{_column(key)}: {', '.join(above) or 'none'}")
+    return (
+        "Above the better persistence baseline of the same seed (paired by seed, its "
+        "interval above 0): " + "; ".join(parts) + "."
     )
 
 

@@ -52,6 +52,7 @@ def test_call_is_compared_with_the_fixed_curve_in_log_bandwidth_paired_by_seed(s
     assert "c = 4 lies above the curve by 0.060 [" in report
     assert "c = 9: no run within the fixed points' bandwidths" in report
     assert "| persistence: last frame held (full obs.) | 3 |" in report
+    assert "interval above 0): AP @2: c9; AP @5: c9;" in report  # 0.9 against 0.5 held
     assert (out / "frontier.png").read_bytes()[:4] == b"\x89PNG"
 
 
