@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
@@ -33,10 +33,14 @@ def synchronize(device: torch.device) -> None:
 
 
 class Recorder:
-    """Seconds and (when ``flops``) FLOPs per phase, summed over the marked blocks."""
+    """Seconds (of ``clock``) and (when ``flops``) FLOPs per phase, summed over the
+    marked blocks."""
 
-    def __init__(self, device: torch.device, flops: bool = False):
+    def __init__(
+        self, device: torch.device, flops: bool = False, clock: Callable[[], float] | None = None
+    ):
         self.device, self.flops = device, flops
+        self.clock = clock or time.perf_counter
         self.seconds: dict[str, float] = defaultdict(float)
         self.flop: dict[str, int] = defaultdict(int)
 
@@ -44,11 +48,11 @@ class Recorder:
     def block(self, name: str) -> Iterator[None]:
         counter = FlopCounterMode(display=False) if self.flops else contextlib.nullcontext()
         synchronize(self.device)
-        t0 = time.perf_counter()
+        t0 = self.clock()
         with counter:
             yield
         synchronize(self.device)
-        self.seconds[name] += time.perf_counter() - t0
+        self.seconds[name] += self.clock() - t0
         if self.flops:
             self.flop[name] += counter.get_total_flops()
 
@@ -62,12 +66,15 @@ def phase(name: str) -> contextlib.AbstractContextManager:
 
 
 @contextlib.contextmanager
-def record(device: torch.device, flops: bool = False) -> Iterator[Recorder]:
-    """Record the phases marked inside this block (not nested, one thread)."""
+def record(
+    device: torch.device, flops: bool = False, clock: Callable[[], float] | None = None
+) -> Iterator[Recorder]:
+    """Record the phases marked inside this block (not nested, one thread), timed by
+    ``clock`` (default: ``time.perf_counter``)."""
     global _active
     if _active is not None:
         raise RuntimeError("phases are already being recorded")
-    _active = Recorder(device, flops)
+    _active = Recorder(device, flops, clock)
     try:
         yield _active
     finally:

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 
 from callwm.cli import main
 
@@ -51,3 +52,29 @@ def test_bench_model_bad_image_is_one_line_error(capsys):
     assert main(["bench", "model", "--image", "48", "--params"]) == 2
     err = capsys.readouterr().err
     assert "power of two" in err and err.count("\n") == 1
+
+
+def test_bench_model_times_by_the_clock_it_is_given(capsys, monkeypatch):
+    from callwm.bench import model
+
+    ticks = iter(range(10**6))  # a clock that advances 1 s per reading
+    monkeypatch.setitem(model.CLOCKS, "cpu", lambda: float(next(ticks)))
+    out = run_json(
+        capsys, "--size", "XS", "--image", "16", "--batch", "2", "--length", "4",
+        "--updates", "1", "--agents", "3", "--clock", "cpu",
+    )  # fmt: skip
+    assert out["clock"] == "cpu"
+    assert out["s_per_update"] == 1.0  # one reading before and one after the update
+    assert out["policy_step_ms"] == pytest.approx(1000 / 20)  # 20 steps, 1 s
+    blocks = {name: 2.0 if name == "optimiser" else 1.0 for name in out["phases"]}
+    assert {name: p["s"] for name, p in out["phases"].items()} == blocks  # blocks per update
+
+
+def test_bench_model_cpu_clock_refuses_a_gpu(capsys, monkeypatch):
+    class OnGpu:  # what the bench sees of a trainer on a CUDA device
+        def __init__(self, *args, **kwargs):
+            self.device = torch.device("cuda")
+
+    monkeypatch.setattr("callwm.bench.model.Trainer", OnGpu)
+    assert main(["bench", "model", "--size", "XS", "--image", "16", "--clock", "cpu"]) == 2
+    assert "--clock cpu" in capsys.readouterr().err
