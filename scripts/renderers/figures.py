@@ -51,16 +51,17 @@ def keyframes_under_loss(history: dict, resync: dict) -> object:
     return fig
 
 
-def learn_per_update(data: dict) -> object:
-    """Success of each ``bench learn`` run of ``data`` against its updates (left) and its
-    training minutes (right), one line per run label, each point an evaluation."""
+def learn_per_update(*data: dict) -> object:
+    """Success of each ``bench learn`` run of the ``data`` files against its updates
+    (left) and its training minutes (right), one line per run label, each point an
+    evaluation."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(8.4, 3.4), dpi=120, sharey=True)
-    for r in data["runs"]:
+    for r in [r for d in data for r in d["runs"]]:
         pts = r["result"]["points"]
         for ax, key in zip(axes, ("updates", "train_minutes"), strict=True):
             ax.plot([p[key] for p in pts], [p["success_rate"] for p in pts], "o-", label=r["label"])
@@ -68,13 +69,16 @@ def learn_per_update(data: dict) -> object:
     axes[1].set_xlabel("training minutes (a shared, loaded CPU)")
     axes[0].set_ylabel("success % (held-out traffic)")
     axes[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle("drive, local, empty road: the same run in two update paths", fontsize=10)
+    fig.suptitle("drive, local, empty road: the same run in each update path", fontsize=10)
     fig.tight_layout()
     return fig
 
 
 FIGURES: dict[str, tuple[Callable[..., object], tuple[str, ...]]] = {
-    "docs/learn-update-paths.png": (learn_per_update, ("2026-12-21-learn-update-paths",)),
+    "docs/learn-update-paths.png": (
+        learn_per_update,
+        ("2026-12-21-learn-update-paths", "2026-12-21-learn-fast-paths"),
+    ),
     "docs/keyframes-under-loss.png": (
         keyframes_under_loss,
         ("2026-12-17-keyframe-history", "2026-12-17-keyframe-resync"),
