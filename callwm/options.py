@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from callwm.config import Config, load_config, preset_names
+from callwm.errors import UserError
 
 
 def verbosity_arguments(parser: argparse.ArgumentParser, prefix: str) -> None:
@@ -43,3 +44,11 @@ def config_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> Config:
     """The validated config named by ``--preset``, ``--config`` and ``--set``."""
     return load_config(args.preset, args.config, args.overrides)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """The comma-separated seeds of a ``--seeds`` option, each once."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts or not all(p.isdigit() for p in parts) or len(set(parts)) != len(parts):
+        raise UserError(f"--seeds takes whole numbers, each once, e.g. --seeds 0,1,2; got '{text}'")
+    return [int(p) for p in parts]

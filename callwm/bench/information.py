@@ -21,7 +21,7 @@ import time
 from typing import Any
 
 from callwm.errors import UserError
-from callwm.options import config_arguments, config_from_args
+from callwm.options import config_arguments, config_from_args, parse_seeds
 
 METRICS = ("success_rate", "collision_rate", "avg_return")
 DEFAULT_SETTINGS = "local,oracle,full"
@@ -44,15 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _seeds(text: str | None, default: int) -> list[int]:
-    if text is None:
-        return [default]
-    parts = [p.strip() for p in text.split(",") if p.strip()]
-    if not parts or not all(p.isdigit() for p in parts) or len(set(parts)) != len(parts):
-        raise UserError(f"--seeds takes distinct whole numbers separated by commas, got '{text}'")
-    return [int(p) for p in parts]
-
-
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.marl.evaluate import EVAL_SEED_OFFSET
     from callwm.marl.scripted import drive
@@ -71,7 +62,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 f"setting '{name}' needs a trained world model; bench information drives "
                 f"{', '.join(drawable)}"
             )
-    seeds = _seeds(args.seeds, cfg.seed)
+    seeds = [cfg.seed] if args.seeds is None else parse_seeds(args.seeds)
     records: dict[str, list[dict]] = {}
     table: dict[str, Any] = {}
     start = time.perf_counter()

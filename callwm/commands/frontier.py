@@ -45,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from callwm.config import with_overrides
-    from callwm.experiments.frontier import default_seeds, frontier, parse_numbers, parse_seeds
+    from callwm.experiments.frontier import default_seeds, frontier, parse_numbers
+    from callwm.options import parse_seeds
 
     cfg = config_from_args(args)
     seeds = default_seeds(cfg) if args.seeds is None else parse_seeds(args.seeds)

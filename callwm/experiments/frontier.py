@@ -142,11 +142,3 @@ def parse_numbers(text: str, option: str) -> list[float]:
             f"{option} takes comma-separated numbers, e.g. {option} 0,10,20; got '{text}'"
         )
     return values
-
-
-def parse_seeds(text: str) -> list[int]:
-    """The comma-separated seeds of ``--seeds``, each once."""
-    parts = [p.strip() for p in text.split(",") if p.strip()]
-    if not parts or not all(p.isdigit() for p in parts) or len(set(parts)) != len(parts):
-        raise UserError(f"--seeds takes whole numbers, each once, e.g. --seeds 0,1,2; got '{text}'")
-    return [int(p) for p in parts]
