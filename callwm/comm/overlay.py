@@ -38,6 +38,28 @@ def pixel_transforms(
     return np.stack([uv[..., 1, :] - uv[..., 0, :], uv[..., 2, :] - uv[..., 0, :], origin], axis=-1)
 
 
+def warp_union(
+    frame: BevFrame,
+    layers: np.ndarray,
+    receiver_pose: np.ndarray,
+    accepted: np.ndarray,
+    sender_pose: np.ndarray,
+    flags: int = cv2.INTER_LINEAR,
+) -> np.ndarray:
+    """(A, H, W) uint8: per receiver, the pixelwise max of its accepted senders' layers
+    (M, H, W), each warped from its sender's frame into the receiver's (``flags``: the
+    cv2 interpolation); zero where a receiver accepted none."""
+    size = frame.size
+    known = np.zeros((len(receiver_pose), size, size), np.uint8)
+    if not accepted.any():
+        return known
+    mats = pixel_transforms(frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
+    for a, m in zip(*np.nonzero(accepted), strict=True):
+        warped = cv2.warpAffine(layers[m], mats[a, m], (size, size), flags=flags)
+        np.maximum(known[a], warped, out=known[a])
+    return known
+
+
 class Overlay:
     def __init__(self, frame: BevFrame) -> None:
         self.frame = frame
@@ -69,23 +91,13 @@ class Overlay:
         (None: intentions not shared). Returns an updated copy of ``bev``.
         """
         out = bev.copy()
-        size = self.frame.size
         accepted = accepted & self.reachable(receiver_pose, sender_pose)  # (A, M)
         if layers is not None:
-            mats = pixel_transforms(self.frame, sender_pose, receiver_pose)  # (A, M, 2, 3)
+            known = warp_union(self.frame, layers, receiver_pose, accepted, sender_pose)
             own = np.maximum(bev[:, CHANNEL_INDEX["seen"]], bev[:, CHANNEL_INDEX["ego"]])
-            for a in range(bev.shape[0]):
-                heard = np.flatnonzero(accepted[a])
-                if heard.size == 0:
-                    continue
-                known = np.zeros((size, size), np.uint8)
-                for m in heard:
-                    warped = cv2.warpAffine(
-                        layers[m], mats[a, m], (size, size), flags=cv2.INTER_LINEAR
-                    )
-                    np.maximum(known, warped, out=known)
+            for a in np.flatnonzero(accepted.any(axis=1)):
                 # one pixel of margin: a resampled box seen directly leaves no sliver
-                new = (known >= 128) & (cv2.dilate(own[a], _MARGIN) == 0)
+                new = (known[a] >= 128) & (cv2.dilate(own[a], _MARGIN) == 0)
                 out[a, CHANNEL_INDEX["shared"]][new] = 255
         if waypoints is not None:
             self._intentions(
