@@ -196,6 +196,10 @@ class TrainConfig:
     # ends with the best policy validated (0: with the last; callwm.marl.selection)
     validate_every: int = 0
     workers: int = 0  # 0: in-process rollouts; N>0: N Ray rollout workers
+    # learner processes (callwm.marl.learners): each update's batch split over them and
+    # the gradients averaged; train.batch must be a multiple. 1: one process
+    learners: int = 1
+    learner_restarts: int = 1  # times a group whose learner died starts again (resuming)
     broadcast_every: int = 10  # learner updates between weight broadcasts to the Ray workers
     chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
     # stages by training step (vehicles, ego path, waypoints; docs/training.md, "Curriculum")
@@ -312,6 +316,8 @@ RANGES: dict[str, str] = {
     "train.checkpoint_every": "[1, 1000000000]",
     "train.validate_every": "[0, 1000000000]",
     "train.workers": "[0, 1024]",
+    "train.learners": "[1, 1024]",
+    "train.learner_restarts": "[0, 100]",
     "train.broadcast_every": "[1, 1000000]",
     "train.chunk": "[1, 1000000]",
     "train.curriculum.step": "[0, 1000000000]",
@@ -557,6 +563,11 @@ def validate(cfg: Config) -> None:
             f"train.length ({t.length}) must fit in one replay stream: train.replay_capacity "
             f"({t.replay_capacity}) / (sim.agents x train.workers, {streams}); "
             f"raise train.replay_capacity or lower train.length"
+        )
+    if t.batch % t.learners:
+        raise ConfigError(
+            f"train.batch ({t.batch}) must split evenly over train.learners ({t.learners}): "
+            f"use a multiple of {t.learners}"
         )
     _check_curriculum(t.curriculum)
     if t.mode == "world_model" and (t.workers > 0 or t.validate_every > 0):

@@ -19,7 +19,8 @@ from pathlib import Path
 from callwm.config import load_config
 from callwm.errors import UserError
 from callwm.layout import RunDir
-from callwm.marl.distributed import ray_session, train_on_ray
+from callwm.marl.distributed import train_on_ray
+from callwm.marl.ray_session import ray_session
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -18,6 +18,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="collect experience on N Ray rollout workers (train.workers; 0: in-process)",
     )
     parser.add_argument(
+        "--learners",
+        type=int,
+        metavar="N",
+        help="update data-parallel in N learner processes (train.learners; default 1)",
+    )
+    parser.add_argument(
         "--ray-address",
         metavar="ADDR",
         help="join this Ray cluster (e.g. ray://head:10001); default: start a local Ray",
@@ -40,11 +46,16 @@ def run(args: argparse.Namespace) -> int:
                 "--resume continues with the run's saved config (workers included) and "
                 "directory; drop --set, --config, --out and --workers"
             )
-        run_dir = train(None, resume=args.resume, ray_address=args.ray_address)
+        run_dir = train(
+            None, resume=args.resume, ray_address=args.ray_address, learners=args.learners
+        )
     else:
-        if args.workers is not None:
-            args.overrides.append(f"train.workers={args.workers}")
+        for key in ("workers", "learners"):
+            if getattr(args, key) is not None:
+                args.overrides.append(f"train.{key}={getattr(args, key)}")
         run_dir = train(config_from_args(args), out=args.out, ray_address=args.ray_address)
+    if run_dir is None:  # a rank other than 0 under torchrun
+        return 0
     summary = json.loads(RunDir(run_dir).summary.read_text())
     table = Table(title=f"callwm train: {run_dir}")
     table.add_column("metric")

@@ -10,6 +10,7 @@ own EMA copy.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -45,13 +46,16 @@ class ReturnNorm(nn.Module):
         self.decay, self.limit, self.lo, self.hi = decay, limit, lo, hi
         self.register_buffer("low", torch.zeros(()))
         self.register_buffer("high", torch.zeros(()))
+        # a data-parallel update's (callwm.dreamer.data_parallel): every rank's returns
+        self.gather: Callable[[torch.Tensor], torch.Tensor] | None = None
 
     @torch.no_grad()
     def forward(self, ret: torch.Tensor) -> torch.Tensor:
         """Update with (H, N) returns; return the scale max(limit, P95 - P5)."""
-        q = torch.quantile(
-            ret.float().flatten(), torch.tensor([self.lo, self.hi], device=ret.device)
-        )
+        ret = ret.float().flatten()
+        if self.gather is not None:
+            ret = self.gather(ret)
+        q = torch.quantile(ret, torch.tensor([self.lo, self.hi], device=ret.device))
         self.low.mul_(self.decay).add_((1 - self.decay) * q[0])
         self.high.mul_(self.decay).add_((1 - self.decay) * q[1])
         return torch.clamp(self.high - self.low, min=self.limit)

@@ -17,6 +17,7 @@ import torch
 from callwm.config import ModelConfig
 from callwm.dreamer import checkpoint
 from callwm.dreamer.behavior import Behavior
+from callwm.dreamer.data_parallel import DataParallel
 from callwm.dreamer.nets import onehot_lookup
 from callwm.dreamer.phases import phase
 from callwm.dreamer.protocol import State
@@ -91,10 +92,31 @@ class Trainer:
         self.critic_opt = _adam(
             self.behavior.critic.parameters(), cfg.critic_lr, cfg.ac_eps, self.device
         )
+        self.seed = seed
         self.generator = torch.Generator(self.device).manual_seed(seed)
+        self.data_parallel: DataParallel | None = None  # see join
         self.updates = 0
         self.precision = resolve_precision(cfg.precision, self.device.type)
         self.bf16 = self.precision == "bf16"
+
+    def join(self, data_parallel: DataParallel) -> None:
+        """Update as one rank of ``data_parallel``: gradients and the return percentiles
+        over all ranks. Rank 0 keeps its noise generator (the one checkpoints hold); the
+        others draw their own, so no two shares of a batch see the same noise."""
+        self.data_parallel = data_parallel
+        self.behavior.retnorm.gather = data_parallel.gather
+        if data_parallel.rank > 0:
+            self.reseed()
+
+    def reseed(self) -> None:
+        """A rank's own noise generator, from the seed, the rank and the update count."""
+        rank = self.data_parallel.rank if self.data_parallel is not None else 0
+        if rank > 0:
+            self.generator.manual_seed(hash((self.seed, rank, self.updates)) % 2**63)
+
+    def _average(self, *nets: torch.nn.Module) -> None:
+        if self.data_parallel is not None:
+            self.data_parallel.average_gradients(p for net in nets for p in net.parameters())
 
     # ------------------------------------------------------------------ helpers
 
@@ -119,6 +141,7 @@ class Trainer:
             self.wm_opt.zero_grad(set_to_none=True)
             wm_loss.backward()
         with phase("optimiser"):
+            self._average(self.wm)
             norm = torch.nn.utils.clip_grad_norm_(
                 self.wm.parameters(), self.cfg.wm_clip, foreach=True
             )
@@ -140,6 +163,7 @@ class Trainer:
             self.critic_opt.zero_grad(set_to_none=True)
             (actor_loss + critic_loss).backward()  # disjoint parameters: one backward
         with phase("optimiser"):
+            self._average(self.behavior.actor, self.behavior.critic)
             for opt, net in (
                 (self.actor_opt, self.behavior.actor),
                 (self.critic_opt, self.behavior.critic),

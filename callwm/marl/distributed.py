@@ -23,9 +23,7 @@ and a resumed run start from them, and worker 0's are saved beside the final mod
 
 from __future__ import annotations
 
-import contextlib
 import os
-import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -42,7 +40,9 @@ from callwm.log import get_logger
 from callwm.marl.checkpoints import State, saved_value
 from callwm.marl.curriculum import Curriculum
 from callwm.marl.learner import Learner
+from callwm.marl.learners import Ranks
 from callwm.marl.loop import run
+from callwm.marl.ray_session import ray_session
 from callwm.marl.rollout import StepLog, Transitions
 from callwm.marl.runtime import build_runtime, make_trainer
 
@@ -50,17 +50,6 @@ log = get_logger(__name__)
 
 START_TIMEOUT = 300.0  # s for the workers to be placed and build their worlds
 FAILURES = 3  # a worker slot that dies this many times running without a chunk: give up
-
-
-def import_ray():
-    try:
-        import ray
-    except ImportError:
-        raise UserError(
-            "train.workers > 0 (--workers) runs rollouts on Ray, which is not installed: "
-            "pip install -e '.[ray]'"
-        ) from None
-    return ray
 
 
 @dataclass
@@ -345,52 +334,15 @@ def train_on_ray(
     ckpt: Path | None = None,
     address: str | None = None,
     on_chunk: Callable[[Learner, WorkerPool], None] | None = None,
+    ranks: Ranks | None = None,
 ) -> Path:
     """``callwm.marl.train.train`` with ``cfg.train.workers`` Ray rollout workers
     (``OnRay``, in the one training loop ``callwm.marl.loop``).
 
     ``address`` joins a running Ray cluster; without it (and without a Ray already
     initialised in this process) a local one starts and is shut down at the end.
-    ``on_chunk`` is called after each chunk is learned (tests inject faults there).
+    ``on_chunk`` is called after each chunk is learned (tests inject faults there);
+    ``ranks``: the data-parallel learners' (``callwm.marl.learners``).
     """
     with ray_session(address, cfg.train.workers) as ray, OnRay(ray, cfg, on_chunk) as source:
-        return run(cfg, source, out, resume, ckpt)
-
-
-@contextlib.contextmanager
-def ray_session(address: str | None, workers: int) -> Iterator[Any]:
-    """The ``ray`` module, initialised: the Ray this process already runs, else the cluster
-    at ``address``, else a new local one; what is started here is shut down on exit."""
-    ray = import_ray()
-    if ray.is_initialized():
-        yield ray
-        return
-    _init(ray, address, workers)
-    try:
-        yield ray
-    finally:
-        ray.shutdown()
-
-
-def _init(ray, address: str | None, workers: int) -> None:
-    quiet = {"log_to_driver": False, "configure_logging": False}
-    if address is None:
-        cpus = max(os.cpu_count() or 1, workers)  # room for every worker, even oversubscribed
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
-        return
-    _probe(address)
-    try:
-        ray.init(address=address, **quiet)
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
-
-
-def _probe(address: str) -> None:
-    """Fail fast on a HOST:PORT nobody listens on (Ray itself retries for minutes)."""
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    if not host or not port.isdigit():
-        return  # "auto" and other forms Ray resolves itself
-    try:
-        socket.create_connection((host, int(port)), timeout=10).close()
-    except OSError as exc:
-        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
+        return run(cfg, source, out, resume, ckpt, ranks=ranks)

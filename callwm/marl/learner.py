@@ -22,6 +22,7 @@ from callwm.io import atomic_write_json, atomic_write_text
 from callwm.layout import CheckpointDir, RunDir
 from callwm.log import get_logger
 from callwm.marl.checkpoints import load_trainer, restore_rng, saved_value
+from callwm.marl.learners import Ranks
 from callwm.marl.rollout import StepLog
 from callwm.marl.selection import Selection
 
@@ -72,8 +73,18 @@ class Learner:
     workers). A checkpoint part: its step, debt of updates and generator, with the
     trainer's weights and the replay as files."""
 
-    def __init__(self, cfg: Config, run_dir: Path, trainer: AgentProtocol, replay: Replay):
+    def __init__(
+        self,
+        cfg: Config,
+        run_dir: Path,
+        trainer: AgentProtocol,
+        replay: Replay,
+        ranks: Ranks | None = None,
+    ):
         self.cfg, self.run_dir, self.trainer, self.replay = cfg, run_dir, trainer, replay
+        self.ranks = ranks  # data-parallel learners (callwm.marl.learners); None: one
+        if ranks is not None:
+            ranks.opened(run_dir)
         self.run = RunDir(run_dir)
         self.tcfg = cfg.train
         self.step, self.owed = 0, 0.0
@@ -155,7 +166,7 @@ class Learner:
             behavior = tcfg.mode == "full"  # world_model: the world model's update alone
             while self.owed >= 1.0:
                 batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
-                for k, v in self.trainer.update(batch, behavior=behavior).items():
+                for k, v in self.update(batch, behavior).items():
                     window.add(k, [v])
                 self.owed -= 1.0
 
@@ -164,8 +175,14 @@ class Learner:
         tcfg = self.tcfg
         for _ in range(tcfg.pretrain):
             batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
-            for k, v in self.trainer.update(batch, behavior=False).items():
+            for k, v in self.update(batch, False).items():
                 self.window.add(k, [v])
+
+    def update(self, batch: dict[str, Any], behavior: bool) -> dict[str, float]:
+        """One update on ``batch``: here, or shared out over the learners."""
+        if self.ranks is None:
+            return self.trainer.update(batch, behavior=behavior)
+        return self.ranks.update(self.trainer, batch, behavior)
 
     def validate(self, bar, ranges: dict[str, Any] | None) -> None:
         """Drive the current policy on the validation seed, listening at ``ranges``

@@ -24,6 +24,7 @@ from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import Checkpoint, State, save_ranges
 from callwm.marl.curriculum import Curriculum
 from callwm.marl.learner import Learner
+from callwm.marl.learners import Ranks
 from callwm.marl.rollout import StepLog
 from callwm.progress import progress_bar
 from callwm.runs import create_run_dir
@@ -87,16 +88,18 @@ def run(
     out: str | Path | None = None,
     resume: str | Path | None = None,
     ckpt: Path | None = None,
+    ranks: Ranks | None = None,
 ) -> Path:
     """Train ``cfg`` on ``source``'s env steps, from the checkpoint ``ckpt`` of the run
-    ``resume`` or into a fresh run directory (``out``); returns the run directory."""
+    ``resume`` or into a fresh run directory (``out``); returns the run directory.
+    ``ranks``: the updates run data-parallel with those learners (this is rank 0)."""
     tcfg = cfg.train
     if ckpt is None:
         source.start(0)  # bad maps or settings fail before any file
     run_dir = open_run(cfg, out, resume)
     shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
     learner = Learner(
-        cfg, run_dir, source.trainer, Replay(source.streams, tcfg.replay_capacity, shape)
+        cfg, run_dir, source.trainer, Replay(source.streams, tcfg.replay_capacity, shape), ranks
     )
     checkpoint = Checkpoint(run_dir)
     checkpoint.register("learner", learner)

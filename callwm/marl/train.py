@@ -21,6 +21,7 @@ from callwm.errors import UserError
 from callwm.marl.checkpoints import State, latest_checkpoint
 from callwm.marl.curriculum import Curriculum
 from callwm.marl.learner import Learner
+from callwm.marl.learners import Ranks, launch, remap
 from callwm.marl.loop import run
 from callwm.marl.rollout import Rollout, StepLog
 from callwm.marl.runtime import build_runtime
@@ -37,28 +38,39 @@ def train(
     resume: str | Path | None = None,
     ray_address: str | None = None,
     on_step: StepHook | None = None,
-) -> Path:
+    ranks: Ranks | None = None,
+    learners: int | None = None,
+) -> Path | None:
     """Train (or resume) a run; returns its directory. With ``train.workers`` > 0 the
-    rollouts run on that many Ray workers (``ray_address``: an existing cluster).
-    ``on_step`` (in-process rollouts only) sees the learner and the rollout after every
-    environment step and ends training early by returning True (``callwm bench learn``
-    evaluates there)."""
+    rollouts run on that many Ray workers (``ray_address``: an existing cluster); with
+    ``train.learners`` > 1 the updates run data-parallel (``callwm.marl.learners``,
+    which trains rank 0 with its ``ranks``; under the user's own ``torchrun`` the other
+    ranks return None). ``on_step`` (in-process rollouts, one learner) sees the learner
+    and the rollout after every environment step and ends training early by returning
+    True (``callwm bench learn`` evaluates there). ``learners`` resumes a run with that
+    many learners (``callwm.marl.learners.remap``)."""
     ckpt = None
     if resume is not None:
         cfg = load_run_config(resume)
         ckpt = latest_checkpoint(Path(resume))
+        if learners is not None and learners != cfg.train.learners:
+            cfg = remap(cfg, learners, Path(resume))
     else:
         refuse_existing_run(out)  # before SUMO or Ray start
+    if cfg.train.learners > 1 and ranks is None:
+        if on_step is not None:
+            raise UserError("a per-step hook needs one learner: set train.learners=1")
+        return launch(cfg, out, resume, ray_address, train)
     if cfg.train.workers > 0:
         if on_step is not None:
             raise UserError("a per-step hook needs in-process rollouts: set train.workers=0")
         from callwm.marl.distributed import train_on_ray
 
-        return train_on_ray(cfg, out, resume, ckpt, ray_address)
-    if ray_address is not None:
+        return train_on_ray(cfg, out, resume, ckpt, ray_address, ranks=ranks)
+    if ray_address is not None and ranks is None:
         raise UserError("a Ray address is for rollout workers: add --workers N (N > 0)")
     with InProcess(cfg, on_step) as source:
-        return run(cfg, source, out, resume, ckpt)
+        return run(cfg, source, out, resume, ckpt, ranks=ranks)
 
 
 class InProcess:

@@ -1,0 +1,65 @@
+"""The Ray a command runs on: the cluster it joins, or a local one it starts and stops.
+
+``callwm.marl.distributed`` (rollout workers) and ``callwm.marl.learners`` (Ray Train's
+learners) run inside one ``ray_session``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+from collections.abc import Iterator
+from typing import Any
+
+from callwm.errors import UserError
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise UserError(
+            "train.workers > 0 (--workers) runs rollouts on Ray, which is not installed: "
+            "pip install -e '.[ray]'"
+        ) from None
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None, workers: int) -> Iterator[Any]:
+    """The ``ray`` module, initialised: the Ray this process already runs, else the cluster
+    at ``address``, else a new local one; what is started here is shut down on exit."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    _init(ray, address, workers)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _init(ray, address: str | None, workers: int) -> None:
+    quiet = {"log_to_driver": False, "configure_logging": False}
+    if address is None:
+        cpus = max(os.cpu_count() or 1, workers)  # room for every worker, even oversubscribed
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
+        return
+    _probe(address)
+    try:
+        ray.init(address=address, **quiet)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
+
+
+def _probe(address: str) -> None:
+    """Fail fast on a HOST:PORT nobody listens on (Ray itself retries for minutes)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and other forms Ray resolves itself
+    try:
+        socket.create_connection((host, int(port)), timeout=10).close()
+    except OSError as exc:
+        raise UserError(f"cannot join the Ray cluster at '{address}': {exc}") from None
