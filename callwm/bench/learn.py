@@ -29,11 +29,16 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from callwm.errors import UserError
 from callwm.io import atomic_write_json
 from callwm.options import config_arguments
+
+if TYPE_CHECKING:
+    from callwm.config import Config
+    from callwm.marl.learner import Learner
+    from callwm.marl.rollout import Rollout
 
 CURVE_KEYS = ("success_rate", "collision_rate", "avg_return")
 
@@ -65,8 +70,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.layout import RunDir
     from callwm.marl.checkpoints import load_ranges
     from callwm.marl.evaluate import idle_metrics, measure, trained_agent
-    from callwm.marl.learner import Learner
-    from callwm.marl.rollout import Rollout
     from callwm.marl.train import train
     from callwm.progress import progress_bar
 
@@ -83,59 +86,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if cfg.train.workers > 0:
         raise UserError("bench learn trains with in-process rollouts: set train.workers=0")
 
-    points: list[dict[str, Any]] = []
-    clock = {"train": 0.0, "since": time.perf_counter(), "evals": 0.0}
-    prediction = not args.no_prediction
-    reference: dict[str, Any] = {}
-    result: dict[str, Any] = {
-        "command": shlex.join(["callwm", *sys.argv[1:]]),
-        "preset": cfg.preset,
-        "setting": cfg.setting,
-        "map": cfg.sim.map,
-        "vehicles": cfg.sim.vehicles,
-        "agents": cfg.sim.agents,
-        "minutes": args.minutes,
-        "eval_every": args.eval_every,
-        "eval_steps": cfg.eval.steps,
-        "idle_reference": reference,
-        "points": points,
-    }
-
-    def evaluate_now(learner: Learner, rollout: Rollout) -> None:
-        """Evaluate the current policy; ``learn.json`` holds every point so far."""
-        clock["train"] += time.perf_counter() - clock["since"]
-        start = time.perf_counter()
-        with progress_bar(transient=True) as bar:
-            if not reference:
-                reference.update(idle_metrics(cfg, learner.trainer, bar))
-            ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
-            metrics, _ = measure(cfg, learner.trainer, bar, prediction, ranges)
-        points.append(
-            {
-                "step": learner.step,
-                "updates": learner.trainer.updates,
-                "train_minutes": round(clock["train"] / 60.0, 3),
-                **_scalars(metrics),
-            }
-        )
-        clock["evals"] += time.perf_counter() - start
-        result.update(
-            train_minutes=points[-1]["train_minutes"],
-            eval_minutes=round(clock["evals"] / 60.0, 3),
-            final=points[-1],
-        )
-        atomic_write_json(learner.run.learn_result, result)
-        clock["since"] = time.perf_counter()
-
-    def on_step(learner: Learner, rollout: Rollout) -> bool:
-        spent = clock["train"] + time.perf_counter() - clock["since"]
-        stop = spent >= args.minutes * 60.0 or learner.step >= cfg.train.steps
-        if not points or stop or learner.step % args.eval_every == 0:
-            evaluate_now(learner, rollout)
-        return stop
-
-    run_dir = train(cfg, out=args.out, on_step=on_step)
+    curve = Curve(cfg, args.minutes, args.eval_every, not args.no_prediction)
+    curve.result["command"] = shlex.join(["callwm", *sys.argv[1:]])
+    prediction = curve.prediction
+    run_dir = train(cfg, out=args.out, on_step=curve)
     run = RunDir(run_dir)
+    # the curve as the rank that trained wrote it (another process with train.learners)
+    result = json.loads(run.learn_result.read_text())
     result["run"] = str(run_dir)
     summary = json.loads(run.summary.read_text())
     add_validations(result, run_dir)
@@ -157,6 +114,73 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     atomic_write_json(run.learn_result, result)
     result["png"] = str(plot_learning(result, run.learn_figure))
     return result
+
+
+class Curve:
+    """The per-step hook of ``callwm.marl.train.train`` that evaluates the policy every
+    ``eval_every`` env steps and ends training after ``minutes`` of it; every point goes
+    into ``learn.json`` at once. A plain object, so that it travels to the process that
+    trains (rank 0 of ``train.learners``)."""
+
+    def __init__(self, cfg: Config, minutes: float, eval_every: int, prediction: bool):
+        self.cfg, self.minutes, self.eval_every = cfg, minutes, eval_every
+        self.prediction = prediction
+        self.points: list[dict[str, Any]] = []
+        self.clock = {"train": 0.0, "since": None, "evals": 0.0}
+        self.reference: dict[str, Any] = {}
+        self.result: dict[str, Any] = {
+            "preset": cfg.preset,
+            "setting": cfg.setting,
+            "map": cfg.sim.map,
+            "vehicles": cfg.sim.vehicles,
+            "agents": cfg.sim.agents,
+            "learners": cfg.train.learners,
+            "minutes": minutes,
+            "eval_every": eval_every,
+            "eval_steps": cfg.eval.steps,
+            "idle_reference": self.reference,
+            "points": self.points,
+        }
+
+    def __call__(self, learner: Learner, rollout: Rollout) -> bool:
+        clock = self.clock
+        if clock["since"] is None:  # the first env step: the clock starts in the process
+            clock["since"] = time.perf_counter()  # that trains
+        spent = clock["train"] + time.perf_counter() - clock["since"]
+        stop = spent >= self.minutes * 60.0 or learner.step >= self.cfg.train.steps
+        if not self.points or stop or learner.step % self.eval_every == 0:
+            self.evaluate_now(learner, rollout)
+        return stop
+
+    def evaluate_now(self, learner: Learner, rollout: Rollout) -> None:
+        """Evaluate the current policy; ``learn.json`` holds every point so far."""
+        from callwm.marl.evaluate import idle_metrics, measure
+        from callwm.progress import progress_bar
+
+        cfg, clock, points = self.cfg, self.clock, self.points
+        clock["train"] += time.perf_counter() - clock["since"]
+        start = time.perf_counter()
+        with progress_bar(transient=True) as bar:
+            if not self.reference:
+                self.reference.update(idle_metrics(cfg, learner.trainer, bar))
+            ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
+            metrics, _ = measure(cfg, learner.trainer, bar, self.prediction, ranges)
+        points.append(
+            {
+                "step": learner.step,
+                "updates": learner.trainer.updates,
+                "train_minutes": round(clock["train"] / 60.0, 3),
+                **_scalars(metrics),
+            }
+        )
+        clock["evals"] += time.perf_counter() - start
+        self.result.update(
+            train_minutes=points[-1]["train_minutes"],
+            eval_minutes=round(clock["evals"] / 60.0, 3),
+            final=points[-1],
+        )
+        atomic_write_json(learner.run.learn_result, self.result)
+        clock["since"] = time.perf_counter()
 
 
 def add_validations(result: dict[str, Any], run_dir: Path) -> None:

@@ -1,5 +1,13 @@
 """callwm bench train: experience collected and updates trained per second by Ray worker
-count (``callwm.marl.distributed``).
+count (``callwm.marl.distributed``), or (``--learners``) updates per second by learner
+count (``callwm.marl.learners``).
+
+``--learners``: for each count N, N processes started by torchrun's elastic agent
+update the preset's model data-parallel on batches of ``train.batch`` sequences from a
+replay filled by ``--fill`` random-driving steps of the preset's world, as a run's rank 0
+samples and shares them out; ``--updates`` of them are timed on rank 0 after two
+untimed ones (N = 1: one process, no group). ``transitions_per_s`` counts the replayed
+transitions (batch x length per update).
 
 Each count trains a fresh run of the preset (default ``smoke``) for ``--steps`` env steps
 in a temporary directory; the figures are the driver loop's, from the run's summary, and
@@ -20,11 +28,17 @@ from callwm.config import load_config
 from callwm.errors import UserError
 from callwm.layout import RunDir
 from callwm.marl.distributed import train_on_ray
+from callwm.marl.learners import on_torchrun
 from callwm.marl.ray_session import ray_session
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", default="1,2", help="worker counts, e.g. 1,2,4")
+    parser.add_argument(
+        "--learners", metavar="COUNTS", help="learner counts instead, e.g. 1,2 (preset quick)"
+    )
+    parser.add_argument("--updates", type=int, default=40, help="timed updates per learner count")
+    parser.add_argument("--fill", type=int, default=200, help="env steps that fill the replay")
     parser.add_argument("--preset", default="smoke", help="named preset (default smoke)")
     parser.add_argument("--steps", type=int, default=240, help="env steps per count")
     parser.add_argument(
@@ -38,17 +52,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray-address", metavar="ADDR", help="join this Ray cluster")
 
 
-def _counts(text: str) -> list[int]:
+def _counts(text: str, flag: str = "--workers") -> list[int]:
     try:
         counts = [int(c) for c in text.split(",")]
     except ValueError:
         counts = []
     if not counts or min(counts) < 1:
-        raise UserError(f"--workers takes worker counts >= 1 like 1,2,4, got '{text}'")
+        raise UserError(f"{flag} takes counts >= 1 like 1,2,4, got '{text}'")
     return counts
 
 
 def run(args: argparse.Namespace) -> dict:
+    if args.learners is not None:
+        return _learners(args)
     counts = _counts(args.workers)
     runs = []
     with tempfile.TemporaryDirectory() as tmp, ray_session(args.ray_address, max(counts)):
@@ -86,3 +102,89 @@ def run(args: argparse.Namespace) -> dict:
             for r in runs[1:]
         },
     }
+
+
+def _learners(args: argparse.Namespace) -> dict:
+    counts = _counts(args.learners, "--learners")
+    if args.updates < 1 or args.fill < 1:
+        raise UserError("--updates and --fill take counts >= 1")
+    preset = args.preset if args.preset != "smoke" else "quick"
+    base = load_config(preset, overrides=args.overrides)
+    runs = []
+    for n in counts:
+        cfg = load_config(preset, overrides=[*args.overrides, f"train.learners={n}"])
+        job = {"cfg": cfg, "updates": args.updates, "fill": args.fill}
+        seconds = _timed_updates(job) if n == 1 else on_torchrun(n, _timed_updates, job)[0]
+        ups = args.updates / seconds
+        runs.append(
+            {
+                "learners": n,
+                "updates_per_s": round(ups, 3),
+                "transitions_per_s": round(ups * cfg.train.batch * cfg.train.length, 1),
+                "update_ms": round(1000 / ups, 1),
+                "seconds": round(seconds, 2),
+            }
+        )
+    keys = ("updates_per_s",)
+    return {
+        "preset": preset,
+        "size": base.model.size,
+        "image": base.model.image,
+        "batch": base.train.batch,
+        "length": base.train.length,
+        "precision": base.model.precision,
+        "threads_per_learner": base.model.threads,
+        "updates": args.updates,
+        "cpus": os.cpu_count(),
+        "runs": runs,
+        "scaling": {
+            str(r["learners"]): {k: round(r[k] / runs[0][k], 3) for k in keys} for r in runs[1:]
+        },
+    }
+
+
+def _timed_updates(job: dict) -> float:
+    """One rank of ``_learners``: rank 0 fills a replay, shares out batches and times the
+    updates; the others follow. Returns rank 0's seconds (None elsewhere)."""
+    import time
+
+    import numpy as np
+
+    from callwm.bev.frame import CHANNELS
+    from callwm.dreamer.replay import Replay
+    from callwm.marl.learners import Ranks, follow, join_group
+    from callwm.marl.runtime import build_runtime, make_trainer
+
+    cfg, n = job["cfg"], job["cfg"].train.learners
+    if n > 1:
+        cfg = join_group(cfg)
+        if Ranks.rank() > 0:
+            follow(make_trainer(cfg, cfg.seed))
+            return None
+    t = cfg.train
+    rt = build_runtime(cfg, seed=cfg.seed)
+    shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
+    replay = Replay(cfg.sim.agents, t.replay_capacity, shape)
+    rt.rollout.on_step(lambda batch: batch.add_to(replay))
+    for _ in range(job["fill"]):
+        rt.rollout.step(explore=True, random=True)
+    rt.close()
+    rng = np.random.default_rng(cfg.seed)
+    ranks = Ranks() if n > 1 else None
+
+    def update() -> None:
+        batch = replay.sample(t.batch, t.length, rng)
+        if ranks is None:
+            rt.trainer.update(batch)
+        else:
+            ranks.update(rt.trainer, batch, True)
+
+    for _ in range(2):  # warm-up: allocations and the first sync
+        update()
+    t0 = time.perf_counter()
+    for _ in range(job["updates"]):
+        update()
+    seconds = time.perf_counter() - t0
+    if ranks is not None:
+        ranks.stop()
+    return seconds

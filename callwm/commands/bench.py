@@ -19,7 +19,7 @@ TARGETS: dict[str, str] = {
     "bev": "BEV rasters and the env loop with BEV observations",
     "model": "DreamerV3 updates, transitions and policy steps; --params counts parameters",
     "comm": "message sizes and bandwidth per information setting",
-    "train": "distributed rollout and training throughput by worker count",
+    "train": "distributed rollout and training throughput by worker or learner count",
     "learn": "a learning curve: one run evaluated at fixed intervals (success, return, ...)",
     "information": "the value of information: a scripted driver in local, oracle and full",
 }

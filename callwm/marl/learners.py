@@ -99,6 +99,11 @@ class Ranks:
         self.dp = DataParallel()
         self.marker, self.synced = marker, False
 
+    @staticmethod
+    def rank() -> int:
+        """This process's rank in the group."""
+        return dist.get_rank()
+
     def opened(self, run_dir: Path) -> None:
         """The run's directory exists: a restarted group resumes it (``marker``)."""
         if self.marker is not None:
@@ -142,10 +147,16 @@ def follow(trainer: AgentProtocol) -> None:
             trainer.update(message[2], behavior=message[1])
 
 
-def _per_rank(cfg: Config) -> Config:
-    """Each rank's config: one GPU per rank, or a share of the CPU's threads."""
+def join_group(cfg: Config) -> Config:
+    """Join the group of this process's rank (torchrun's environment names it; Ray Train
+    has joined it already); returns the rank's config: one GPU per rank, or a share of
+    the CPU's threads."""
+    if not dist.is_initialized():
+        dist.init_process_group(backend(cfg), timeout=TIMEOUT)
+    if torch.cuda.is_available() and dist.get_backend() == "nccl":
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     model = cfg.model
-    if model.threads == 0 and not torch.cuda.is_available():
+    if model.threads == 0 and dist.get_backend() == "gloo":
         model = dataclasses.replace(
             model, threads=max(1, (os.cpu_count() or 1) // cfg.train.learners)
         )
@@ -158,11 +169,7 @@ def rank_main(job: dict[str, Any]) -> Path | None:
     from callwm.marl.runtime import make_trainer
 
     train = job["train"]
-    cfg = _per_rank(job["cfg"])
-    if not dist.is_initialized():  # torchrun: the group is this process's to join
-        dist.init_process_group(backend(cfg), timeout=TIMEOUT)
-    if torch.cuda.is_available() and dist.get_backend() == "nccl":
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    cfg = join_group(job["cfg"])
     if dist.get_rank() > 0:
         follow(make_trainer(cfg, cfg.seed))
         return None
@@ -181,7 +188,12 @@ def rank_main(job: dict[str, Any]) -> Path | None:
     run_dir = None
     try:
         run_dir = train(
-            None if resume else cfg, out=out, resume=resume, ray_address=job["ray"], ranks=ranks
+            None if resume else cfg,
+            out=out,
+            resume=resume,
+            ray_address=job["ray"],
+            on_step=job["on_step"],
+            ranks=ranks,
         )
     except UserError as exc:  # refused: said once, not restarted
         ranks.stop()
@@ -214,40 +226,28 @@ def launch(
     resume: str | Path | None,
     ray_address: str | None,
     train: Callable[..., Path | None],
+    on_step: Callable | None = None,
 ) -> Path | None:
     """Train ``cfg`` with ``train.learners`` processes, rank 0 with ``train``
-    (``callwm.marl.train.train``, given its ``ranks``); returns the run directory (None
+    (``callwm.marl.train.train``, given its ``ranks`` and ``on_step``, which must
+    pickle: it travels to rank 0's process); returns the run directory (None
     on a rank other than 0 of the user's own torchrun)."""
     backend(cfg)  # one-line refusals before anything starts
     # paths every rank reads the same, wherever its working directory is
     cfg = dataclasses.replace(cfg, run_root=str(Path(cfg.run_root).resolve()))
     out = None if out is None else Path(out).resolve()
     resume = None if resume is None else Path(resume).resolve()
+    job = {"cfg": cfg, "out": out, "resume": resume, "ray": ray_address, "marker": None}
+    job.update(train=train, on_step=on_step)
     if under_torchrun():
         if out is None and resume is None:
             raise UserError("under torchrun, give --out: a restarted rank 0 resumes the run there")
-        job = {
-            "cfg": cfg,
-            "out": out,
-            "resume": resume,
-            "ray": ray_address,
-            "marker": None,
-            "train": train,
-        }
         return rank_main(job)
     root = Path(cfg.run_root)
     root.mkdir(parents=True, exist_ok=True)
     # in the run root (on a cluster: storage every node sees) for a restarted rank 0
     with tempfile.TemporaryDirectory(prefix=".learners-", dir=root) as tmp:
-        marker = Path(tmp) / "run_dir"
-        job = {
-            "cfg": cfg,
-            "out": out,
-            "resume": resume,
-            "ray": ray_address,
-            "marker": marker,
-            "train": train,
-        }
+        marker = job["marker"] = Path(tmp) / "run_dir"
         if cfg.train.workers > 0 or ray_address is not None:
             _on_ray_train(job)
         else:
@@ -258,28 +258,36 @@ def launch(
         return Path(marker.read_text())
 
 
-def _on_torchrun(job: dict[str, Any]) -> None:
-    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+def on_torchrun(n: int, entry: Callable[[Any], Any], job: Any, restarts: int = 0) -> dict:
+    """``entry(job)`` in ``n`` local processes started by torchrun's elastic agent (as
+    ``torchrun --standalone --nproc-per-node n``), restarted ``restarts`` times when one
+    fails; returns each rank's return value by rank."""
     from torch.distributed.launcher.api import LaunchConfig, elastic_launch
 
-    cfg = job["cfg"]
     config = LaunchConfig(
         min_nodes=1,
         max_nodes=1,
-        nproc_per_node=cfg.train.learners,
+        nproc_per_node=n,
         run_id=uuid.uuid4().hex,
         rdzv_backend="c10d",
-        rdzv_endpoint="localhost:0",  # torchrun --standalone: a free port on this machine
-        max_restarts=cfg.train.learner_restarts,
+        rdzv_endpoint="localhost:0",  # --standalone: a free port on this machine
+        max_restarts=restarts,
         monitor_interval=0.5,
         start_method="spawn",
     )
+    return elastic_launch(config, entry)(job)
+
+
+def _on_torchrun(job: dict[str, Any]) -> None:
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+
+    t = job["cfg"].train
     try:
-        elastic_launch(config, rank_main)(job)
+        on_torchrun(t.learners, rank_main, job, t.learner_restarts)
     except ChildFailedError as exc:
         raise UserError(
-            f"a learner process failed {cfg.train.learner_restarts + 1} time(s) "
-            f"(train.learner_restarts={cfg.train.learner_restarts}): {exc.get_first_failure()[1]}"
+            f"a learner process failed {t.learner_restarts + 1} time(s) "
+            f"(train.learner_restarts={t.learner_restarts}): {exc.get_first_failure()[1]}"
         ) from None
 
 

@@ -45,7 +45,7 @@ def train(
     rollouts run on that many Ray workers (``ray_address``: an existing cluster); with
     ``train.learners`` > 1 the updates run data-parallel (``callwm.marl.learners``,
     which trains rank 0 with its ``ranks``; under the user's own ``torchrun`` the other
-    ranks return None). ``on_step`` (in-process rollouts, one learner) sees the learner
+    ranks return None). ``on_step`` (in-process rollouts; with learners, on rank 0) sees the learner
     and the rollout after every environment step and ends training early by returning
     True (``callwm bench learn`` evaluates there). ``learners`` resumes a run with that
     many learners (``callwm.marl.learners.remap``)."""
@@ -58,9 +58,7 @@ def train(
     else:
         refuse_existing_run(out)  # before SUMO or Ray start
     if cfg.train.learners > 1 and ranks is None:
-        if on_step is not None:
-            raise UserError("a per-step hook needs one learner: set train.learners=1")
-        return launch(cfg, out, resume, ray_address, train)
+        return launch(cfg, out, resume, ray_address, train, on_step)
     if cfg.train.workers > 0:
         if on_step is not None:
             raise UserError("a per-step hook needs in-process rollouts: set train.workers=0")
