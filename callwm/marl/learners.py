@@ -151,10 +151,10 @@ def join_group(cfg: Config) -> Config:
     """Join the group of this process's rank (torchrun's environment names it; Ray Train
     has joined it already); returns the rank's config: one GPU per rank, or a share of
     the CPU's threads."""
-    if not dist.is_initialized():
+    if not dist.is_initialized():  # torchrun's rank; Ray Train picks the GPU itself
         dist.init_process_group(backend(cfg), timeout=TIMEOUT)
-    if torch.cuda.is_available() and dist.get_backend() == "nccl":
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        if dist.get_backend() == "nccl":
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     model = cfg.model
     if model.threads == 0 and dist.get_backend() == "gloo":
         model = dataclasses.replace(

@@ -38,6 +38,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "model_phases": bench.model_phases,
     "params": bench.params,
     "train": bench.train,
+    "learners": bench.learners,
     "learn": learn.learn,
     "route_reward": misses.route_reward,
     "policy_misses": misses.policy_misses,

@@ -119,3 +119,18 @@ def train(data: dict) -> str:
         for w in r["result"]["runs"]:
             rows.append([w["workers"], *[fmt(w[k]) for k in keys]])
     return table(["workers", *[f"`{k}`" for k in keys]], rows) + source(data)
+
+
+def learners(data: dict) -> str:
+    """``callwm bench train --learners``: one row per command and learner count."""
+    keys = ["updates_per_s", "transitions_per_s", "update_ms"]
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        for n in res["runs"]:
+            scale = res["scaling"].get(str(n["learners"]), {}).get("updates_per_s", 1.0)
+            rows.append(
+                [res["size"], res["batch"], n["learners"], *[fmt(n[k]) for k in keys], fmt(scale)]
+            )
+    header = ["size", "batch", "learners", *[f"`{k}`" for k in keys], "x one learner"]
+    return table(header, rows) + source(data)

@@ -59,9 +59,10 @@ def install(log_path: str) -> None:
     seen: set[tuple[str, bool]] = set()
 
     def inside(path: str, writes: bool) -> bool:
+        under = path.rstrip(os.sep) + os.sep  # a root itself: an O_TMPFILE file opens it
         if writes:
-            return path.startswith(write_roots)
-        return path.startswith(write_roots + read_roots) or path in probes
+            return under.startswith(write_roots)
+        return under.startswith(write_roots + read_roots) or path in probes
 
     def hook(event: str, args: tuple) -> None:
         if event != "open":
