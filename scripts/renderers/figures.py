@@ -3,6 +3,7 @@ function that draws it and the results files it reads."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -51,10 +52,10 @@ def keyframes_under_loss(history: dict, resync: dict) -> object:
     return fig
 
 
-def learn_per_update(*data: dict) -> object:
+def learn_per_update(title: str, *data: dict) -> object:
     """Success of each ``bench learn`` run of the ``data`` files against its updates
     (left) and its training minutes (right), one line per run label, each point an
-    evaluation."""
+    evaluation; ``title`` above."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,14 +70,16 @@ def learn_per_update(*data: dict) -> object:
     axes[1].set_xlabel("training minutes (a shared, loaded CPU)")
     axes[0].set_ylabel("success % (held-out traffic)")
     axes[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle("drive, local, empty road: the same run in each update path", fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
 
 
 FIGURES: dict[str, tuple[Callable[..., object], tuple[str, ...]]] = {
     "docs/learn-update-paths.png": (
-        learn_per_update,
+        functools.partial(
+            learn_per_update, "drive, local, empty road: the same run in each update path"
+        ),
         ("2026-12-21-learn-update-paths", "2026-12-21-learn-fast-paths"),
     ),
     "docs/keyframes-under-loss.png": (

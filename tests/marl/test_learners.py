@@ -147,13 +147,17 @@ def test_two_learners_train_write_one_run_and_resume_with_one(tmp_path):
 
 
 def _rank_one(proc: subprocess.Popen) -> psutil.Process | None:
+    """The learner of local rank 1: the second process the elastic agent spawned (the
+    ranks learn their ranks after they start, so their environment does not say)."""
+    ranks = []
     for child in psutil.Process(proc.pid).children(recursive=True):
         try:
-            if child.environ().get("RANK") == "1":
-                return child
+            if "spawn_main" in " ".join(child.cmdline()):
+                ranks.append(child)
         except psutil.Error:
             continue
-    return None
+    ranks.sort(key=lambda p: (p.create_time(), p.pid))
+    return ranks[1] if len(ranks) == 2 else None
 
 
 @pytest.mark.slow
