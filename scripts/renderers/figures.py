@@ -67,7 +67,7 @@ def learn_per_update(title: str, *data: dict) -> object:
         for ax, key in zip(axes, ("updates", "train_minutes"), strict=True):
             ax.plot([p[key] for p in pts], [p["success_rate"] for p in pts], "o-", label=r["label"])
     axes[0].set_xlabel("updates")
-    axes[1].set_xlabel("training minutes (a shared, loaded CPU)")
+    axes[1].set_xlabel("training minutes (the machine's load: the results note)")
     axes[0].set_ylabel("success % (held-out traffic)")
     axes[0].legend(loc="lower right", fontsize=8)
     fig.suptitle(title, fontsize=10)
@@ -81,6 +81,10 @@ FIGURES: dict[str, tuple[Callable[..., object], tuple[str, ...]]] = {
             learn_per_update, "drive, local, empty road: the same run in each update path"
         ),
         ("2026-12-21-learn-update-paths", "2026-12-21-learn-fast-paths"),
+    ),
+    "docs/learn-learners.png": (
+        functools.partial(learn_per_update, "drive, local, empty road: one learner and two"),
+        ("2026-12-21-learn-learners",),
     ),
     "docs/keyframes-under-loss.png": (
         keyframes_under_loss,
