@@ -130,6 +130,20 @@ class CommConfig:
 
 
 @dataclass
+class ModelGroup:
+    """One group of ``model.groups``: the next ``agents`` agent slots, with a model of
+    their own; a key left out (null) keeps the ``model`` section's value."""
+
+    agents: int = 1  # agent slots, taken in order after the previous groups'
+    agent: str | None = None  # model.agent: a name in callwm.registry.AGENTS
+    size: Literal["XS", "S", "M", "L"] | None = None  # model.size
+    seed: int | None = None  # its agent's seed (null: the run's seed plus the group's index)
+    wm_lr: float | None = None  # model.wm_lr
+    actor_lr: float | None = None  # model.actor_lr
+    critic_lr: float | None = None  # model.critic_lr
+
+
+@dataclass
 class ModelConfig:
     size: Literal["XS", "S", "M", "L"] = "S"
     image: int = 64  # model input resolution (the BEV is resized to this)
@@ -165,6 +179,9 @@ class ModelConfig:
     route_weight: float = 1.0
     # the learning agent: a name in callwm.registry.AGENTS, dreamerv3 or one registered
     agent: str = "dreamerv3"
+    # agent groups, each with its own model and replay (callwm.marl.groups); empty: one
+    # model for every agent, as one group of all sim.agents slots
+    groups: tuple[ModelGroup, ...] = ()
 
 
 @dataclass
@@ -302,6 +319,9 @@ RANGES: dict[str, str] = {
     "model.unimix": "[0, 1)",
     **{f"model.{k}": "[0, 1000]" for k in ("free_nats", "dyn_scale", "rep_scale", "critic_reg")},
     "model.threads": "[0, 1024]",
+    "model.groups.agents": "[1, 32]",  # as sim.agents
+    "model.groups.seed": "[0, 2147483647]",
+    **{f"model.groups.{k}": "(0, 1]" for k in ("wm_lr", "actor_lr", "critic_lr")},
     "model.vehicle_weight": "(0, 10000]",
     "model.route_weight": "(0, 10000]",
     "train.steps": "[1, 1000000000]",
@@ -570,6 +590,7 @@ def validate(cfg: Config) -> None:
             f"use a multiple of {t.learners}"
         )
     _check_curriculum(t.curriculum)
+    _check_groups(cfg)
     if t.mode == "world_model" and (t.workers > 0 or t.validate_every > 0):
         raise ConfigError(
             "train.mode=world_model trains no policy, in process: set train.workers=0 "
@@ -590,6 +611,42 @@ def _check_curriculum(stages: tuple[CurriculumStage, ...]) -> None:
                 f"train.curriculum[{i}] (step {s.step}) sets nothing; give it vehicles, "
                 "ego_path or waypoints"
             )
+
+
+def _check_groups(cfg: Config) -> None:
+    """Groups that take every agent slot, each a replay stream long enough and an agent
+    registered; several of them only in one process and where no latents are shared."""
+    groups, t = cfg.model.groups, cfg.train
+    slots = sum(g.agents for g in groups)
+    if groups and slots != cfg.sim.agents:
+        raise ConfigError(
+            f"model.groups take {slots} agent slots, sim.agents is {cfg.sim.agents}: "
+            "their agents must sum to sim.agents"
+        )
+    for i, g in enumerate(groups):
+        if g.agent is not None and g.agent not in AGENTS:
+            raise ConfigError(
+                f"unknown {AGENTS.kind} model.groups[{i}].agent={g.agent!r}; registered: "
+                f"{AGENTS.listing()}; {AGENTS.adds} adds one"
+            )
+        stream = t.replay_capacity * g.agents // cfg.sim.agents // (g.agents * max(t.workers, 1))
+        if t.length > stream:
+            raise ConfigError(
+                f"train.length ({t.length}) must fit in one replay stream of model.groups[{i}] "
+                f"({stream} steps); raise train.replay_capacity or lower train.length"
+            )
+    if len(groups) < 2:
+        return
+    if t.learners > 1 or t.workers > 0:
+        raise ConfigError(
+            "model.groups with several groups trains in one process for now: set "
+            "train.learners=1 and train.workers=0"
+        )
+    if SETTINGS[cfg.setting].view == "link":
+        raise ConfigError(
+            f"setting {cfg.setting!r} decodes every sender's latents with one shared model; "
+            "model.groups with several groups needs a setting that shares no latents"
+        )
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

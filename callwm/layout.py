@@ -16,6 +16,17 @@ from pathlib import Path
 
 STEP_PREFIX = "step-"  # a checkpoint's folder: the prefix, then the step in nine digits
 EVAL_PREFIX = "eval-"  # an evaluation on another road: the prefix, then the road's name
+GROUP_INFIX = "-group"  # another agent group's file: the name's stem, this, its index
+
+
+def of_group(file: Path, group: int) -> Path:
+    """Agent group ``group``'s copy of a file each group keeps (its weights, its replay:
+    ``model.pt``, ``best.pt``, ``trainer.pt``, ``replay.npz``): the file itself for the
+    first group (every agent's without ``model.groups``), ``<stem>-group<i><suffix>``
+    beside it for the others (``callwm.marl.groups``)."""
+    if group == 0:
+        return file
+    return file.with_name(f"{file.stem}{GROUP_INFIX}{group}{file.suffix}")
 
 
 @dataclass(frozen=True)

@@ -16,19 +16,25 @@ def _leaves(cls, prefix=""):
         item = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else None
         if dataclasses.is_dataclass(tp):
             yield from _leaves(tp, f"{prefix}{f.name}.")
-        elif dataclasses.is_dataclass(item):  # a list of sections: train.curriculum
+        elif dataclasses.is_dataclass(item):  # a list of sections: train.curriculum, model.groups
             yield from _leaves(item, f"{prefix}{f.name}.")
         else:
             yield f"{prefix}{f.name}", tp
 
 
 STAGE = "train.curriculum."  # a stage's keys are set through the list
+GROUP = "model.groups."  # so are a group's: one group of the smoke preset's 2 agents
 
 
 def _override(key, text):
-    """``--set`` text giving ``key`` the value ``text`` (one stage for a stage's key)."""
+    """``--set`` text giving ``key`` the value ``text`` (one stage for a stage's key, one
+    group for a group's)."""
     if key.startswith(STAGE):
         return f"train.curriculum=[{{vehicles: 1, {key[len(STAGE) :]}: {text}}}]"
+    if key.startswith(GROUP):
+        name = key[len(GROUP) :]
+        slots = "" if name == "agents" else "agents: 2, "
+        return f"model.groups=[{{{slots}{name}: {text}}}]"
     if key in ("seeds", "eval.horizons"):
         text = f"[{text}]"
     return f"{key}={text}"
@@ -73,7 +79,8 @@ def test_each_value_outside_its_range_is_one_line_naming_key_and_range(key, valu
     assert f"'{key}'" in message and RANGES[key] in message
 
 
-CROSS = ("bev.meters", "comm.range_max", "train.replay_capacity")  # bound by other keys too
+# bound by other keys too (a group's agents sum to sim.agents)
+CROSS = ("bev.meters", "comm.range_max", "train.replay_capacity", "model.groups.agents")
 
 
 def test_the_closed_lower_edge_of_each_range_is_accepted():
@@ -101,7 +108,10 @@ def test_checks_across_keys(override, words):
     assert all(w in str(info.value) for w in words)
 
 
-@pytest.mark.parametrize("override", ["train.batch=0", "sim.waypoints=300", "bev.size=100000"])
+@pytest.mark.parametrize(
+    "override",
+    ["train.batch=0", "sim.waypoints=300", "bev.size=100000", "model.groups=[{agents: 3}]"],
+)
 def test_cli_refuses_before_the_run_directory_exists(tmp_path, override):
     out = tmp_path / "run"
     proc = subprocess.run(

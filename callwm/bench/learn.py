@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from callwm.config import load_config
     from callwm.layout import RunDir
     from callwm.marl.checkpoints import load_ranges
-    from callwm.marl.evaluate import idle_metrics, measure, trained_agent
+    from callwm.marl.evaluate import idle_metrics, measure, trained_agents
     from callwm.marl.train import train
     from callwm.progress import progress_bar
 
@@ -101,9 +101,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             cfg, eval=dataclasses.replace(cfg.eval, steps=args.selected_steps)
         )
         with progress_bar(transient=True) as bar:
-            trainer = trained_agent(run_dir, cfg)
-            metrics, _ = measure(long, trainer, bar, prediction, load_ranges(run_dir))
-            result["selected_idle"] = idle_metrics(long, trainer, bar)
+            trainers = trained_agents(run_dir, cfg)
+            metrics, _ = measure(long, trainers, bar, prediction, load_ranges(run_dir))
+            result["selected_idle"] = idle_metrics(long, trainers, bar)
         step, updates = summary["selected_step"], summary["selected_updates"]
         result["selected"] = {
             "step": step,
@@ -162,13 +162,13 @@ class Curve:
         start = time.perf_counter()
         with progress_bar(transient=True) as bar:
             if not self.reference:
-                self.reference.update(idle_metrics(cfg, learner.trainer, bar))
+                self.reference.update(idle_metrics(cfg, learner.trainers, bar))
             ranges = rollout.ranges.state_dict()  # evaluation listens as training does now
-            metrics, _ = measure(cfg, learner.trainer, bar, self.prediction, ranges)
+            metrics, _ = measure(cfg, learner.trainers, bar, self.prediction, ranges)
         points.append(
             {
                 "step": learner.step,
-                "updates": learner.trainer.updates,
+                "updates": learner.updates,
                 "train_minutes": round(clock["train"] / 60.0, 3),
                 **_scalars(metrics),
             }

@@ -153,13 +153,13 @@ def _timed_updates(job: dict) -> float:
     from callwm.bev.frame import CHANNELS
     from callwm.dreamer.replay import Replay
     from callwm.marl.learners import Ranks, follow, join_group
-    from callwm.marl.runtime import build_runtime, make_trainer
+    from callwm.marl.runtime import build_runtime, make_trainers
 
     cfg, n = job["cfg"], job["cfg"].train.learners
     if n > 1:
         cfg = join_group(cfg)
         if Ranks.rank() > 0:
-            follow(make_trainer(cfg, cfg.seed))
+            follow(make_trainers(cfg, cfg.seed)[0])  # one group: several refuse learners
             return None
     t = cfg.train
     rt = build_runtime(cfg, seed=cfg.seed)

@@ -44,7 +44,7 @@ from callwm.marl.learners import Ranks
 from callwm.marl.loop import run
 from callwm.marl.ray_session import ray_session
 from callwm.marl.rollout import StepLog, Transitions
-from callwm.marl.runtime import build_runtime, make_trainer
+from callwm.marl.runtime import build_runtime, make_trainers
 
 log = get_logger(__name__)
 
@@ -238,7 +238,8 @@ class OnRay:
     ):
         self.cfg, self.on_chunk = cfg, on_chunk
         self.pool = WorkerPool(ray, cfg)
-        self.trainer = make_trainer(cfg, cfg.seed)
+        self.trainers = make_trainers(cfg, cfg.seed)  # one group: config allows no more on Ray
+        self.trainer = self.trainers[0]
         self.streams = cfg.train.workers * cfg.sim.agents
         self.label = f"train {cfg.setting} on {self.pool.n} workers"
         self.timings: dict[str, float | None] = {}
@@ -292,7 +293,7 @@ class OnRay:
             for batches, step_log in chunk.steps():
                 t = time.perf_counter()
                 for batch in batches:
-                    batch.add_to(learner.replay, first_stream=w * agents)
+                    learner.add(batch, first_stream=w * agents)
                 if step_log.decision is not None:  # worker w keeps the run's slots w * agents on
                     step_log.decision = replace(step_log.decision, first_slot=w * agents)
                 curriculum.apply(learner.step)

@@ -29,7 +29,9 @@ BEV, beside the accumulated (open-loop) one, both against the agent's own frames
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +44,9 @@ from callwm.config import Config, load_run_config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.errors import UserError
 from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from callwm.layout import RunDir
+from callwm.layout import RunDir, of_group
 from callwm.marl.checkpoints import load_ranges, load_trainer
+from callwm.marl.groups import group_of_slot
 from callwm.marl.metrics import (
     MetricsRecorder,
     OccupancyScore,
@@ -52,7 +55,7 @@ from callwm.marl.metrics import (
 )
 from callwm.marl.persistence import ego_compensated, held
 from callwm.marl.rollout import Episode, Rollout, Transitions, model_view
-from callwm.marl.runtime import Runtime, build_runtime, make_trainer
+from callwm.marl.runtime import Agents, Runtime, as_agents, build_runtime, make_trainers
 from callwm.progress import progress_bar
 from callwm.sim.dynamics import IDLE
 from callwm.sim.env import vehicle_id
@@ -74,16 +77,21 @@ class Sequence:
     actions: list[int] = dataclasses.field(default_factory=list)  # action that led here
     truth: list[np.ndarray] = dataclasses.field(default_factory=list)  # (H, W) uint8
     poses: list[np.ndarray] = dataclasses.field(default_factory=list)  # (3,) x, y, yaw
+    group: int = 0  # the agent's group (``callwm.marl.groups``): whose model predicts it
 
 
-def trained_agent(run_dir: Path, cfg: Config) -> AgentProtocol:
-    """The policy a run ended with (``model.pt``), in the agent its config builds."""
-    model = RunDir(run_dir).model
-    if not model.is_file():
-        raise UserError(f"'{run_dir}' has no {model.name}; train it to the end (or resume) first")
-    trainer = make_trainer(cfg, seed=cfg.seed)
-    load_trainer(trainer, model)
-    return trainer
+def trained_agents(run_dir: Path, cfg: Config) -> tuple[AgentProtocol, ...]:
+    """The policy a run ended with (``model.pt``; each group's copy of it), in the agents
+    its config builds, one per group."""
+    trainers = make_trainers(cfg, seed=cfg.seed)
+    for i, trainer in enumerate(trainers):
+        model = of_group(RunDir(run_dir).model, i)
+        if not model.is_file():
+            raise UserError(
+                f"'{run_dir}' has no {model.name}; train it to the end (or resume) first"
+            )
+        load_trainer(trainer, model)
+    return trainers
 
 
 def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
@@ -91,13 +99,11 @@ def evaluation_runtime(run_dir: Path) -> tuple[Config, Runtime]:
     ranges training ended with as ``evaluate`` does, for measurements that drive it step by
     step (``scripts/measure``)."""
     cfg = load_run_config(run_dir)
-    trainer = trained_agent(run_dir, cfg)
-    return cfg, _runtime(cfg, cfg.seed + EVAL_SEED_OFFSET, trainer, load_ranges(run_dir))
+    trainers = trained_agents(run_dir, cfg)
+    return cfg, _runtime(cfg, cfg.seed + EVAL_SEED_OFFSET, trainers, load_ranges(run_dir))
 
 
-def _runtime(
-    cfg: Config, seed: int, trainer: AgentProtocol, ranges: dict[str, Any] | None
-) -> Runtime:
+def _runtime(cfg: Config, seed: int, trainer: Agents, ranges: dict[str, Any] | None) -> Runtime:
     """The policy in traffic ``seed``, its range policy starting from ``ranges`` (the state
     training ended with; None: from ``comm.range_init``)."""
     rt = build_runtime(cfg, seed=seed, trainer=trainer)
@@ -106,11 +112,27 @@ def _runtime(
     return rt
 
 
+def _by_group(
+    trainers: tuple[AgentProtocol, ...], seqs: list[Sequence], starts: list[tuple[int, int]]
+) -> Iterator[tuple[AgentProtocol, list[tuple[int, int]]]]:
+    """The prediction ``starts`` (sequence, step) up to 8 at a time, each part with the
+    agent of its sequences' group."""
+    for g, trainer in enumerate(trainers):
+        mine = [(s, t) for s, t in starts if seqs[s].group == g]
+        for i in range(0, len(mine), 8):
+            yield trainer, mine[i : i + 8]
+
+
 def _predict(
-    trainer: AgentProtocol, seqs: list[Sequence], context: int, k: int, frame: BevFrame
+    trainers: tuple[AgentProtocol, ...],
+    seqs: list[Sequence],
+    context: int,
+    k: int,
+    frame: BevFrame,
 ) -> dict[str, Any]:
     """Open-loop and one-step predictions from every start of every sequence long enough,
-    and the persistence baselines' from the same starts (``frame``: the images' geometry)."""
+    each by its agent's group's world model (``trainers``, one per group), and the
+    persistence baselines' from the same starts (``frame``: the images' geometry)."""
     starts = [
         (s, t)
         for s, seq in enumerate(seqs)
@@ -122,12 +144,7 @@ def _predict(
     scores = {prefix: OccupancyScore() for prefix in ("", *FLOORS)}  # the model's: ""
     errors: dict[str, list[np.ndarray]] = {key: [] for key in PREDICTION_CURVES}
     accuracy, held_accuracy = [], []
-
-    def tensor(x: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(x, device=trainer.device)
-
-    for chunk in range(0, len(starts), 8):
-        part = starts[chunk : chunk + 8]
+    for trainer, part in _by_group(trainers, seqs, starts):
         frames = np.stack(
             [np.stack(seqs[s].images[t - context + 1 : t + 1 + k]) for s, t in part]
         )  # (B, Tc + K, C, H, W): the context, then the real frames predicted
@@ -136,6 +153,7 @@ def _predict(
         first[:, 0] = True
         truth = np.stack([np.stack(seqs[s].truth[t + 1 : t + 1 + k]) for s, t in part])
         occupied = truth / 255.0  # (B, K, H, W) the full observation's vehicles
+        tensor = functools.partial(torch.as_tensor, device=trainer.device)
         with torch.inference_mode():
             out = trainer.wm.open_loop(
                 tensor(frames[:, :context]),
@@ -178,7 +196,7 @@ def _predict(
 def _drive(
     cfg: Config,
     seed: int,
-    trainer: AgentProtocol,
+    trainer: Agents,
     bar,
     what: str,
     on_policy: bool,
@@ -214,10 +232,11 @@ def _drive(
         return model_view(full, cfg.model.image)[0, CHANNEL_INDEX["seen"]], pose
 
     def tap(batch: Transitions) -> None:
-        rows = zip(batch.names, batch.image, batch.action, batch.is_first, strict=True)
-        for name, img, act, first in rows:
+        groups = slot_group[batch.slots]
+        rows = zip(batch.names, batch.image, batch.action, batch.is_first, groups, strict=True)
+        for name, img, act, first, group in rows:
             if first or name not in open_seqs:  # names repeat in the next episode
-                open_seqs[name] = Sequence()
+                open_seqs[name] = Sequence(group=int(group))
                 seqs.append(open_seqs[name])
             seq = open_seqs[name]
             seq.images.append(img)
@@ -228,6 +247,7 @@ def _drive(
 
     if record:
         truth_observer = make_observer(dataclasses.replace(cfg, setting="full"))
+        slot_group = group_of_slot(cfg)
         rt.rollout.on_step(tap)
     fixed = None if on_policy else IDLE
     try:
@@ -260,14 +280,14 @@ def _record_metrics(rollout: Rollout, recorder: MetricsRecorder) -> None:
 
 def measure(
     cfg: Config,
-    trainer: AgentProtocol,
+    trainer: Agents,
     bar,
     prediction: bool = True,
     ranges: dict[str, Any] | None = None,
     seed: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The testing metrics of ``trainer``'s policy on the held-out traffic seed (or
-    ``seed``) and (with ``prediction``) its prediction accuracy, the range policy starting
+    """The testing metrics of ``trainer``'s policy (an agent, or one per group) on the
+    held-out traffic seed (or ``seed``) and (with ``prediction``) its prediction accuracy, the range policy starting
     from ``ranges``; returns (metrics, the raw prediction record)."""
     ecfg = cfg.eval
     seed = cfg.seed + EVAL_SEED_OFFSET if seed is None else seed
@@ -293,7 +313,7 @@ def measure(
     pred: dict[str, Any] = {}
     if prediction:
         frame = BevFrame(cfg.model.image, cfg.bev.meters, cfg.bev.ego_offset)
-        pred = _predict(trainer, seqs, ecfg.context, max(ecfg.horizons), frame)
+        pred = _predict(as_agents(trainer), seqs, ecfg.context, max(ecfg.horizons), frame)
         metrics["prediction_drive"] = ecfg.prediction_drive
         metrics["prediction_starts"] = pred.get("starts", 0)
         if pred:
@@ -319,7 +339,7 @@ def _prediction_metrics(pred: dict[str, Any], horizons) -> dict[str, Any]:
     return out
 
 
-def idle_metrics(cfg: Config, trainer: AgentProtocol, bar) -> dict[str, float]:
+def idle_metrics(cfg: Config, trainer: Agents, bar) -> dict[str, float]:
     """The testing metrics of every agent keeping its lane and speed (the idle action) on
     the held-out traffic seed: the level a learned policy has to beat."""
     recorder = MetricsRecorder()
@@ -342,9 +362,9 @@ def evaluate(run_dir: str | Path, map_name: str | None = None) -> Path:
     run = RunDir(run_dir)
     out = run if map_name is None else run.map_eval(map_name)
     ranges = load_ranges(run_dir)  # a damaged file fails before the model loads
-    trainer = trained_agent(run_dir, cfg)
+    trainers = trained_agents(run_dir, cfg)
     with progress_bar() as bar:
-        measured, pred = measure(cfg, trainer, bar, ranges=ranges)
+        measured, pred = measure(cfg, trainers, bar, ranges=ranges)
     metrics: dict[str, Any] = {"run": str(run_dir), **measured}
     if pred:
         atomic_write_bytes(out.prediction_example, _npz(pred["example"]))

@@ -2,6 +2,10 @@
 ``callwm.marl.train``, and Ray workers, ``callwm.marl.distributed``): the replay, the
 updates the train ratio owes, validations, curves and TensorBoard. The training loop
 (``callwm.marl.loop``) decides when it validates and logs, and checkpoints it.
+
+Each agent group (``callwm.marl.groups``) learns on its own (``GroupLearner``): its agent,
+its replay of its slots' streams, its debt of updates and its generator. Without
+``model.groups`` there is one group, the single shared model.
 """
 
 from __future__ import annotations
@@ -19,11 +23,12 @@ from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.errors import UserError
 from callwm.io import atomic_write_json, atomic_write_text
-from callwm.layout import CheckpointDir, RunDir
+from callwm.layout import CheckpointDir, RunDir, of_group
 from callwm.log import get_logger
 from callwm.marl.checkpoints import load_trainer, restore_rng, saved_value
+from callwm.marl.groups import AgentGroup, agent_groups
 from callwm.marl.learners import Ranks
-from callwm.marl.rollout import StepLog
+from callwm.marl.rollout import StepLog, Transitions
 from callwm.marl.selection import Selection
 
 log = get_logger(__name__)
@@ -67,33 +72,102 @@ def _truncate_records(path: Path, step: int) -> None:
     atomic_write_text(path, "".join(line + "\n" for line in keep))
 
 
+class GroupLearner:
+    """One group's half of the learner: its agent, its replay, the updates the train
+    ratio owes it and the generator its batches are sampled with. Its state is a part of
+    the learner's; its files are the group's copies (``callwm.layout.of_group``)."""
+
+    def __init__(self, group: AgentGroup, trainer: AgentProtocol, replay: Replay, seed: int):
+        self.group, self.trainer, self.replay = group, trainer, replay
+        self.owed = 0.0
+        # the first group's generator is a one-model run's, the others' their own
+        self.rng = np.random.default_rng(seed + 1 if group.index == 0 else (seed + 1, group.index))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"owed": self.owed, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        owed = saved_value(state, "owed", float)
+        restore_rng(self.rng, state, "rng")
+        self.owed = owed
+
+    def save_files(self, folder: CheckpointDir) -> None:
+        i = self.group.index
+        self.trainer.save(of_group(folder.trainer, i))
+        self.replay.save(of_group(folder.replay, i))
+
+    def load_files(self, folder: CheckpointDir) -> None:
+        i = self.group.index
+        load_trainer(self.trainer, of_group(folder.trainer, i))
+        replay = Replay.load(of_group(folder.replay, i))
+        if replay.streams != self.replay.streams:
+            raise UserError(
+                f"checkpoint '{folder.path}' holds {replay.streams} replay streams of group "
+                f"{i}, the run's config makes {self.replay.streams} (train.workers x its "
+                f"agent slots); was its config.yaml edited?"
+            )
+        self.replay = replay
+
+
 class Learner:
-    """The learner half of a run: the replay, the updates the train ratio owes, curves,
-    TensorBoard and model selection. ``step`` counts environment steps (summed over
-    workers). A checkpoint part: its step, debt of updates and generator, with the
-    trainer's weights and the replay as files."""
+    """The learner half of a run: each group's replay and the updates the train ratio owes
+    it (``GroupLearner``), curves, TensorBoard and model selection. ``step`` counts
+    environment steps (summed over workers). A checkpoint part: its step and each group's
+    debt of updates and generator, with each group's weights and replay as files.
+    ``trainers``, ``replays``: one per group (a single one: the one group's)."""
 
     def __init__(
         self,
         cfg: Config,
         run_dir: Path,
-        trainer: AgentProtocol,
-        replay: Replay,
+        trainers: AgentProtocol | tuple[AgentProtocol, ...],
+        replays: Replay | tuple[Replay, ...],
         ranks: Ranks | None = None,
     ):
-        self.cfg, self.run_dir, self.trainer, self.replay = cfg, run_dir, trainer, replay
+        self.cfg, self.run_dir = cfg, run_dir
+        trainers = trainers if isinstance(trainers, tuple) else (trainers,)
+        replays = replays if isinstance(replays, tuple) else (replays,)
+        self.groups = [
+            GroupLearner(g, t, r, cfg.seed)
+            for g, t, r in zip(agent_groups(cfg), trainers, replays, strict=True)
+        ]
         self.ranks = ranks  # data-parallel learners (callwm.marl.learners); None: one
         if ranks is not None:
             ranks.opened(run_dir)
         self.run = RunDir(run_dir)
         self.tcfg = cfg.train
-        self.step, self.owed = 0, 0.0
-        self.rng = np.random.default_rng(cfg.seed + 1)
+        self.step = 0
         self.selection = Selection(cfg, run_dir)
         self.resumed_at: int | None = None  # the step of the checkpoint resumed from
         self.writer: SummaryWriter | None = None  # open while the learner is entered
         self.window = _Window()
         self.last: dict[str, float] = {}
+
+    @property
+    def trainers(self) -> tuple[AgentProtocol, ...]:
+        """Each group's agent."""
+        return tuple(g.trainer for g in self.groups)
+
+    @property
+    def trainer(self) -> AgentProtocol:
+        """The first group's agent: every agent's without ``model.groups``."""
+        return self.groups[0].trainer
+
+    @property
+    def replay(self) -> Replay:
+        """The first group's replay: every slot's without ``model.groups``."""
+        return self.groups[0].replay
+
+    @property
+    def updates(self) -> int:
+        """Updates over all groups."""
+        return sum(g.trainer.updates for g in self.groups)
+
+    def add(self, batch: Transitions, first_stream: int = 0) -> None:
+        """A batch of transitions into its groups' replays (a world's slots from stream
+        ``first_stream`` of each group's replay on)."""
+        for g in self.groups:
+            batch.add_to(g.replay, first_stream, group=g.group)
 
     def __enter__(self) -> Learner:
         self.writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.resumed_at)
@@ -105,30 +179,33 @@ class Learner:
     # ------------------------------------------------------------------ checkpoint part
 
     def state_dict(self) -> dict[str, Any]:
-        return {"step": self.step, "owed": self.owed, "rng": self.rng.bit_generator.state}
+        """The step and the first group's state (a one-model run's), the other groups'
+        under ``groups``."""
+        state = {"step": self.step, **self.groups[0].state_dict()}
+        if len(self.groups) > 1:
+            state["groups"] = [g.state_dict() for g in self.groups[1:]]
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         step = saved_value(state, "step", int)
         if step < 0:
             raise UserError(f"'step' is {step}")
-        owed = saved_value(state, "owed", float)
-        restore_rng(self.rng, state, "rng")
-        self.step, self.owed, self.resumed_at = step, owed, step
+        others = state.get("groups", []) if len(self.groups) > 1 else []
+        if not isinstance(others, list) or len(others) != len(self.groups) - 1:
+            raise UserError(f"'groups' is not a list of {len(self.groups) - 1} groups' states")
+        for g, part in zip(self.groups, [state, *others], strict=True):
+            if not isinstance(part, dict):
+                raise UserError(f"'groups' holds {part!r}, not a group's state")
+            g.load_state_dict(part)
+        self.step, self.resumed_at = step, step
 
     def save_files(self, folder: CheckpointDir) -> None:
-        self.trainer.save(folder.trainer)
-        self.replay.save(folder.replay)
+        for g in self.groups:
+            g.save_files(folder)
 
     def load_files(self, folder: CheckpointDir) -> None:
-        load_trainer(self.trainer, folder.trainer)
-        replay = Replay.load(folder.replay)
-        if replay.streams != self.replay.streams:
-            raise UserError(
-                f"checkpoint '{folder.path}' holds {replay.streams} replay streams, the "
-                f"run's config makes {self.replay.streams} (train.workers x sim.agents); "
-                f"was its config.yaml edited?"
-            )
-        self.replay = replay
+        for g in self.groups:
+            g.load_files(folder)
         for records in (self.run.curves, self.run.range_decisions):  # back to the checkpoint
             _truncate_records(records, self.step)
         log.info("resuming %s from step %d (%s)", self.run_dir, self.step, folder.path.name)
@@ -158,36 +235,46 @@ class Learner:
         if out_log.decision is not None:
             with open(self.run.range_decisions, "a") as f:
                 f.write(json.dumps(out_log.decision.record(self.step)) + "\n")
-        tcfg = self.tcfg
-        if not prefill and self.replay.can_sample(tcfg.length):
-            if self.trainer.updates == 0:
-                self._pretrain()
-            self.owed += tcfg.train_ratio * out_log.agents / (tcfg.batch * tcfg.length)
-            behavior = tcfg.mode == "full"  # world_model: the world model's update alone
-            while self.owed >= 1.0:
-                batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
-                for k, v in self.update(batch, behavior).items():
-                    window.add(k, [v])
-                self.owed -= 1.0
+        shares = [out_log.agents] if len(self.groups) == 1 else out_log.group_agents
+        for g, agents in zip(self.groups, shares, strict=True):
+            if not prefill and g.replay.can_sample(self.tcfg.length):
+                self._learn(g, agents)
 
-    def _pretrain(self) -> None:
-        """``train.pretrain`` world-model-only updates on what the prefill collected."""
+    def _learn(self, g: GroupLearner, agents: int) -> None:
+        """The updates group ``g`` owes for its ``agents``' transitions of this step,
+        after ``train.pretrain`` world-model-only updates on what the prefill collected
+        the first time."""
         tcfg = self.tcfg
-        for _ in range(tcfg.pretrain):
-            batch = self.replay.sample(tcfg.batch, tcfg.length, self.rng)
-            for k, v in self.update(batch, False).items():
-                self.window.add(k, [v])
+        if g.trainer.updates == 0:
+            for _ in range(tcfg.pretrain):
+                self._update(g, False)
+        g.owed += tcfg.train_ratio * agents / (tcfg.batch * tcfg.length)
+        behavior = tcfg.mode == "full"  # world_model: the world model's update alone
+        while g.owed >= 1.0:
+            self._update(g, behavior)
+            g.owed -= 1.0
 
-    def update(self, batch: dict[str, Any], behavior: bool) -> dict[str, float]:
-        """One update on ``batch``: here, or shared out over the learners."""
+    def _update(self, g: GroupLearner, behavior: bool) -> None:
+        """One update of group ``g`` on a batch of its replay; its values into the window
+        (under ``g<i>/`` with several groups)."""
+        tcfg = self.tcfg
+        batch = g.replay.sample(tcfg.batch, tcfg.length, g.rng)
+        prefix = f"g{g.group.index}/" if len(self.groups) > 1 else ""
+        for k, v in self.update(g.trainer, batch, behavior).items():
+            self.window.add(prefix + k, [v])
+
+    def update(
+        self, trainer: AgentProtocol, batch: dict[str, Any], behavior: bool
+    ) -> dict[str, float]:
+        """One update of ``trainer`` on ``batch``: here, or shared out over the learners."""
         if self.ranks is None:
-            return self.trainer.update(batch, behavior=behavior)
-        return self.ranks.update(self.trainer, batch, behavior)
+            return trainer.update(batch, behavior=behavior)
+        return self.ranks.update(trainer, batch, behavior)
 
     def validate(self, bar, ranges: dict[str, Any] | None) -> None:
         """Drive the current policy on the validation seed, listening at ``ranges``
         (``callwm.marl.selection``); the next log line carries its scores."""
-        point = self.selection.validate(self.trainer, self.step, bar, ranges)
+        point = self.selection.validate(self.trainers, self.step, bar, ranges)
         for k in ("success_rate", "collision_rate", "avg_return"):
             self.window.add(f"val/{k}", [point[k]])
 
@@ -195,7 +282,7 @@ class Learner:
         """This step's log line: the means of everything logged since the last one, then
         ``record`` as it is; into ``curves.jsonl`` and TensorBoard. Returns its values."""
         self.last = {**self.window.means(), **record}
-        line = {"step": self.step, "updates": self.trainer.updates, **self.last}
+        line = {"step": self.step, "updates": self.updates, **self.last}
         for k, v in self.last.items():
             self.writer.add_scalar(k, v, self.step)
         with open(self.run.curves, "a") as f:
@@ -207,7 +294,8 @@ class Learner:
         ``train_summary.json``; returns the run directory."""
         selected = self.selection.finish(self.run.model)
         if not selected:
-            self.trainer.save(self.run.model)
-        summary = {"steps": self.step, "updates": self.trainer.updates, **self.last, **selected}
+            for g in self.groups:
+                g.trainer.save(of_group(self.run.model, g.group.index))
+        summary = {"steps": self.step, "updates": self.updates, **self.last, **selected}
         atomic_write_json(self.run.summary, {**summary, **(extra or {})})
         return self.run_dir

@@ -166,12 +166,12 @@ def join_group(cfg: Config) -> Config:
 def rank_main(job: dict[str, Any]) -> Path | None:
     """One rank: rank 0 trains the run (resuming it after a restart) and returns its
     directory, the others follow and return None."""
-    from callwm.marl.runtime import make_trainer
+    from callwm.marl.runtime import make_trainers
 
     train = job["train"]
     cfg = join_group(job["cfg"])
     if dist.get_rank() > 0:
-        follow(make_trainer(cfg, cfg.seed))
+        follow(make_trainers(cfg, cfg.seed)[0])  # one group: several refuse learners
         return None
     out, resume = job["out"], job["resume"]
     marker = None if job["marker"] is None else Path(job["marker"])

@@ -23,6 +23,7 @@ from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import Checkpoint, State, save_ranges
 from callwm.marl.curriculum import Curriculum
+from callwm.marl.groups import agent_groups
 from callwm.marl.learner import Learner
 from callwm.marl.learners import Ranks
 from callwm.marl.rollout import StepLog
@@ -46,7 +47,7 @@ class Source(Protocol):
     """Where a run's env steps come from."""
 
     label: str  # the progress bar's
-    trainer: AgentProtocol  # the agent the learner trains
+    trainers: tuple[AgentProtocol, ...]  # the agents the learner trains, one per group
     streams: int  # replay streams: agent slots over all worlds
 
     def parts(self) -> dict[str, State]:
@@ -58,7 +59,7 @@ class Source(Protocol):
         ...
 
     def steps(self, learner: Learner, curriculum: Curriculum) -> Iterator[StepLog]:
-        """Each env step's log, its transitions in ``learner.replay`` already, until
+        """Each env step's log, its transitions in the learner's replays already, until
         the run ends; each step in the world of the stage ``curriculum`` has in force."""
         ...
 
@@ -82,6 +83,14 @@ def open_run(cfg: Config, out: str | Path | None, resume: str | Path | None) -> 
     return create_run_dir(cfg, f"train-{cfg.setting}", out)
 
 
+def replays(cfg: Config, streams: int) -> tuple[Replay, ...]:
+    """Each group's empty replay (``callwm.marl.groups``): its share of the ``streams``
+    (agent slots over all worlds) and of ``train.replay_capacity``, by its slots."""
+    shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
+    worlds = streams // cfg.sim.agents
+    return tuple(Replay(g.agents * worlds, g.replay_capacity, shape) for g in agent_groups(cfg))
+
+
 def run(
     cfg: Config,
     source: Source,
@@ -97,10 +106,7 @@ def run(
     if ckpt is None:
         source.start(0)  # bad maps or settings fail before any file
     run_dir = open_run(cfg, out, resume)
-    shape = (len(CHANNELS), cfg.model.image, cfg.model.image)
-    learner = Learner(
-        cfg, run_dir, source.trainer, Replay(source.streams, tcfg.replay_capacity, shape), ranks
-    )
+    learner = Learner(cfg, run_dir, source.trainers, replays(cfg, source.streams), ranks)
     checkpoint = Checkpoint(run_dir)
     checkpoint.register("learner", learner)
     checkpoint.register("selection", learner.selection)
@@ -119,7 +125,7 @@ def run(
             learner.add_step(step_log)
             step = learner.step
             record = {**source.record(), **curriculum.note(run_dir)}
-            if validate(step) and learner.trainer.updates > 0:
+            if validate(step) and learner.updates > 0:
                 learner.validate(bar, source.ranges())
             if log_line(step):
                 ret = learner.write_log(record).get("train/return")

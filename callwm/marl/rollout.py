@@ -1,4 +1,5 @@
-"""The ego-centric multi-agent loop: every agent acts from one shared world model.
+"""The ego-centric multi-agent loop: every agent acts from its group's world model (one
+shared model without ``model.groups``, ``callwm.marl.groups``).
 
 Agents come and go (an agent that finishes leaves, a new one joins under a new id), but
 the replay has a fixed number of streams, one per agent *slot*: a joining agent takes a
@@ -36,6 +37,7 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import restore_rng, saved_value
+from callwm.marl.groups import AgentGroup, agent_groups
 from callwm.marl.metering import Metering
 from callwm.marl.slot_errors import SlotErrors
 from callwm.sim.env import TrafficEnv, vehicle_id
@@ -71,6 +73,7 @@ class StepLog:
     """What one environment step produced, for logging."""
 
     agents: int
+    group_agents: list[int] = field(default_factory=list)  # of those agents, by group
     sent_bytes: float = 0.0  # what the scene sent on the channel this step
     comm: dict[str, float] = field(default_factory=dict)  # range, prediction error, ...
     rewards: list[float] = field(default_factory=list)
@@ -107,10 +110,31 @@ class Transitions:
     is_terminal: np.ndarray  # (n,) bool: collision, off road, destination
     measures: Measures | None = None  # None on a join
 
-    def add_to(self, replay: Replay, first_stream: int = 0) -> None:
-        """Append the batch to ``replay``, slot s to stream ``first_stream + s``."""
-        streams = first_stream + self.slots
-        replay.add(self.image, self.action, self.reward, self.is_first, self.is_terminal, streams)
+    def add_to(
+        self, replay: Replay, first_stream: int = 0, group: AgentGroup | None = None
+    ) -> None:
+        """Append the batch to ``replay``, slot s to stream ``first_stream + s``; with
+        ``group``, only its slots' rows, its slot s to ``first_stream + s - its first``."""
+        rows, first = slice(None), 0
+        if group is not None:
+            rows, first = group.holds(self.slots), group.slots.start
+        streams = first_stream + self.slots[rows] - first
+        if len(streams):
+            replay.add(
+                self.image[rows], self.action[rows], self.reward[rows], self.is_first[rows],
+                self.is_terminal[rows], streams,
+            )  # fmt: skip
+
+
+@dataclass
+class Acting:
+    """One group's acting half: its agent, the recurrent state of its slots and what
+    measures their prediction errors (``comm.error``)."""
+
+    group: AgentGroup
+    agent: AgentProtocol
+    errors: SlotErrors
+    state: Any = None
 
 
 @dataclass(frozen=True)
@@ -127,18 +151,26 @@ class Episode:
 
 class Rollout:
     """Steps one env with all its agents and publishes what it makes to its subscribers:
-    ``on_step`` gets every batch of transitions, ``on_episode`` every agent episode."""
+    ``on_step`` gets every batch of transitions, ``on_episode`` every agent episode.
+    ``agents``: one per group of ``cfg`` (``callwm.marl.groups``), which acts its slots."""
 
     def __init__(
         self,
         cfg: Config,
         env: TrafficEnv,
-        trainer: AgentProtocol,
+        agents: tuple[AgentProtocol, ...],
         seed: int,
         metering: Metering | None = None,
         sharing: Sharing | None = None,
     ):
-        self.cfg, self.env, self.trainer = cfg, env, trainer
+        self.cfg, self.env = cfg, env
+        groups = agent_groups(cfg)
+        if len(agents) != len(groups):
+            raise ValueError(f"{len(agents)} agents for {len(groups)} groups")
+        self.groups = [
+            Acting(g, agent, SlotErrors(cfg.comm, g.agents))
+            for g, agent in zip(groups, agents, strict=True)
+        ]
         self.metering = metering if metering is not None else Metering()
         self.sharing = sharing if sharing is not None else Sharing()
         self._step_subscribers: list[Callable[[Transitions], None]] = []
@@ -163,11 +195,9 @@ class Rollout:
         self.ep_hit = np.zeros(self.n, bool)
         self.held = np.zeros(self.n, np.int64)  # the random prefill action of each slot
         self.hold_left = np.zeros(self.n, np.int64)  # steps it is still held
-        self.state = None  # recurrent model state of every slot
         self.ranges = make_range_policy(cfg.comm, self.n)  # each slot's range, kept over lives
         self.episode_seed = int(self.rng.integers(2**31 - 1))
         self.errors = np.full(self.n, np.nan)  # (A,) the latest prediction errors
-        self.slot_errors = SlotErrors(cfg.comm, self.n)  # what measures them (comm.error)
 
     # ------------------------------------------------------------------ subscribers
 
@@ -261,23 +291,26 @@ class Rollout:
         for all (the world model still filters and the range policy still sees its
         errors, as under the policy)."""
         if random:  # the prefill: no world-model step, no errors
-            self.slot_errors.skip()
+            for acting in self.groups:
+                acting.errors.skip()
             self.ranges.observe(np.full(self.n, np.nan))
             renew = self.hold_left <= 0  # each slot's random action, held train.prefill_hold
             self.held[renew] = self.rng.integers(self.actions, size=int(renew.sum()))
             self.hold_left[renew] = self.cfg.train.prefill_hold
             self.hold_left -= 1
             return self.held.copy()
-        action, self.state = self.trainer.policy_step(
-            self.obs, self.state, self.prev_action, self.is_first, sample=explore
-        )
-        self.errors = self.slot_errors(
-            self.trainer.wm, self.state, self.obs, self.prev_action, self.is_first, self.live
-        )
+        actions, errors = np.zeros(self.n, np.int64), np.full(self.n, np.nan)
+        for acting in self.groups:  # one batched policy step per group, on its slots
+            rows, agent = acting.group.slots, acting.agent
+            obs, prev, first = self.obs[rows], self.prev_action[rows], self.is_first[rows]
+            action, acting.state = agent.policy_step(obs, acting.state, prev, first, sample=explore)
+            errors[rows] = acting.errors(agent.wm, acting.state, obs, prev, first, self.live[rows])
+            actions[rows] = action.cpu().numpy()
+        self.errors = errors
         self.ranges.observe(self.errors)
         if fixed is not None:
             return np.full(self.n, fixed, np.int64)
-        return action.cpu().numpy()
+        return actions
 
     def step(self, explore: bool = True, random: bool = False, fixed: int | None = None) -> StepLog:
         """One env step for all live agents (actions: see ``choose``); returns what it produced."""
@@ -291,7 +324,12 @@ class Rollout:
         self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
         self.running = bool(self.env.agents)
-        log = StepLog(agents=len(names), sent_bytes=self.metering.step_bytes(self.env.world_state))
+        acting = np.array([self.slots.of[n] for n in names], np.int64)
+        log = StepLog(
+            agents=len(names),
+            group_agents=[int(a.group.holds(acting).sum()) for a in self.groups],
+            sent_bytes=self.metering.step_bytes(self.env.world_state),
+        )
         if self.sharing.uses_ranges:  # where the ranges decide what the agents receive
             log.decision = self.ranges.decision
         log.comm = {**self.metering.metrics(), **self._comm_metrics()}

@@ -23,6 +23,7 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol, WorldModelProtocol
 from callwm.dreamer.trainer import Trainer
 from callwm.dreamer.world_model import WorldModel
+from callwm.marl.groups import agent_groups
 from callwm.marl.metering import make_metering
 from callwm.marl.rollout import Rollout
 from callwm.registry import AGENTS
@@ -30,12 +31,19 @@ from callwm.settings import setting_named
 from callwm.sim.dynamics import ACTIONS
 from callwm.sim.env import TrafficEnv, make_env
 
+Agents = AgentProtocol | tuple[AgentProtocol, ...]  # one agent, or one per group
+
 
 @dataclass
 class Runtime:
     env: TrafficEnv
-    trainer: AgentProtocol
+    trainers: tuple[AgentProtocol, ...]  # one per group (callwm.marl.groups)
     rollout: Rollout
+
+    @property
+    def trainer(self) -> AgentProtocol:
+        """The first group's agent: every agent's without ``model.groups``."""
+        return self.trainers[0]
 
     def close(self) -> None:
         self.env.close()
@@ -74,17 +82,29 @@ def make_trainer(
     return factory(cfg, seed, world_model=world_model)
 
 
-def build_runtime(cfg: Config, seed: int, trainer: AgentProtocol | None = None) -> Runtime:
+def make_trainers(cfg: Config, seed: int) -> tuple[AgentProtocol, ...]:
+    """One agent per group of ``cfg`` (``callwm.marl.groups``), each built from its
+    group's config by ``make_trainer``; without ``model.groups``, ``make_trainer(cfg, seed)``."""
+    return tuple(make_trainer(g.cfg, g.agent_seed(seed)) for g in agent_groups(cfg))
+
+
+def as_agents(agents: Agents) -> tuple[AgentProtocol, ...]:
+    """``agents`` as one per group: a single agent is the one group's."""
+    return agents if isinstance(agents, tuple) else (agents,)
+
+
+def build_runtime(cfg: Config, seed: int, trainer: Agents | None = None) -> Runtime:
     """The env, its observer, metering and sharing for ``cfg.setting``, and a rollout of
-    ``trainer`` (default: ``make_trainer``) in it."""
-    if trainer is None:
-        trainer = make_trainer(cfg, seed)
+    ``trainer`` (one agent per group; default: ``make_trainers``) in it. A setting that
+    fuses received latents does it with the first group's world model (config allows such
+    a setting with one group only)."""
+    trainers = make_trainers(cfg, seed) if trainer is None else as_agents(trainer)
     fusion = None
     if setting_named(cfg.setting).view == "link":
-        fusion = LatentFusion(cfg, trainer.wm, np.random.default_rng(seed + 7))
+        fusion = LatentFusion(cfg, trainers[0].wm, np.random.default_rng(seed + 7))
     observer = make_observer(cfg, fusion=fusion)
     metering = make_metering(cfg, observer, fusion)
     sharing = make_sharing(observer, fusion)
     env = make_env(cfg, observer=observer, seed=seed, infos="rich")
-    rollout = Rollout(cfg, env, trainer, seed=seed, metering=metering, sharing=sharing)
-    return Runtime(env, trainer, rollout)
+    rollout = Rollout(cfg, env, trainers, seed=seed, metering=metering, sharing=sharing)
+    return Runtime(env, trainers, rollout)

@@ -1,7 +1,8 @@
-"""``callwm train``: N agents, one shared world model and actor-critic (homogeneous case).
+"""``callwm train``: N agents, one shared world model and actor-critic (homogeneous case),
+or one per agent group (``model.groups``, ``callwm.marl.groups``).
 
-Each environment step every live agent acts from the shared model (one batched policy
-step); its transition goes to its own replay stream. The learner then does as many
+Each environment step every live agent acts from its group's model (one batched policy
+step per group); its transition goes to its own stream of its group's replay. The learner then does as many
 updates as the train ratio asks: ``train_ratio`` replayed transitions per environment
 transition, each update replaying ``batch x length`` of them.
 
@@ -73,13 +74,13 @@ def train(
 
 class InProcess:
     """The env steps of one in-process rollout (``callwm.marl.loop.Source``); the
-    learner trains the agent the rollout acts with."""
+    learner trains the agents (one per group) the rollout acts with."""
 
     def __init__(self, cfg: Config, on_step: StepHook | None = None):
         self.cfg, self.on_step = cfg, on_step
         self.rt = build_runtime(cfg, seed=cfg.seed)  # bad maps or settings fail before any file
         self.rollout = self.rt.rollout
-        self.trainer = self.rt.trainer
+        self.trainers = self.rt.trainers
         self.streams = cfg.sim.agents
         self.label = f"train {cfg.setting}"
         # world_model: after the prefill every agent keeps its lane and speed
@@ -98,7 +99,7 @@ class InProcess:
         """Nothing to start: the rollout's world is built."""
 
     def steps(self, learner: Learner, curriculum: Curriculum) -> Iterator[StepLog]:
-        self.rollout.on_step(lambda batch: batch.add_to(learner.replay))
+        self.rollout.on_step(learner.add)
         while learner.step < self.cfg.train.steps:
             curriculum.apply(learner.step, self.rollout)
             yield self.rollout.step(explore=True, random=learner.prefill, fixed=self.driver)

@@ -134,7 +134,7 @@ def measure(cfg, weights_file: Path | None, ranges, args) -> dict:
     if ranges is not None:
         rt.rollout.ranges.load_state_dict(ranges)
     rec = Recorder(cfg, args.window, args.weights)
-    rt.rollout.slot_errors = rec
+    rt.rollout.groups[0].errors = rec  # one group: the runs measured have one model
     t = time.perf_counter()
     try:
         for _ in range(args.steps):

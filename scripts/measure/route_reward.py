@@ -63,8 +63,9 @@ def main() -> None:
         paid.clear()
         rollout.step(explore=False)  # its posterior is that of the frames ``before`` paid for
         with torch.no_grad():
-            predicted = wm.twohot.mean(wm.reward(rollout.state.feat())).cpu().numpy()
-            decoded = (wm.decode(rollout.state.z, rollout.state.h)[:, ROUTE] > 0).cpu().numpy()
+            state = rollout.groups[0].state  # one group: the runs measured have one model
+            predicted = wm.twohot.mean(wm.reward(state.feat())).cpu().numpy()
+            decoded = (wm.decode(state.z, state.h)[:, ROUTE] > 0).cpu().numpy()
         route = rollout.obs[:, ROUTE] > 127
         iou = (decoded & route).sum((1, 2)) / np.maximum((decoded | route).sum((1, 2)), 1)
         for s, (reward, dist, target) in before.items():
