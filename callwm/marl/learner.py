@@ -29,6 +29,7 @@ from callwm.marl.checkpoints import load_trainer, restore_rng, saved_value
 from callwm.marl.groups import AgentGroup, agent_groups
 from callwm.marl.learners import Ranks
 from callwm.marl.rollout import StepLog, Transitions
+from callwm.marl.runtime import Agents, as_agents
 from callwm.marl.selection import Selection
 
 log = get_logger(__name__)
@@ -114,22 +115,20 @@ class Learner:
     it (``GroupLearner``), curves, TensorBoard and model selection. ``step`` counts
     environment steps (summed over workers). A checkpoint part: its step and each group's
     debt of updates and generator, with each group's weights and replay as files.
-    ``trainers``, ``replays``: one per group (a single one: the one group's)."""
+    ``trainers``, ``replays``: one per group (a single agent: the one group's)."""
 
     def __init__(
         self,
         cfg: Config,
         run_dir: Path,
-        trainers: AgentProtocol | tuple[AgentProtocol, ...],
-        replays: Replay | tuple[Replay, ...],
+        trainers: Agents,
+        replays: tuple[Replay, ...],
         ranks: Ranks | None = None,
     ):
         self.cfg, self.run_dir = cfg, run_dir
-        trainers = trainers if isinstance(trainers, tuple) else (trainers,)
-        replays = replays if isinstance(replays, tuple) else (replays,)
         self.groups = [
             GroupLearner(g, t, r, cfg.seed)
-            for g, t, r in zip(agent_groups(cfg), trainers, replays, strict=True)
+            for g, t, r in zip(agent_groups(cfg), as_agents(trainers), replays, strict=True)
         ]
         self.ranks = ranks  # data-parallel learners (callwm.marl.learners); None: one
         if ranks is not None:

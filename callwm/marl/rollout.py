@@ -241,8 +241,9 @@ class Rollout:
     def state_dict(self) -> dict[str, Any]:
         """What a resumed run goes on from: the generator, the next episode's seed and
         the V2V link's clock and sequence numbers (None: no link). The range policy
-        (``ranges``) is a part of its own; the paper error's window (``slot_errors``) is
-        not saved, and a resumed run refills it in ``comm.error_window`` steps."""
+        (``ranges``) is a part of its own; the paper error's window (each group's
+        ``errors``) is not saved, and a resumed run refills it in ``comm.error_window``
+        steps."""
         return {
             "rng": self.rng.bit_generator.state,
             "episode_seed": self.episode_seed,
@@ -324,10 +325,10 @@ class Rollout:
         self._share_ranges()
         obs, rewards, term, trunc, infos = self.env.step(actions)
         self.running = bool(self.env.agents)
-        acting = np.array([self.slots.of[n] for n in names], np.int64)
+        live_slots = np.array([self.slots.of[n] for n in names], np.int64)
         log = StepLog(
             agents=len(names),
-            group_agents=[int(a.group.holds(acting).sum()) for a in self.groups],
+            group_agents=[int(a.group.holds(live_slots).sum()) for a in self.groups],
             sent_bytes=self.metering.step_bytes(self.env.world_state),
         )
         if self.sharing.uses_ranges:  # where the ranges decide what the agents receive

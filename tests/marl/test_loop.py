@@ -65,7 +65,7 @@ def test_every_registered_part_is_saved_and_restored(watched):
     with InProcess(cfg) as source:  # a fresh rollout and learner, restored from step 30
         saved = Replay.load(ckpt.replay)
         empty = Replay(cfg.sim.agents, 10, saved.image_shape)
-        learner = Learner(cfg, layout.path, source.trainers, empty)
+        learner = Learner(cfg, layout.path, source.trainers, (empty,))
         checkpoint = Checkpoint(layout.path)
         checkpoint.register("learner", learner)
         checkpoint.register("selection", learner.selection)
