@@ -1,6 +1,7 @@
 """A second agent behind the seam, not DreamerV3: a tiny linear world model (pooled
 pixels -> a few categorical latents, a tanh recurrence, a linear decoder) and a linear
-softmax policy, run end to end through ``train`` and ``evaluate`` by ``model.agent``."""
+softmax policy, run end to end through ``train`` and ``evaluate`` by ``model.agent``, and
+as one agent group beside DreamerV3 (``model.groups``)."""
 
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from callwm.bev.frame import CHANNELS
+from callwm.config import with_overrides
 from callwm.dreamer.protocol import AgentProtocol, Latent, State, WorldModelProtocol
 from callwm.errors import UserError
-from callwm.marl.evaluate import evaluate
+from callwm.marl.evaluate import evaluate, trained_agents
 from callwm.marl.train import train
 from callwm.registry import AGENTS
 from callwm.sim.dynamics import ACTIONS
@@ -196,6 +198,16 @@ def test_a_second_agent_trains_and_evaluates_through_the_seam(
     assert 0 <= metrics["success_rate"] <= 100 and 0 <= metrics["latent_accuracy@5"] <= 100
     if setting == "lsi":  # its messages carry the tiny latent: 4 indices and h of 8
         assert metrics["bandwidth_mb"] > 0
+
+
+def test_a_group_of_the_second_agent_trains_beside_dreamerv3(smoke_cfg, tmp_path, tiny_agent):
+    cfg = with_overrides(smoke_cfg, ["model.groups=[{agents: 1}, {agents: 1, agent: tiny}]"])
+    run = train(cfg, out=tmp_path / "run")
+    summary = json.loads((run / "train_summary.json").read_text())
+    assert np.isfinite(summary["g0/wm/loss"]) and np.isfinite(summary["g1/tiny/recon"])
+    dreamer, tiny = trained_agents(run, cfg)
+    assert isinstance(tiny, TinyAgent) and not isinstance(dreamer, TinyAgent)
+    assert dreamer.updates > 0 and tiny.updates > 0
 
 
 def test_an_unregistered_agent_is_a_one_line_error(smoke_cfg, tmp_path):
