@@ -63,8 +63,8 @@ class Selection:
         point = {"step": step, "updates": updates, **{k: metrics[k] for k in KEPT}}
         self.points.append(point)
         if self.best is None or _score(point) > _score(self.best):
-            for i, trainer in enumerate(trainers):
-                trainer.save(of_group(self.run.best, i))
+            for trainer, best in zip(trainers, self._best_files(), strict=True):
+                trainer.save(best)
             self.best = point
         atomic_write_json(self.run.selection, self.state_dict())
         return point
