@@ -41,9 +41,10 @@ def _equal(a, b) -> bool:
     return a == b
 
 
-def test_one_group_of_every_slot_is_the_run_without_groups(tmp_path):
-    plain = _train(tmp_path, "plain")
-    grouped = _train(tmp_path, "grouped", "model.groups=[{agents: 2}]")
+@pytest.mark.parametrize("setting", ["local", "lsi"])
+def test_one_group_of_every_slot_is_the_run_without_groups(tmp_path, setting):
+    plain = _train(tmp_path, "plain", f"setting={setting}")
+    grouped = _train(tmp_path, "grouped", f"setting={setting}", "model.groups=[{agents: 2}]")
     assert grouped.curves.read_text() == plain.curves.read_text()
     assert _equal(_weights(grouped.model), _weights(plain.model))
     assert not of_group(grouped.model, 1).exists()
