@@ -39,6 +39,7 @@ from callwm.config import Config
 from callwm.dreamer.data_parallel import DataParallel
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.errors import UserError
+from callwm.io import atomic_write_text
 from callwm.log import get_logger
 
 log = get_logger(__name__)
@@ -107,7 +108,7 @@ class Ranks:
     def opened(self, run_dir: Path) -> None:
         """The run's directory exists: a restarted group resumes it (``marker``)."""
         if self.marker is not None:
-            self.marker.write_text(str(run_dir))
+            atomic_write_text(self.marker, str(run_dir))
 
     def update(self, trainer: AgentProtocol, batch: dict[str, Any], behavior: bool):
         """One data-parallel update on a (B, T) ``batch``: rank r learns from rows
@@ -232,7 +233,16 @@ def launch(
     (``callwm.marl.train.train``, given its ``ranks`` and ``on_step``, which must
     pickle: it travels to rank 0's process); returns the run directory (None
     on a rank other than 0 of the user's own torchrun)."""
+    from callwm.marl.runtime import make_trainer
+
     backend(cfg)  # one-line refusals before anything starts
+    if cfg.model.agent != "dreamerv3":  # a registered agent: does it update data-parallel?
+        on_cpu = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, device="cpu"))
+        if not hasattr(make_trainer(on_cpu, cfg.seed), "join"):
+            raise UserError(
+                f"the agent {cfg.model.agent!r} has no data-parallel update (a join method, "
+                f"as callwm.dreamer.trainer.Trainer has): set train.learners=1"
+            )
     # paths every rank reads the same, wherever its working directory is
     cfg = dataclasses.replace(cfg, run_root=str(Path(cfg.run_root).resolve()))
     out = None if out is None else Path(out).resolve()

@@ -217,3 +217,10 @@ def test_an_unregistered_agent_is_a_one_line_error(smoke_cfg, tmp_path):
     ):
         train(cfg, out=tmp_path / "never")
     assert not (tmp_path / "never").exists()
+
+
+def test_an_agent_without_a_data_parallel_update_refuses_learners(smoke_cfg, tmp_path, tiny_agent):
+    cfg = with_overrides(smoke_cfg, ["model.agent=tiny", "train.learners=2"])
+    with pytest.raises(UserError, match="'tiny' has no data-parallel update"):
+        train(cfg, out=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
