@@ -153,7 +153,14 @@ def join_group(cfg: Config) -> Config:
     has joined it already); returns the rank's config: one GPU per rank, or a share of
     the CPU's threads."""
     if not dist.is_initialized():  # torchrun's rank; Ray Train picks the GPU itself
-        dist.init_process_group(backend(cfg), timeout=TIMEOUT)
+        # the elastic agent keeps one store across restarts: the keys of each attempt
+        # apart, or a restarted rank reads the address of a rank that died
+        store, rank, world = next(dist.rendezvous("env://", timeout=TIMEOUT))
+        attempt = os.environ.get("TORCHELASTIC_RESTART_COUNT", "0")
+        store = dist.PrefixStore(f"callwm/attempt-{attempt}", store)
+        dist.init_process_group(
+            backend(cfg), store=store, rank=rank, world_size=world, timeout=TIMEOUT
+        )
         if dist.get_backend() == "nccl":
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     model = cfg.model
