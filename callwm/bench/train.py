@@ -5,8 +5,8 @@ count (``callwm.marl.learners``).
 ``--learners``: for each count N, N processes started by torchrun's elastic agent
 update the preset's model data-parallel on batches of ``train.batch`` sequences from a
 replay filled by ``--fill`` random-driving steps of the preset's world, as a run's rank 0
-samples and shares them out; ``--updates`` of them are timed on rank 0 after two
-untimed ones (N = 1: one process, no group). ``transitions_per_s`` counts the replayed
+samples and shares them out; ``--rounds`` rounds of ``--updates`` of them are timed on
+rank 0 after two untimed ones, and the best round counts (N = 1: one process, no group). ``transitions_per_s`` counts the replayed
 transitions (batch x length per update).
 
 Each count trains a fresh run of the preset (default ``smoke``) for ``--steps`` env steps
@@ -39,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--updates", type=int, default=40, help="timed updates per learner count")
     parser.add_argument("--fill", type=int, default=200, help="env steps that fill the replay")
-    parser.add_argument("--preset", default="smoke", help="named preset (default smoke)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="timed rounds of --updates per count; the best"
+    )
+    parser.add_argument("--preset", help="named preset (default smoke; with --learners, quick)")
     parser.add_argument("--steps", type=int, default=240, help="env steps per count")
     parser.add_argument(
         "--set",
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as tmp, ray_session(args.ray_address, max(counts)):
         for n in counts:
             overrides = [*args.overrides, f"train.workers={n}", f"train.steps={args.steps}"]
-            cfg = load_config(args.preset, overrides=overrides)
+            cfg = load_config(args.preset or "smoke", overrides=overrides)
             run_dir = train_on_ray(cfg, out=Path(tmp) / f"workers-{n}")
             s = json.loads(RunDir(run_dir).summary.read_text())
             update_ms = s["dist/update_ms"]  # None when the run did no update
@@ -90,7 +93,7 @@ def run(args: argparse.Namespace) -> dict:
     base = runs[0]
     keys = ("env_steps_per_s", "updates_per_s")
     return {
-        "preset": args.preset,
+        "preset": cfg.preset,
         "setting": cfg.setting,
         "agents": cfg.sim.agents,
         "steps": args.steps,
@@ -106,14 +109,14 @@ def run(args: argparse.Namespace) -> dict:
 
 def _learners(args: argparse.Namespace) -> dict:
     counts = _counts(args.learners, "--learners")
-    if args.updates < 1 or args.fill < 1:
-        raise UserError("--updates and --fill take counts >= 1")
-    preset = args.preset if args.preset != "smoke" else "quick"
+    if min(args.updates, args.fill, args.rounds) < 1:
+        raise UserError("--updates, --fill and --rounds take counts >= 1")
+    preset = args.preset or "quick"
     base = load_config(preset, overrides=args.overrides)
     runs = []
     for n in counts:
         cfg = load_config(preset, overrides=[*args.overrides, f"train.learners={n}"])
-        job = {"cfg": cfg, "updates": args.updates, "fill": args.fill}
+        job = {"cfg": cfg, "updates": args.updates, "fill": args.fill, "rounds": args.rounds}
         seconds = _timed_updates(job) if n == 1 else on_torchrun(n, _timed_updates, job)[0]
         ups = args.updates / seconds
         runs.append(
@@ -135,6 +138,7 @@ def _learners(args: argparse.Namespace) -> dict:
         "precision": base.model.precision,
         "threads_per_learner": base.model.threads,
         "updates": args.updates,
+        "rounds": args.rounds,
         "cpus": os.cpu_count(),
         "runs": runs,
         "scaling": {
@@ -145,7 +149,7 @@ def _learners(args: argparse.Namespace) -> dict:
 
 def _timed_updates(job: dict) -> float:
     """One rank of ``_learners``: rank 0 fills a replay, shares out batches and times the
-    updates; the others follow. Returns rank 0's seconds (None elsewhere)."""
+    updates; the others follow. Returns rank 0's best round in seconds (None elsewhere)."""
     import time
 
     import numpy as np
@@ -181,10 +185,13 @@ def _timed_updates(job: dict) -> float:
 
     for _ in range(2):  # warm-up: allocations and the first sync
         update()
-    t0 = time.perf_counter()
-    for _ in range(job["updates"]):
-        update()
-    seconds = time.perf_counter() - t0
+    rounds = []
+    for _ in range(job["rounds"]):
+        t0 = time.perf_counter()
+        for _ in range(job["updates"]):
+            update()
+        rounds.append(time.perf_counter() - t0)
+    seconds = min(rounds)
     if ranks is not None:
         ranks.stop()
     return seconds

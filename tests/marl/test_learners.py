@@ -229,3 +229,25 @@ def test_dataparallel_needs_a_group():
         pytest.skip("a process group is running")
     with pytest.raises(RuntimeError, match="not initialised"):
         DataParallel()
+
+
+def test_bench_train_times_updates_by_learner_count():
+    proc = cli(
+        "bench", "train", "--learners", "1,2", "--preset", "smoke", "--updates", "2",
+        "--rounds", "1", "--fill", "30", "--set", "train.length=8", "--json",
+    )  # fmt: skip
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    assert [r["learners"] for r in result["runs"]] == [1, 2]
+    assert all(r["updates_per_s"] > 0 for r in result["runs"])
+    assert result["runs"][0]["transitions_per_s"] == pytest.approx(
+        result["runs"][0]["updates_per_s"] * 4 * 8, rel=0.01
+    )
+    assert set(result["scaling"]) == {"2"}
+
+
+def test_bench_train_refuses_a_bad_learner_count():
+    proc = cli("bench", "train", "--learners", "0,2", "--json")
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "--learners takes counts >= 1" in err
