@@ -3,7 +3,6 @@
 import json
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -11,6 +10,7 @@ import psutil
 import pytest
 import torch
 import torch.distributed as dist
+from callwm_process import cli
 
 from callwm.config import load_config
 from callwm.dreamer.data_parallel import DataParallel
@@ -104,16 +104,6 @@ def test_full_updates_keep_every_rank_equal():
     assert not torch.equal(s0["retnorm.high"], fresh["retnorm.high"])  # it learned
     for k in s0:
         assert torch.equal(s0[k], s1[k]), k  # weights, slow critic, return percentiles
-
-
-def cli(*args):
-    return subprocess.Popen(
-        [sys.executable, "-m", "callwm.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
-    )
 
 
 def _files(run) -> set[str]:

@@ -1,24 +1,12 @@
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
+from callwm_process import cli
 
 SMOKE = ["--preset", "smoke", "--set", "setting=local"]
-
-
-def cli(*args, **kw):
-    return subprocess.Popen(
-        [sys.executable, "-m", "callwm.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
-        **kw,
-    )
 
 
 @pytest.mark.slow
