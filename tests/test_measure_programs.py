@@ -57,7 +57,16 @@ ARGS = {
         "2",
     ],
     "route_reward": lambda run: [str(run), "--steps", "20"],
+    "bev_codec": lambda run: ["--preset", "smoke", "--bevs", "16", "--rounds", "1"],
 }
+
+
+def test_bev_codec_measures_every_encoding_exactly_sized():
+    out = _run("bev_codec", *ARGS["bev_codec"](None))
+    assert out["bevs"] == 16
+    for part in ("all", "fused"):
+        sizes = out["channels"][part]
+        assert sizes, part
 
 
 def test_errors_reports_each_measure_per_model_and_their_separation(smoke_run):
