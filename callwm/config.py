@@ -615,7 +615,8 @@ def _check_curriculum(stages: tuple[CurriculumStage, ...]) -> None:
 
 def _check_groups(cfg: Config) -> None:
     """Groups that take every agent slot, each a replay stream long enough and an agent
-    registered; several of them only in one process and where no latents are shared."""
+    registered; several of them only in one process and where no latents are shared
+    across groups (``hetero`` sends BEVs there)."""
     groups, t = cfg.model.groups, cfg.train
     slots = sum(g.agents for g in groups)
     if groups and slots != cfg.sim.agents:
@@ -642,10 +643,11 @@ def _check_groups(cfg: Config) -> None:
             "model.groups with several groups trains in one process for now: set "
             "train.learners=1 and train.workers=0"
         )
-    if SETTINGS[cfg.setting].view == "link":
+    spec = SETTINGS[cfg.setting]
+    if spec.view == "link" and not spec.bev_across_groups:
         raise ConfigError(
             f"setting {cfg.setting!r} decodes every sender's latents with one shared model; "
-            "model.groups with several groups needs a setting that shares no latents"
+            "model.groups with several groups needs 'hetero' or a setting that shares no latents"
         )
 
 

@@ -14,7 +14,10 @@ How an agent knows the other vehicles in its BEV (``view``):
   and what they see, from ground truth (``bev.oracle_hops`` hops of relaying).
 - ``link``: its own view plus what the messages it receives over the V2V link carry:
   with ``latents`` the senders' (z, h), decoded into the ``shared`` channel; with
-  ``intentions`` their waypoints, drawn into the ``intentions`` channel.
+  ``intentions`` their waypoints, drawn into the ``intentions`` channel. With
+  ``bev_across_groups`` (``hetero``) only senders of the receiver's own model group
+  (``model.groups``) send it latents; the others send their local BEVs, which it fuses
+  (``callwm.comm.hetero_fusion``).
 
 What goes on the air and is metered (``sends``):
 
@@ -46,12 +49,15 @@ class InformationSetting:
     sends: Sends  # what goes on the air, and so what is metered
     latents: bool = False  # (view ``link``) messages carry the senders' z and h
     ablation: bool = False  # ``compare`` runs it only when ``--settings`` names it
+    bev_across_groups: bool = False  # (with latents) other groups' senders send BEVs
 
     def __post_init__(self) -> None:
         if self.latents and self.view != "link":
             raise ValueError(f"setting '{self.name}': only a link view carries latents")
         if self.view == "link" and self.sends != "messages":
             raise ValueError(f"setting '{self.name}': a link view sends messages")
+        if self.bev_across_groups and not self.latents:
+            raise ValueError(f"setting '{self.name}': BEVs go across groups of latents")
 
     @property
     def ground_truth(self) -> bool:
@@ -106,6 +112,16 @@ for _setting in (
     ),
     InformationSetting(
         "local_wp", "Local obs. + WP", "link", intentions=True, sends="messages", ablation=True
+    ),
+    InformationSetting(
+        "hetero",
+        "Hetero (BEV across groups)",
+        "link",
+        intentions=True,
+        sends="messages",
+        latents=True,
+        ablation=True,
+        bev_across_groups=True,
     ),
     InformationSetting(
         "full_nowp", "Full obs. w/o WP", "truth", intentions=False, sends="raw_bev", ablation=True

@@ -25,6 +25,7 @@ credentials, no message, key or secret of the original.
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 
 import numpy as np
 
@@ -129,22 +130,53 @@ class LatentFusion(Fusion):
             out[~is_agent] = self._raster.render(state, others, seen, none, none)
         return out
 
+    def set_groups(self, ids: np.ndarray, groups: np.ndarray, joining: np.ndarray) -> None:
+        """The agents' model groups (one shared model here: nothing to do; ``hetero``)."""
+
+    def on_air(self) -> dict[str, int]:
+        """Bytes put on the air so far, by message kind."""
+        return {"latent": self.link.meter.on_air}
+
+    def refused(self) -> Counter:
+        """Messages refused so far, by reason."""
+        return self.link.rejected
+
+    def clock_state(self) -> dict:
+        return self.link.clock_state()
+
+    def load_clock_state(self, state) -> None:
+        self.link.load_clock_state(state)
+
     def __call__(
         self, state: WorldState, rows: np.ndarray, rasters: np.ndarray, ranges: np.ndarray
     ) -> None:
         """Fill ``shared`` and ``intentions`` of the agents' rasters (A, C, S, S) in place;
         the agents receive over ``ranges`` (A,)."""
         send = np.flatnonzero(within_reach(state, self.reach))
+        views = self.local_views(state, send, rows, rasters) if self.latents else None
+        self.transmit(state, send, views, ranges)
+        rasters[:] = self.link.deliver(state, rasters, self.decode)
+
+    def local_views(
+        self, state: WorldState, send: np.ndarray, rows: np.ndarray, rasters: np.ndarray
+    ) -> np.ndarray | None:
+        """The sender rows' local BEVs (None: no sender)."""
+        return self._local_views(state, send, rows, rasters) if len(send) else None
+
+    def transmit(
+        self, state: WorldState, send: np.ndarray, views: np.ndarray | None, ranges: np.ndarray
+    ) -> None:
+        """The sender rows ``send`` (S,) step their states on ``views`` (S, C, S, S), their
+        local BEVs (None: no latents), and send; the agents listen over ``ranges`` (A,)."""
         ids = state.ids[send]
         acts = self._actions.get(ids, -1)
         driven = acts < 0  # background vehicles: what SUMO made them do
         acts[driven] = self.measured_actions(state, send[driven])
         if len(send) and self.latents:
-            z, h = self.senders.step(ids, self._local_views(state, send, rows, rasters), acts)
+            z, h = self.senders.step(ids, views, acts)
         else:
             fmt = self.link.fmt  # no sender, or a format without latents
             z, h = np.zeros((len(send), fmt.groups), np.int64), np.zeros((len(send), fmt.deter))
         self.link.send(state, send, z, h, ranges, actions=acts)
-        rasters[:] = self.link.deliver(state, rasters, self.decode)
         order = np.argsort(state.ids)
         self._last = (state.ids[order], state.speed[order], state.yaw[order])

@@ -8,9 +8,10 @@ Each step the rollout hands its setting's ``Sharing`` the range every agent list
   listens, so ranges and actions change nothing.
 - ``relayed`` (``oracle``): ``RangedSharing`` sets the BEV observer's ``ListeningRanges``,
   which its ground-truth view follows exactly as ``lsi``'s fusion does.
-- ``link`` (``lss``, ``lsi``, ``local_wp``): ``LinkSharing`` sets the same ranges, which the
-  observer hands its fusion (``callwm.comm.latent_fusion``) each step, and hands the fusion
-  the agents' actions, which condition the h their messages carry. It also holds the V2V
+- ``link`` (``lss``, ``lsi``, ``local_wp``, ``hetero``): ``LinkSharing`` sets the same
+  ranges, which the observer hands its fusion (``callwm.comm.latent_fusion``,
+  ``callwm.comm.hetero_fusion``) each step, and hands the fusion the agents' model groups
+  and actions, which condition the h their messages carry. It also holds the V2V
   link's run clock and sequence numbers (``clock_state`` / ``load_clock_state``), saved in
   each checkpoint so that a resumed run goes on from them.
 
@@ -42,6 +43,10 @@ class Sharing:
 
     def set_actions(self, actions: dict[int, int]) -> None:
         """The actions the agents took this step, by vehicle id."""
+
+    def set_groups(self, ids: np.ndarray, groups: np.ndarray, joining: np.ndarray) -> None:
+        """The model group (A,) of agents ``ids`` (A,) for the next step; agents joining
+        this step take the free slots in order, whose groups are ``joining``."""
 
     def clock_state(self) -> dict[str, Any] | None:
         """The V2V link's run clock and sequence numbers, for a resumed run; None: no link."""
@@ -76,11 +81,14 @@ class LinkSharing(RangedSharing):
     def set_actions(self, actions: dict[int, int]) -> None:
         self.fusion.set_actions(actions)
 
+    def set_groups(self, ids: np.ndarray, groups: np.ndarray, joining: np.ndarray) -> None:
+        self.fusion.set_groups(ids, groups, joining)
+
     def clock_state(self) -> dict[str, Any]:
-        return self.fusion.link.clock_state()
+        return self.fusion.clock_state()
 
     def load_clock_state(self, state: Any) -> None:
-        self.fusion.link.load_clock_state(state)
+        self.fusion.load_clock_state(state)
 
 
 def make_sharing(observer: BevObserver, fusion: LatentFusion | None) -> Sharing:

@@ -4,8 +4,9 @@ Each step the rollout asks its setting's metering the bytes the step put on the 
 (they enter ``curves.jsonl``) and the metering's own metrics. What the setting ``sends``
 (``callwm.settings``) picks the metering (``make_metering``):
 
-- ``messages`` (``lss``, ``lsi``, ``local_wp``): ``LinkMetering`` meters the bytes the
-  observer's V2V link carried (``callwm.comm.link``) and counts the messages it refused.
+- ``messages`` (``lss``, ``lsi``, ``local_wp``, ``hetero``): ``LinkMetering`` meters the
+  bytes the observer's V2V links carried (``callwm.comm.link``; ``hetero``'s BEV link too,
+  by kind) and counts the messages they refused.
 - ``raw_bev`` (``full``, ``full_nowp``): ``RawBevMetering`` meters what sharing every raw
   BEV would cost (every connected vehicle within the BEV window of some agent sends its
   C x H x W masks).
@@ -24,8 +25,9 @@ from __future__ import annotations
 from callwm.bev.frame import CHANNELS
 from callwm.bev.observer import BevObserver
 from callwm.comm.bev_message import BevCodec
+from callwm.comm.hetero_fusion import HeteroFusion
 from callwm.comm.latent_fusion import LatentFusion
-from callwm.comm.link import V2VLink, within_reach
+from callwm.comm.link import within_reach
 from callwm.config import Config
 from callwm.settings import setting_named
 from callwm.sim.world_state import WorldState
@@ -43,17 +45,25 @@ class Metering:
 
 
 class LinkMetering(Metering):
-    def __init__(self, link: V2VLink):
-        self.link = link
-        self._on_air = 0  # the link's bytes on the air at the last step metered
+    """The real encoded bytes the fusion's links carried; by kind (``comm/bytes_latent``,
+    ``comm/bytes_bev``: bytes of the step) where there are several (``hetero``)."""
+
+    def __init__(self, fusion: LatentFusion | HeteroFusion):
+        self.fusion = fusion
+        self._on_air: dict[str, int] = {}  # bytes on the air by kind at the last step metered
+        self._sent: dict[str, int] = {}  # by kind, in the last step metered
 
     def step_bytes(self, state: WorldState) -> float:
-        on_air = self.link.meter.on_air
-        sent, self._on_air = on_air - self._on_air, on_air
-        return float(sent)
+        on_air = self.fusion.on_air()
+        self._sent = {k: v - self._on_air.get(k, 0) for k, v in on_air.items()}
+        self._on_air = on_air
+        return float(sum(self._sent.values()))
 
     def metrics(self) -> dict[str, float]:
-        return {"comm/rejected": float(sum(self.link.rejected.values()))}
+        out = {"comm/rejected": float(sum(self.fusion.refused().values()))}
+        if isinstance(self.fusion, HeteroFusion):
+            out.update({f"comm/bytes_{k}": float(v) for k, v in self._sent.items()})
+        return out
 
 
 class RawBevMetering(Metering):
@@ -82,7 +92,7 @@ def make_metering(cfg: Config, observer: BevObserver, fusion: LatentFusion | Non
     setting sends messages."""
     sends = setting_named(cfg.setting).sends
     if sends == "messages":
-        return LinkMetering(fusion.link)
+        return LinkMetering(fusion)
     if sends == "raw_bev":
         return RawBevMetering(cfg, len(CHANNELS))
     if sends == "raw_bev_heard":

@@ -37,7 +37,7 @@ from callwm.config import Config
 from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import restore_rng, saved_value
-from callwm.marl.groups import AgentGroup, agent_groups
+from callwm.marl.groups import AgentGroup, agent_groups, group_of_slot
 from callwm.marl.metering import Metering
 from callwm.marl.slot_errors import SlotErrors
 from callwm.sim.env import TrafficEnv, vehicle_id
@@ -180,6 +180,7 @@ class Rollout:
         self.rng = np.random.default_rng(seed)
         self.actions = env.action_space(env.possible_agents[0]).n
         self.slots = AgentSlots(self.n)
+        self.slot_group = group_of_slot(cfg)  # (A,) each slot's group
         c = env.observation_space(env.possible_agents[0]).shape[0]
         self.obs = np.zeros((self.n, c, self.image, self.image), np.uint8)  # (A, C, H, W)
         self.prev_action = np.zeros(self.n, np.int64)
@@ -378,8 +379,9 @@ class Rollout:
         return log
 
     def _share_ranges(self) -> None:
-        """Each live agent listens at its slot's range; an agent joining this step, at
-        the range of the first free slot (the one it takes)."""
+        """Each live agent listens at its slot's range and is of its slot's group; an agent
+        joining this step listens at the range of the first free slot (the one it takes),
+        and agents joining take the free slots' groups in order."""
         ranges = self.ranges.ranges()
         names = list(self.slots.of)
         slots = np.array([self.slots.of[n] for n in names], np.int64)
@@ -387,6 +389,7 @@ class Rollout:
         default = ranges[free[0]] if len(free) else ranges[0]
         ids = np.array([vehicle_id(n) for n in names], np.int64)
         self.sharing.set_ranges(ids, ranges[slots], float(default))
+        self.sharing.set_groups(ids, self.slot_group[slots], self.slot_group[free])
 
     def _comm_metrics(self) -> dict[str, float]:
         """The mean prediction error of the live slots and, where ranges decide what an

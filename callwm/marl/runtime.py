@@ -17,6 +17,7 @@ import numpy as np
 
 from callwm.bev.frame import CHANNEL_INDEX, CHANNELS, OCCUPANCY_CHANNELS
 from callwm.bev.observer import make_observer
+from callwm.comm.hetero_fusion import HeteroFusion
 from callwm.comm.latent_fusion import LatentFusion
 from callwm.comm.sharing import make_sharing
 from callwm.config import Config
@@ -97,11 +98,14 @@ def build_runtime(cfg: Config, seed: int, trainer: Agents | None = None) -> Runt
     """The env, its observer, metering and sharing for ``cfg.setting``, and a rollout of
     ``trainer`` (one agent per group; default: ``make_trainers``) in it. A setting that
     fuses received latents does it with the first group's world model (config allows such
-    a setting with one group only)."""
+    a setting with one group only), but ``hetero``, with each group's own
+    (``callwm.comm.hetero_fusion``)."""
     trainers = make_trainers(cfg, seed) if trainer is None else as_agents(trainer)
-    fusion = None
-    if setting_named(cfg.setting).view == "link":
-        fusion = LatentFusion(cfg, trainers[0].wm, np.random.default_rng(seed + 7))
+    fusion, spec, rng = None, setting_named(cfg.setting), np.random.default_rng(seed + 7)
+    if spec.bev_across_groups:
+        fusion = HeteroFusion(cfg, [t.wm for t in trainers], rng)
+    elif spec.view == "link":
+        fusion = LatentFusion(cfg, trainers[0].wm, rng)
     observer = make_observer(cfg, fusion=fusion)
     metering = make_metering(cfg, observer, fusion)
     sharing = make_sharing(observer, fusion)
