@@ -35,7 +35,7 @@ from callwm.comm.bev_fusion import FUSED_CHANNELS, fuse_bevs
 from callwm.comm.bev_message import BevMessages, LocalBevCodec
 from callwm.comm.channel import Channel
 from callwm.comm.latent_fusion import LatentFusion
-from callwm.comm.link import within_reach
+from callwm.comm.link import per_agent, within_reach
 from callwm.comm.meter import BandwidthMeter
 from callwm.comm.overlay import Overlay
 from callwm.comm.table import KeyTable
@@ -115,12 +115,8 @@ class BevLink:
             )
             self.rejected.update(rejected)
             self.rejected.update(+refused)
-            here = np.zeros((len(agents), len(msgs)), bool)
-            for a, vid in enumerate(d.receivers.tolist()):
-                if vid in row_of:
-                    here[row_of[vid]] = ok[a]
             parts.append(msgs)
-            masks.append(here)
+            masks.append(per_agent(row_of, d.receivers, ok))
         if not parts:
             return self.codec.decode([])[0], np.zeros((len(agents), 0), bool)
         msgs = BevMessages(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))

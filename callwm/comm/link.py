@@ -62,6 +62,16 @@ def within_reach(state: WorldState, radius: float) -> np.ndarray:
     return (state.is_agent | state.is_connected) & (dist <= radius)
 
 
+def per_agent(row_of: dict[int, int], receivers: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """(A, M) bool: ``ok`` (R, M) of the ``receivers`` (R,) a delivery was sent to, by the
+    rows ``row_of`` (vehicle id -> row) of the agents now; one that left has none."""
+    out = np.zeros((len(row_of), ok.shape[1]), bool)
+    for a, vid in enumerate(receivers.tolist()):
+        if vid in row_of:
+            out[row_of[vid]] = ok[a]
+    return out
+
+
 class V2VLink:
     def __init__(
         self,
@@ -260,12 +270,8 @@ class V2VLink:
                 lacking.append((d.receivers[a], msgs.sender[j], d.ranges[a]))
             self.rejected.update(rejected)
             self.rejected.update(+refused)
-            here = np.zeros((len(agents), len(msgs)), bool)
-            for a, vid in enumerate(d.receivers.tolist()):
-                if vid in row_of:
-                    here[row_of[vid]] = ok[a]
             parts.append(msgs)
-            masks.append(here)
+            masks.append(per_agent(row_of, d.receivers, ok))
         if self.resync is not None and lacking:
             self.resync.ask(state, now, *(np.concatenate(c) for c in zip(*lacking, strict=True)))
         msgs = Messages.concat(parts, self.fmt)

@@ -46,7 +46,8 @@ class Metering:
 
 class LinkMetering(Metering):
     """The real encoded bytes the fusion's links carried; by kind (``comm/bytes_latent``,
-    ``comm/bytes_bev``: bytes of the step) where there are several (``hetero``)."""
+    ``comm/bytes_bev``: bytes of the step) where there are several (``hetero`` with
+    several groups)."""
 
     def __init__(self, fusion: LatentFusion | HeteroFusion):
         self.fusion = fusion
@@ -61,7 +62,7 @@ class LinkMetering(Metering):
 
     def metrics(self) -> dict[str, float]:
         out = {"comm/rejected": float(sum(self.fusion.refused().values()))}
-        if isinstance(self.fusion, HeteroFusion):
+        if len(self._sent) > 1:
             out.update({f"comm/bytes_{k}": float(v) for k, v in self._sent.items()})
         return out
 

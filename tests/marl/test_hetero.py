@@ -10,7 +10,9 @@ from callwm.comm.bev_fusion import FUSED_CHANNELS, fuse_bevs
 from callwm.comm.hetero_fusion import HeteroFusion
 from callwm.config import load_config
 from callwm.errors import ConfigError
+from callwm.layout import RunDir
 from callwm.marl.runtime import build_runtime
+from callwm.marl.train import train
 
 TWO = "model.groups=[{agents: 1}, {agents: 1, seed: 5}]"
 NEAR = ["sim.vehicles=30", "comm.policy=fixed", "comm.fixed_range=60"]
@@ -45,6 +47,16 @@ def test_hetero_takes_groups_lsi_does_not():
     load_config("smoke", overrides=["setting=hetero", TWO])
     with pytest.raises(ConfigError, match="hetero"):
         load_config("smoke", overrides=["setting=lsi", TWO])
+
+
+def test_one_group_trains_as_lsi(tmp_path):
+    def curves(name, *overrides):
+        over = ["train.checkpoint_every=30", *overrides]
+        run_dir = RunDir(train(load_config("smoke", overrides=over), out=tmp_path / name))
+        return run_dir.curves.read_text()
+
+    het = curves("hetero", "setting=hetero", "model.groups=[{agents: 2}]")
+    assert het == curves("lsi", "setting=lsi")
 
 
 def test_one_group_is_lsi_step_for_step():
@@ -86,6 +98,7 @@ def test_a_cross_group_message_carries_a_bev_fused_where_its_sender_stands(two_g
     assert fusion.bev.meter.on_air > bev_before
     assert fusion.parts[0].link.accepted == fusion.parts[1].link.accepted == 0  # no latents
     pose = np.column_stack([state.pos[rows], state.yaw[rows]])
+    wire = pose.astype(np.float32).astype(np.float64)  # a sender's pose as it travels
     masks = np.zeros_like(local)
     masks[:, SENT] = local[:, SENT]  # what the wire carries
     for a, b in ((0, 1), (1, 0)):  # each the other's only sender, through its BEV alone
@@ -93,7 +106,7 @@ def test_a_cross_group_message_carries_a_bev_fused_where_its_sender_stands(two_g
             rt.env.observer.frame,
             local[a : a + 1],
             pose[a : a + 1],
-            pose[b : b + 1],
+            wire[b : b + 1],
             masks[b : b + 1],
         )
         assert np.array_equal(rasters[a], expected[0])
