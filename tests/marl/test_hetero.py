@@ -9,7 +9,7 @@ from callwm.bev.visibility import visible
 from callwm.comm.bev_fusion import FUSED_CHANNELS, fuse_bevs
 from callwm.comm.hetero_fusion import HeteroFusion
 from callwm.config import load_config
-from callwm.errors import ConfigError
+from callwm.errors import ConfigError, UserError
 from callwm.layout import RunDir
 from callwm.marl.runtime import build_runtime
 from callwm.marl.train import train
@@ -180,3 +180,18 @@ def test_bandwidth_counts_both_kinds_from_their_bytes():
         assert fusion.bev.meter.on_air / fusion.bev.meter.messages < raw  # compressed
     finally:
         rt.close()
+
+
+def test_a_resumed_fusion_goes_on_from_every_link(two_groups):
+    rt = two_groups
+    fusion = rt.env.observer.fusion
+    for _ in range(3):
+        rt.rollout.step(random=True)
+    state = fusion.clock_state()
+    assert len(state["groups"]) == 1 and state["bev"]["seq"]
+    fresh = HeteroFusion(*fusion._args[:2], np.random.default_rng(1))
+    fresh.load_clock_state(state)
+    assert fresh.bev.seq_state() == state["bev"]
+    assert fresh.parts[1].link.clock_state()["seq"] == state["groups"][0]["seq"]
+    with pytest.raises(UserError, match="groups"):
+        fresh.load_clock_state({**state, "groups": []})
