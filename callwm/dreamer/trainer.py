@@ -105,8 +105,7 @@ class Trainer:
         others draw their own, so no two shares of a batch see the same noise."""
         self.data_parallel = data_parallel
         self.behavior.retnorm.gather = data_parallel.gather
-        if data_parallel.rank > 0:
-            self.reseed()
+        self.reseed()
 
     def reseed(self) -> None:
         """A rank's own noise generator, from the seed, the rank and the update count."""
