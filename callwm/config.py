@@ -643,8 +643,7 @@ def _check_groups(cfg: Config) -> None:
             "model.groups with several groups trains in one process for now: set "
             "train.learners=1 and train.workers=0"
         )
-    spec = SETTINGS[cfg.setting]
-    if spec.view == "link" and not spec.bev_across_groups:
+    if SETTINGS[cfg.setting].one_model:
         raise ConfigError(
             f"setting {cfg.setting!r} decodes every sender's latents with one shared model; "
             "model.groups with several groups needs 'hetero' or a setting that shares no latents"

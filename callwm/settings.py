@@ -60,6 +60,12 @@ class InformationSetting:
             raise ValueError(f"setting '{self.name}': BEVs go across groups of latents")
 
     @property
+    def one_model(self) -> bool:
+        """Its receivers decode every sender's latents with their own model, so every
+        agent must share one (``model.groups`` of several groups is refused)."""
+        return self.view == "link" and not self.bev_across_groups
+
+    @property
     def ground_truth(self) -> bool:
         """Its BEVs are drawn from ground truth alone (no link, no world model)."""
         return self.view != "link"

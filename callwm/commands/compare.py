@@ -6,7 +6,7 @@ import argparse
 
 from callwm.layout import ExperimentDir
 from callwm.options import config_arguments, config_from_args
-from callwm.settings import SETTINGS, compared_settings, setting_names
+from callwm.settings import SETTINGS, compared_settings, setting_named, setting_names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +64,10 @@ def run(args: argparse.Namespace) -> int:
     from callwm.experiments.compare import compare
 
     settings = setting_names(args.settings)
+    # the config is checked as one of its runs: one that can hold model.groups if any can
+    # (compare runs lsi and lss without them)
+    base = next((s for s in settings if not setting_named(s).one_model), settings[0])
+    args.overrides = [*args.overrides, f"setting={base}"]
     out = compare(
         config_from_args(args), args.out, settings, jobs=args.jobs, vehicles=args.vehicles
     )

@@ -13,7 +13,7 @@ from callwm.layout import ExperimentDir
 from callwm.log import get_logger
 from callwm.report.experiment import write_report
 from callwm.runs import create_run_dir
-from callwm.settings import compared_settings
+from callwm.settings import compared_settings, setting_named
 from callwm.sim import maps
 
 log = get_logger(__name__)
@@ -30,6 +30,16 @@ def _meta(cfg: Config) -> dict[str, Any]:
         "agents": cfg.sim.agents,
         "horizons": list(cfg.eval.horizons),
     }
+
+
+def _setting_config(cfg: Config, setting: str, seed: int) -> Config:
+    """``cfg`` for one run of ``setting``; a setting whose receivers decode every sender
+    with one shared model (``lsi``, ``lss``) runs without ``model.groups``: the
+    homogeneous case that ``hetero``'s groups are compared with."""
+    cfg = dataclasses.replace(cfg, setting=setting, seed=seed)
+    if len(cfg.model.groups) > 1 and setting_named(setting).one_model:
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, groups=()))
+    return cfg
 
 
 def compare(
@@ -55,7 +65,7 @@ def compare(
             for seed in cfg.seeds:
                 name = f"{setting}-seed{seed}" if not vehicles else f"{setting}-{n}v-seed{seed}"
                 path = experiment.run(name).path
-                todo.append((dataclasses.replace(world, setting=setting, seed=seed), path))
+                todo.append((_setting_config(world, setting, seed), path))
                 scale.setdefault(n, {}).setdefault(setting, []).append(path)
     run_all(todo, default_jobs(cfg) if jobs is None else jobs, "compare")
     meta = {**_meta(cfg), "vehicles": counts[0], "eval_maps": list(cfg.eval.maps)}
