@@ -244,12 +244,14 @@ class _GatherGrads(torch.autograd.Function):
     @staticmethod
     def backward(ctx, _):
         lin = ctx.linear
+        ctx.linear = None  # the layer holds this node (its token): a cycle gc cannot see
         steps = sorted(lin.grads)  # steps whose output reached the loss
         if not steps:
             return None, None, None
         grad = torch.cat([lin.grads[i] for i in steps])  # (steps * B, O)
         x = torch.cat([lin.inputs[i] for i in steps])  # (steps * B, I)
         lin.grads.clear()
+        lin.inputs.clear()
         grad_w = (grad.t() @ x.to(grad.dtype)).to(lin.weight.dtype)
         grad_b = grad.sum(0).to(lin.weight.dtype) if lin.bias is not None else None
         return None, grad_w, grad_b
@@ -270,6 +272,7 @@ class _Step(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         lin = ctx.linear
+        ctx.linear = None  # as in _GatherGrads: the layer's inputs lead back to this node
         lin.grads[ctx.index] = grad
         grad_x = grad_add = None
         if ctx.needs_input_grad[0]:

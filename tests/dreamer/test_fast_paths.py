@@ -1,5 +1,8 @@
 """The update's fast paths equal the plain layers they replace."""
 
+import gc
+import weakref
+
 import pytest
 import torch
 from torch import nn
@@ -212,3 +215,20 @@ def test_updates_follow_the_plain_paths(monkeypatch):
     for f, p in zip(m_fast, m_plain, strict=True):
         for key in ("wm/loss", "wm/kl", "ac/actor_loss", "ac/critic_loss", "ac/return"):
             assert f[key] == pytest.approx(p[key], rel=1e-4, abs=1e-6), key
+
+
+def test_a_step_linear_is_freed_after_its_backward():
+    """Its autograd nodes hold the layer and the layer holds them (its token, its inputs):
+    a cycle Python's collector cannot see, freed only because backward breaks it (an
+    update leaked ~5 MB before)."""
+    weight = torch.randn(3, 3, requires_grad=True)
+    layer = StepLinear(weight)
+    freed = weakref.ref(layer)
+    x = torch.randn(2, 3)
+    for _ in range(4):  # a loop of steps, each reading the last one's output
+        x = torch.tanh(layer(x))
+    x.sum().backward()
+    del layer, x
+    gc.collect()
+    assert freed() is None
+    assert weight.grad is not None and weight.grad.abs().sum() > 0
