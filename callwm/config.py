@@ -217,6 +217,9 @@ class TrainConfig:
     # the gradients averaged; train.batch must be a multiple. 1: one process
     learners: int = 1
     learner_restarts: int = 1  # times a group whose learner died starts again (resuming)
+    # each model group's updates in a Ray actor of its own (callwm.marl.group_actors): the
+    # groups learn side by side, one CPU (model.threads) or one GPU each
+    group_actors: bool = False
     broadcast_every: int = 10  # learner updates between weight broadcasts to the Ray workers
     chunk: int = 16  # env steps a Ray worker collects per call (one call in flight per worker)
     # stages by training step (vehicles, ego path, waypoints; docs/training.md, "Curriculum")
@@ -636,6 +639,11 @@ def _check_groups(cfg: Config) -> None:
                 f"train.length ({t.length}) must fit in one replay stream of model.groups[{i}] "
                 f"({stream} steps); raise train.replay_capacity or lower train.length"
             )
+    if t.group_actors and (t.learners > 1 or t.workers > 0):
+        raise ConfigError(
+            "train.group_actors learns in one actor per group beside in-process rollouts: "
+            "set train.learners=1 and train.workers=0"
+        )
     if len(groups) < 2:
         return
     if t.learners > 1 or t.workers > 0:

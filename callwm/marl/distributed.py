@@ -42,13 +42,12 @@ from callwm.marl.curriculum import Curriculum
 from callwm.marl.learner import Learner
 from callwm.marl.learners import Ranks
 from callwm.marl.loop import run
-from callwm.marl.ray_session import ray_session
+from callwm.marl.ray_session import START_TIMEOUT, ray_session
 from callwm.marl.rollout import StepLog, Transitions
 from callwm.marl.runtime import build_runtime, make_trainers
 
 log = get_logger(__name__)
 
-START_TIMEOUT = 300.0  # s for the workers to be placed and build their worlds
 FAILURES = 3  # a worker slot that dies this many times running without a chunk: give up
 
 

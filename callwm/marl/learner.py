@@ -26,6 +26,7 @@ from callwm.io import atomic_write_json, atomic_write_text
 from callwm.layout import CheckpointDir, RunDir, of_group
 from callwm.log import get_logger
 from callwm.marl.checkpoints import load_trainer, restore_rng, saved_value
+from callwm.marl.group_actors import GroupActors
 from callwm.marl.groups import AgentGroup, agent_groups
 from callwm.marl.learners import Ranks
 from callwm.marl.rollout import StepLog, Transitions
@@ -124,6 +125,7 @@ class Learner:
         trainers: Agents,
         replays: tuple[Replay, ...],
         ranks: Ranks | None = None,
+        actors: GroupActors | None = None,
     ):
         self.cfg, self.run_dir = cfg, run_dir
         self.groups = [
@@ -131,6 +133,7 @@ class Learner:
             for g, t, r in zip(agent_groups(cfg), as_agents(trainers), replays, strict=True)
         ]
         self.ranks = ranks  # data-parallel learners (callwm.marl.learners); None: one
+        self.actors = actors  # each group's updates in its own process; None: here
         if ranks is not None:
             ranks.opened(run_dir)
         self.run = RunDir(run_dir)
@@ -169,11 +172,20 @@ class Learner:
             batch.add_to(g.replay, first_stream, group=g.group)
 
     def __enter__(self) -> Learner:
+        if self.actors is not None:
+            self.actors.__enter__()
         self.writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.resumed_at)
         return self
 
     def __exit__(self, *exc) -> None:
         self.writer.close()
+        if self.actors is not None:
+            self.actors.__exit__(*exc)
+
+    def pull(self) -> None:
+        """The group actors' agents into the run's copies (nothing without actors)."""
+        if self.actors is not None:
+            self.actors.pull(self.groups)
 
     # ------------------------------------------------------------------ checkpoint part
 
@@ -199,6 +211,7 @@ class Learner:
         self.step, self.resumed_at = step, step
 
     def save_files(self, folder: CheckpointDir) -> None:
+        self.pull()
         for g in self.groups:
             g.save_files(folder)
 
@@ -235,31 +248,42 @@ class Learner:
             with open(self.run.range_decisions, "a") as f:
                 f.write(json.dumps(out_log.decision.record(self.step)) + "\n")
         shares = [out_log.agents] if len(self.groups) == 1 else out_log.group_agents
-        for g, agents in zip(self.groups, shares, strict=True):
-            if not prefill and g.replay.can_sample(self.tcfg.length):
-                self._learn(g, agents)
+        owed = [
+            self._owed(g, agents) if not prefill and g.replay.can_sample(self.tcfg.length) else []
+            for g, agents in zip(self.groups, shares, strict=True)
+        ]
+        if self.actors is None:
+            for g, flags in zip(self.groups, owed, strict=True):
+                for behavior in flags:
+                    self._log_update(g, self.update(g.trainer, self._sample(g), behavior))
+            return
+        if any(owed):
+            done = self.actors.update(self.groups, owed, self._sample)
+            for g, metrics in zip(self.groups, done, strict=True):
+                for m in metrics:
+                    self._log_update(g, m)
 
-    def _learn(self, g: GroupLearner, agents: int) -> None:
-        """The updates group ``g`` owes for its ``agents``' transitions of this step,
-        after ``train.pretrain`` world-model-only updates on what the prefill collected
-        the first time."""
+    def _owed(self, g: GroupLearner, agents: int) -> list[bool]:
+        """The updates group ``g`` owes for its ``agents``' transitions of this step (each
+        one's ``behavior`` flag), after ``train.pretrain`` world-model-only updates on what
+        the prefill collected the first time."""
         tcfg = self.tcfg
-        if g.trainer.updates == 0:
-            for _ in range(tcfg.pretrain):
-                self._update(g, False)
+        flags = [False] * tcfg.pretrain if g.trainer.updates == 0 else []
         g.owed += tcfg.train_ratio * agents / (tcfg.batch * tcfg.length)
         behavior = tcfg.mode == "full"  # world_model: the world model's update alone
         while g.owed >= 1.0:
-            self._update(g, behavior)
+            flags.append(behavior)
             g.owed -= 1.0
+        return flags
 
-    def _update(self, g: GroupLearner, behavior: bool) -> None:
-        """One update of group ``g`` on a batch of its replay; its values into the window
-        (under ``g<i>/`` with several groups)."""
-        tcfg = self.tcfg
-        batch = g.replay.sample(tcfg.batch, tcfg.length, g.rng)
+    def _sample(self, g: GroupLearner) -> dict[str, Any]:
+        """A batch of group ``g``'s replay, drawn with its generator."""
+        return g.replay.sample(self.tcfg.batch, self.tcfg.length, g.rng)
+
+    def _log_update(self, g: GroupLearner, metrics: dict[str, float]) -> None:
+        """One update's values into the window (under ``g<i>/`` with several groups)."""
         prefix = f"g{g.group.index}/" if len(self.groups) > 1 else ""
-        for k, v in self.update(g.trainer, batch, behavior).items():
+        for k, v in metrics.items():
             self.window.add(prefix + k, [v])
 
     def update(
@@ -273,6 +297,7 @@ class Learner:
     def validate(self, bar, ranges: dict[str, Any] | None) -> None:
         """Drive the current policy on the validation seed, listening at ``ranges``
         (``callwm.marl.selection``); the next log line carries its scores."""
+        self.pull()
         point = self.selection.validate(self.trainers, self.step, bar, ranges)
         for k in ("success_rate", "collision_rate", "avg_return"):
             self.window.add(f"val/{k}", [point[k]])
@@ -291,6 +316,7 @@ class Learner:
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
         """The final model (the selected one, with ``train.validate_every``) and
         ``train_summary.json``; returns the run directory."""
+        self.pull()
         selected = self.selection.finish(self.run.model)
         if not selected:
             for g in self.groups:

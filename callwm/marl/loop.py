@@ -23,6 +23,7 @@ from callwm.dreamer.protocol import AgentProtocol
 from callwm.dreamer.replay import Replay
 from callwm.marl.checkpoints import Checkpoint, State, save_ranges
 from callwm.marl.curriculum import Curriculum
+from callwm.marl.group_actors import GroupActors
 from callwm.marl.groups import agent_groups
 from callwm.marl.learner import Learner
 from callwm.marl.learners import Ranks
@@ -98,15 +99,18 @@ def run(
     resume: str | Path | None = None,
     ckpt: Path | None = None,
     ranks: Ranks | None = None,
+    ray_address: str | None = None,
 ) -> Path:
     """Train ``cfg`` on ``source``'s env steps, from the checkpoint ``ckpt`` of the run
     ``resume`` or into a fresh run directory (``out``); returns the run directory.
-    ``ranks``: the updates run data-parallel with those learners (this is rank 0)."""
+    ``ranks``: the updates run data-parallel with those learners (this is rank 0);
+    ``ray_address``: the cluster ``train.group_actors`` places its actors on."""
     tcfg = cfg.train
     if ckpt is None:
         source.start(0)  # bad maps or settings fail before any file
     run_dir = open_run(cfg, out, resume)
-    learner = Learner(cfg, run_dir, source.trainers, replays(cfg, source.streams), ranks)
+    actors = GroupActors(cfg, ray_address) if tcfg.group_actors else None
+    learner = Learner(cfg, run_dir, source.trainers, replays(cfg, source.streams), ranks, actors)
     checkpoint = Checkpoint(run_dir)
     checkpoint.register("learner", learner)
     checkpoint.register("selection", learner.selection)

@@ -14,6 +14,8 @@ from typing import Any
 
 from callwm.errors import UserError
 
+START_TIMEOUT = 300.0  # s for a run's actors to be placed and built
+
 
 def import_ray():
     try:
@@ -45,7 +47,17 @@ def _init(ray, address: str | None, workers: int) -> None:
     quiet = {"log_to_driver": False, "configure_logging": False}
     if address is None:
         cpus = max(os.cpu_count() or 1, workers)  # room for every worker, even oversubscribed
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
+        # Ray runs its workers at niceness 15; a run's workers and actors do the work its
+        # driver waits for, so they run at the driver's priority (a 2-core machine with
+        # another job on it starved them to a tenth of their speed)
+        system = {"worker_niceness": 0}
+        ray.init(
+            address="local",
+            num_cpus=cpus,
+            include_dashboard=False,
+            _system_config=system,
+            **quiet,
+        )
         return
     _probe(address)
     try:

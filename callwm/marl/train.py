@@ -66,10 +66,13 @@ def train(
         from callwm.marl.distributed import train_on_ray
 
         return train_on_ray(cfg, out, resume, ckpt, ray_address, ranks=ranks)
-    if ray_address is not None and ranks is None:
-        raise UserError("a Ray address is for rollout workers: add --workers N (N > 0)")
+    if ray_address is not None and ranks is None and not cfg.train.group_actors:
+        raise UserError(
+            "a Ray address is for rollout workers or group actors: add --workers N (N > 0) "
+            "or --set train.group_actors=true"
+        )
     with InProcess(cfg, on_step) as source:
-        return run(cfg, source, out, resume, ckpt, ranks=ranks)
+        return run(cfg, source, out, resume, ckpt, ranks=ranks, ray_address=ray_address)
 
 
 class InProcess:
