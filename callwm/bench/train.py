@@ -2,6 +2,11 @@
 count (``callwm.marl.distributed``), or (``--learners``) updates per second by learner
 count (``callwm.marl.learners``).
 
+``--group-actors``: a hetero run of two model groups (the agents' halves, unless
+``model.groups`` is set) trained for ``--steps`` env steps with the groups learning in
+the run's process, then with one Ray actor each (``callwm.marl.group_actors``);
+``speedup`` is the first's wall time over the second's.
+
 ``--learners``: for each count N, N processes started by torchrun's elastic agent
 update the preset's model data-parallel on batches of ``train.batch`` sequences from a
 replay filled by ``--fill`` random-driving steps of the preset's world, as a run's rank 0
@@ -22,6 +27,7 @@ import argparse
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 
 from callwm.config import load_config
@@ -30,6 +36,7 @@ from callwm.layout import RunDir
 from callwm.marl.distributed import train_on_ray
 from callwm.marl.learners import on_torchrun
 from callwm.marl.ray_session import ray_session
+from callwm.marl.train import train
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +49,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rounds", type=int, default=3, help="timed rounds of --updates per count; the best"
     )
-    parser.add_argument("--preset", help="named preset (default smoke; with --learners, quick)")
+    parser.add_argument(
+        "--group-actors",
+        action="store_true",
+        help="two model groups trained in process, then with one Ray actor each "
+        "(train.group_actors; preset quick, setting hetero)",
+    )
+    parser.add_argument(
+        "--preset", help="named preset (default smoke; with --learners or --group-actors, quick)"
+    )
     parser.add_argument("--steps", type=int, default=240, help="env steps per count")
     parser.add_argument(
         "--set",
@@ -66,8 +81,12 @@ def _counts(text: str, flag: str = "--workers") -> list[int]:
 
 
 def run(args: argparse.Namespace) -> dict:
+    if args.learners is not None and args.group_actors:
+        raise UserError("--learners and --group-actors time different things: give one")
     if args.learners is not None:
         return _learners(args)
+    if args.group_actors:
+        return _group_actors(args)
     counts = _counts(args.workers)
     runs = []
     with tempfile.TemporaryDirectory() as tmp, ray_session(args.ray_address, max(counts)):
@@ -144,6 +163,53 @@ def _learners(args: argparse.Namespace) -> dict:
         "scaling": {
             str(r["learners"]): {k: round(r[k] / runs[0][k], 3) for k in keys} for r in runs[1:]
         },
+    }
+
+
+def _group_actors(args: argparse.Namespace) -> dict:
+    """A fresh run of ``--steps`` env steps with the groups learning in the run's process,
+    then with ``train.group_actors``; wall time from start to end (SUMO's and, with
+    actors, Ray's start-up in it)."""
+    preset = args.preset or "quick"
+    overrides = ["setting=hetero", *args.overrides, f"train.steps={args.steps}"]
+    cfg = load_config(preset, overrides=overrides)
+    if not cfg.model.groups:  # two groups of the agents, halves
+        half = cfg.sim.agents // 2
+        if half < 1:
+            raise UserError("--group-actors needs at least 2 agents: set sim.agents")
+        groups = f"model.groups=[{{agents: {half}}}, {{agents: {cfg.sim.agents - half}}}]"
+        overrides.append(groups)
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp, ray_session(args.ray_address, 2):
+        for actors in (False, True):
+            cfg = load_config(preset, overrides=[*overrides, f"train.group_actors={actors}"])
+            t0 = time.perf_counter()
+            run_dir = train(cfg, out=Path(tmp) / f"actors-{actors}", ray_address=args.ray_address)
+            seconds = time.perf_counter() - t0
+            s = json.loads(RunDir(run_dir).summary.read_text())
+            runs.append(
+                {
+                    "group_actors": actors,
+                    "seconds": round(seconds, 2),
+                    "env_steps_per_s": round(s["steps"] / seconds, 3),
+                    "updates": s["updates"],
+                    "updates_per_s": round(s["updates"] / seconds, 3),
+                }
+            )
+    return {
+        "preset": preset,
+        "setting": cfg.setting,
+        "groups": [
+            {"agents": g.agents, "size": g.size or cfg.model.size} for g in cfg.model.groups
+        ],
+        "threads_per_group": cfg.model.threads,
+        "steps": args.steps,
+        "prefill": cfg.train.prefill,
+        "pretrain": cfg.train.pretrain,
+        "train_ratio": cfg.train.train_ratio,
+        "cpus": os.cpu_count(),
+        "runs": runs,
+        "speedup": round(runs[0]["seconds"] / runs[1]["seconds"], 3),
     }
 
 

@@ -2,6 +2,7 @@
 callwm.marl.group_actors): the same batches and, on one thread, the same updates as the
 groups learning in the run's process."""
 
+import json
 import os
 import shutil
 
@@ -13,6 +14,7 @@ from callwm.layout import RunDir, of_group
 from callwm.marl.loop import run
 from callwm.marl.ray_session import ray_session
 from callwm.marl.train import InProcess, train
+from tests.callwm_process import cli
 from tests.marl.test_groups import _equal, _weights
 
 pytestmark = pytest.mark.slow
@@ -79,3 +81,22 @@ def test_group_actors_refuse_ray_workers_and_learners():
     for extra in ("train.workers=1", "train.learners=2"):
         with pytest.raises(ConfigError, match="train.group_actors learns in one actor per group"):
             load_config("smoke", overrides=["train.group_actors=true", extra])
+
+
+def test_bench_train_times_the_groups_here_and_in_actors():
+    proc = cli(
+        "-q", "bench", "train", "--group-actors", "--preset", "smoke", "--steps", "40", "--json"
+    )
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    result = json.loads(out)
+    runs = result["runs"]
+    assert [r["group_actors"] for r in runs] == [False, True]
+    assert runs[0]["updates"] == runs[1]["updates"] > 0  # the same run, timed twice
+    assert result["speedup"] == pytest.approx(runs[0]["seconds"] / runs[1]["seconds"], rel=0.01)
+
+
+def test_bench_train_takes_learners_or_group_actors():
+    proc = cli("bench", "train", "--group-actors", "--learners", "1,2", "--json")
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "give one" in err and "Traceback" not in err
