@@ -47,6 +47,7 @@ from callwm.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from callwm.layout import RunDir, of_group
 from callwm.marl.checkpoints import load_ranges, load_trainer
 from callwm.marl.groups import group_of_slot
+from callwm.marl.metering import BYTES_PREFIX
 from callwm.marl.metrics import (
     MetricsRecorder,
     OccupancyScore,
@@ -270,6 +271,13 @@ def _record_metrics(rollout: Rollout, recorder: MetricsRecorder) -> None:
         m = batch.measures
         if m is not None:  # an env step, not a join
             recorder.add_step(m.ttc, m.closing, m.collision, m.sent_bytes, batch.action)
+            kinds = {
+                k.removeprefix(BYTES_PREFIX): v
+                for k, v in rollout.metering.metrics().items()
+                if k.startswith(BYTES_PREFIX)
+            }
+            if kinds:
+                recorder.add_kind_bytes(kinds)
 
     def episodes(ep: Episode) -> None:
         recorder.add_episode(ep.ret, ep.reached, ep.planned, ep.steps, ep.collided)
@@ -391,6 +399,7 @@ def metrics_markdown(m: dict[str, Any], horizons) -> str:
         ["average TTC (s), agent-steps with a vehicle closing in", _or_dash(m["avg_ttc_closing"])],
         ["average return", m["avg_return"]],
         ["bandwidth (MB per 0.1 s)", m["bandwidth_mb"]],
+        *[[f"bandwidth of {k} messages", v] for k, v in (m.get("bandwidth_by_kind") or {}).items()],
         ["agent-steps", m["agent_steps"]],
         ["agent episodes", m["episodes"]],
     ]

@@ -32,6 +32,8 @@ from callwm.config import Config
 from callwm.settings import setting_named
 from callwm.sim.world_state import WorldState
 
+BYTES_PREFIX = "comm/bytes_"  # a step's bytes of one message kind: comm/bytes_<kind>
+
 
 class Metering:
     """The base of every setting's metering, and ``local``'s: nothing is sent."""
@@ -63,7 +65,7 @@ class LinkMetering(Metering):
     def metrics(self) -> dict[str, float]:
         out = {"comm/rejected": float(sum(self.fusion.refused().values()))}
         if len(self._sent) > 1:
-            out.update({f"comm/bytes_{k}": float(v) for k, v in self._sent.items()})
+            out.update({f"{BYTES_PREFIX}{k}": float(v) for k, v in self._sent.items()})
         return out
 
 

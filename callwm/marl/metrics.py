@@ -18,7 +18,9 @@ of evaluation steps (agents that join and leave contribute the steps they were p
 
 Agent episodes still running when the evaluation ends count too, with the return and
 the waypoints reached so far.
-- bandwidth: mean bytes sent per 0.1 s step over the whole scene, in MB (1e6 bytes).
+- bandwidth: mean bytes sent per 0.1 s step over the whole scene, in MB (1e6 bytes);
+  where messages of several kinds go on the air (``hetero``: latents within a model
+  group, BEVs across groups), the same by kind (``bandwidth_by_kind``).
 - action share and entropy: the share (%) of agent-steps that took the most frequent
   action, and the entropy (nats) of the evaluated actions' frequencies. A policy whose
   share is over ``COLLAPSE_SHARE`` or whose entropy is under ``COLLAPSE_ENTROPY`` nats
@@ -52,6 +54,7 @@ class TestingMetrics:
     action_share: float | None = None  # % of agent-steps taking the most frequent action
     action_entropy: float | None = None  # nats, of the evaluated actions' frequencies
     collapsed: bool = False  # the policy evaluates as one action (see the module doc)
+    bandwidth_by_kind: dict[str, float] | None = None  # MB per 0.1 s by message kind
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -71,6 +74,7 @@ class MetricsRecorder:
     planned: list[int] = field(default_factory=list)  # waypoints planned, per episode
     episode_steps: list[int] = field(default_factory=list)  # agent-steps, per episode
     episode_hit: list[bool] = field(default_factory=list)  # ended in a collision, per episode
+    kind_bytes: dict[str, list[float]] = field(default_factory=dict)  # per step, by kind
 
     def add_step(
         self,
@@ -86,6 +90,11 @@ class MetricsRecorder:
         self.step_bytes.append(float(sent_bytes))
         if actions is not None:
             self.actions.append(np.asarray(actions, dtype=np.int64).reshape(-1))
+
+    def add_kind_bytes(self, kinds: dict[str, float]) -> None:
+        """One step's bytes by message kind (where there are several)."""
+        for kind, sent in kinds.items():
+            self.kind_bytes.setdefault(kind, []).append(float(sent))
 
     def add_episode(
         self, ret: float, reached: int, planned: int, steps: int = 0, collided: bool = False
@@ -126,6 +135,8 @@ class MetricsRecorder:
             action_share=share,
             action_entropy=entropy,
             collapsed=share is not None and is_collapsed(share, entropy),
+            bandwidth_by_kind={k: float(np.mean(v)) / 1e6 for k, v in self.kind_bytes.items()}
+            or None,
         )
 
 

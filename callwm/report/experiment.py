@@ -117,10 +117,10 @@ BEV_ERROR_NOTE = (
 )
 
 
-def _cell(ms: list[dict[str, Any]], key: str) -> str:
+def _cell(ms: list[dict[str, Any]], key: str, digits: int = 3) -> str:
     """A table cell: the runs' mean of ``key`` and its 95 % interval over seeds and
     episodes (``callwm.report.intervals``); runs where it is undefined are left out."""
-    return cell(run_interval([m for m in ms if m.get(key) is not None], key))
+    return cell(run_interval([m for m in ms if m.get(key) is not None], key), digits)
 
 
 def _horizon_curves(
@@ -247,6 +247,8 @@ def write_report(
     lines += ["## Bandwidth and prediction accuracy", "", markdown_table(header, rows)]
     lines += [ACCURACY_NOTE, "", ACCURACY_DIFFERENCE + " " + budget_difference(meta), ""]
     lines += _ablations(runs, metrics, horizons, fig_dir)
+    if "hetero" in metrics:
+        lines += _hetero(runs, metrics, horizons, fig_dir)
     if meta.get("eval_maps"):
         lines += _generalisation(runs, meta, horizons)
     if scale:
@@ -437,6 +439,89 @@ def _ablations(runs, metrics, horizons, fig_dir: Path) -> list[str]:
     return lines
 
 
+def _by_kind(m: dict[str, Any]) -> dict[str, Any]:
+    """``m`` with its bandwidth by message kind as keys ``bandwidth_mb_<kind>``: a run of
+    one kind (``lsi``: latents) sends it all as that kind, a silent one nothing."""
+    kinds = m.get("bandwidth_by_kind") or {}
+    if not kinds:
+        one = "latent" if SETTINGS[m["setting"]].latents else "bev"
+        kinds = {one: m["bandwidth_mb"]}
+    return {**m, **{f"bandwidth_mb_{k}": kinds.get(k, 0.0) for k in ("latent", "bev")}}
+
+
+HETERO_NOTE = (
+    "Hetero: two model groups, each with its own world model and actor-critic; a receiver"
+    " decodes the latents of its own group's senders and fuses the local semantic BEVs"
+    " of the other group's into its BEV before its encoder (the paper's Appendix F)."
+    " LSI: one model shared by every agent. Local: the same groups as hetero, nothing"
+    " shared. Bandwidth by kind: latent and BEV messages, MB per 0.1 s."
+)
+
+
+def _hetero(runs, metrics, horizons, fig_dir: Path) -> list[str]:
+    """Heterogeneous agents: hetero against lsi (one shared model) and local on driving,
+    prediction and bandwidth by message kind, with the paired differences and a figure."""
+    names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
+    ms = {s: [_by_kind(m) for m in metrics[s]] for s in names}
+    keys = ("success_rate", "collision_rate", "avg_return")
+    keys += tuple(f"iou@{h}" for h in horizons)
+    keys += ("bandwidth_mb", "bandwidth_mb_latent", "bandwidth_mb_bev")
+    header = ["setting", "success rate (%)", "collision rate (%)", "avg return"]
+    header += [f"IoU @{h}" for h in horizons]
+    header += ["bandwidth (MB / 0.1 s)", "latent messages", "BEV messages"]
+    rows = [
+        [label(s)] + [_cell(ms[s], k, 5 if "bandwidth" in k else 3) for k in keys] for s in names
+    ]
+    claims = [("success_rate", "success", 1), ("avg_return", "return", 1)]
+    claims += [(f"iou@{h}", f"IoU at {h} steps", 3) for h in horizons]
+    parts = []
+    for other in ("lsi", "local"):
+        if other in ms:
+            said = [_claim(ms["hetero"], ms[other], *c, who="hetero") for c in claims]
+            said = [c for c in said if c is not None]
+            if said:
+                parts.append(f"Hetero against {label(other)}: " + "; ".join(said) + ".")
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    mid = horizons[len(horizons) // 2]
+    panels = (("success_rate", "success rate (%)"), (f"iou@{mid}", f"IoU @{mid}"))
+    for ax, (key, ylabel) in zip(axes[:2], panels, strict=True):
+        ivs = [run_interval([m for m in ms[s] if m.get(key) is not None], key) for s in names]
+        mean = [iv.mean if iv else np.nan for iv in ivs]
+        err = [
+            [iv.mean - iv.low if iv else 0 for iv in ivs],
+            [iv.high - iv.mean if iv else 0 for iv in ivs],
+        ]
+        ax.bar(range(len(names)), mean, yerr=err, capsize=4, color="tab:blue", alpha=0.8)
+        ax.set_xticks(range(len(names)), names)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, axis="y")
+    bottom = np.zeros(len(names))
+    for kind, color in (("latent", "tab:orange"), ("bev", "tab:green")):
+        kb = np.array([np.mean([m[f"bandwidth_mb_{kind}"] for m in ms[s]]) for s in names])
+        axes[2].bar(range(len(names)), kb, bottom=bottom, color=color, label=f"{kind} messages")
+        bottom += kb
+    axes[2].set_xticks(range(len(names)), names)
+    axes[2].set_ylabel("MB per 0.1 s")
+    axes[2].legend(fontsize="small")
+    axes[2].grid(alpha=0.3, axis="y")
+    fig.suptitle("Heterogeneous agents: mean and 95 % interval over seeds and episodes")
+    fig.tight_layout()
+    name = "hetero.png"
+    save_figure(fig, fig_dir / name)
+    text = " ".join(parts) or "Hetero was run alone; no comparison."
+    return [
+        "## Heterogeneous agents",
+        "",
+        markdown_table(header, rows),
+        HETERO_NOTE,
+        "",
+        "Differences paired by evaluation seed (mean [95 % interval]). " + text,
+        "",
+        f"![Heterogeneous agents]({fig_dir.name}/{name})",
+        "",
+    ]
+
+
 def _generalisation(runs, meta, horizons) -> list[str]:
     """Every run evaluated on the training road and on each road of ``eval.maps``."""
     header = ["setting", "road", "success rate (%)", "collision rate (%)", "avg return"]
@@ -473,8 +558,11 @@ def _scale(scale: dict[int, dict[str, list[Path]]], horizons) -> list[str]:
     return ["## Scale", "", markdown_table(header, rows), ""]
 
 
-def _claim(a: list[dict], b: list[dict], key: str, name: str, digits: int) -> str | None:
-    """One pairwise claim: a minus b on ``key``, paired by seed, with its interval."""
+def _claim(
+    a: list[dict], b: list[dict], key: str, name: str, digits: int, who: str = "LSI"
+) -> str | None:
+    """One pairwise claim: a (``who``) minus b on ``key``, paired by seed, with its
+    interval."""
     res = paired_difference(a, b, key)
     if res is None:
         return None
@@ -482,7 +570,7 @@ def _claim(a: list[dict], b: list[dict], key: str, name: str, digits: int) -> st
     if iv.low == iv.high:
         verdict = "one seed and no episode records: no interval"
     elif iv.excludes(0.0):
-        verdict = "LSI ahead" if iv.mean > 0 else "LSI behind"
+        verdict = f"{who} ahead" if iv.mean > 0 else f"{who} behind"
     else:
         verdict = "not resolved: the interval holds 0"
     d = digits

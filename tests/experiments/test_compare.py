@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from callwm.config import with_overrides
+from callwm.config import load_config, with_overrides
 from callwm.errors import ConfigError
-from callwm.experiments.compare import compare
+from callwm.experiments.compare import _setting_config, compare
 from callwm.experiments.sweep import sweep
 
 
@@ -145,3 +145,24 @@ def test_workers_of_a_killed_compare_exit_by_themselves(tmp_path):
     proc.kill()  # SIGKILL: no cleanup in the parent at all
     proc.communicate(timeout=60)
     assert _wait(lambda: not any(map(_alive, workers))), "orphaned workers kept running"
+
+
+GROUPS = "model.groups=[{agents: 1}, {agents: 1, seed: 5}]"
+
+
+def test_compare_gives_model_groups_to_the_settings_that_can_hold_them():
+    cfg = load_config("smoke", overrides=["setting=hetero", GROUPS])
+    lsi, local = (_setting_config(cfg, s, 3) for s in ("lsi", "local"))
+    assert lsi.model.groups == () and lsi.setting == "lsi" and lsi.seed == 3
+    assert len(local.model.groups) == 2 and local.setting == "local"
+
+
+def test_compare_of_groups_without_a_setting_to_hold_them_is_one_line(tmp_path):
+    out = tmp_path / "cmp"
+    proc = subprocess.run(
+        [sys.executable, "-m", "callwm.cli", "compare", "--preset", "smoke", "--settings",
+         "lsi,lss", "--set", GROUPS, "--out", str(out)],
+        capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "needs 'hetero'" in proc.stderr
+    assert "Traceback" not in proc.stderr and not out.exists()

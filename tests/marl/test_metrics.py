@@ -114,3 +114,14 @@ def test_occupancy_ap_of_perfect_constant_and_reversed_scores():
     halves = score_counts(ranked[:1], true[:1]) + score_counts(ranked[1:], true[1:])
     assert np.array_equal(halves, score_counts(ranked, true))
     assert np.isnan(average_precision(score_counts(constant, np.zeros_like(true)))).all()
+
+
+def test_bandwidth_by_kind_is_the_mean_bytes_of_each_kind_in_mb():
+    rec = MetricsRecorder()
+    for latent, bev in ((3000.0, 1000.0), (1000.0, 0.0)):
+        rec.add_step(np.zeros(2), np.zeros(2, bool), np.zeros(2, bool), latent + bev)
+        rec.add_kind_bytes({"latent": latent, "bev": bev})
+    m = rec.summary()
+    assert m.bandwidth_by_kind == pytest.approx({"latent": 0.002, "bev": 0.0005})
+    assert sum(m.bandwidth_by_kind.values()) == pytest.approx(m.bandwidth_mb)
+    assert MetricsRecorder().summary().bandwidth_by_kind is None  # one kind: none by kind

@@ -97,3 +97,33 @@ def test_scale_table_has_a_row_per_setting_and_vehicle_count(tmp_path):
     rows = _table(report, "Scale")
     assert [r.split(" | ")[1:3] for r in rows[1:]] == [["150", "80.000"], ["250", "60.000"]]
     assert "## Generalisation to other roads" not in report
+
+
+def test_the_hetero_section_sets_hetero_beside_lsi_and_local_by_message_kind(tmp_path):
+    runs = {}
+    for setting, success, kinds in (
+        ("hetero", 60.0, {"latent": 0.0006, "bev": 0.0002}),
+        ("lsi", 50.0, None),
+        ("local", 40.0, None),
+    ):
+        path = _run(tmp_path / setting, setting, success, 50.0, roads=())
+        m = json.loads((path / "metrics.json").read_text())
+        m["bandwidth_mb"] = 0.0 if setting == "local" else 0.0008
+        m["bandwidth_by_kind"] = kinds
+        (path / "metrics.json").write_text(json.dumps(m))
+        runs[setting] = [path]
+    report = write_report(tmp_path, runs, _meta()).read_text()
+    rows = _table(report, "Heterogeneous agents")
+    by = {r.split(" | ")[0].removeprefix("| "): r.split(" | ") for r in rows}
+    hetero, lsi, local = (by[k] for k in ("Hetero (BEV across groups)", "LSI (CALL)", "Local obs."))
+    assert hetero[-2:] == ["0.00060", "0.00020 |"]  # latents within its group, BEVs across
+    assert lsi[-2:] == ["0.00080", "0.00000 |"]  # one shared model: every message latents
+    assert local[-3:] == ["0.00000", "0.00000", "0.00000 |"]
+    assert "Hetero against LSI (CALL): success +10.0" in report
+    assert "Hetero against Local obs.: success +20.0" in report
+    assert (tmp_path / "figures" / "hetero.png").stat().st_size > 0
+
+
+def test_no_hetero_section_without_a_hetero_run(tmp_path):
+    runs = {s: [_run(tmp_path / s, s, 50.0, 50.0, roads=())] for s in ("lsi", "local")}
+    assert "## Heterogeneous agents" not in write_report(tmp_path, runs, _meta()).read_text()
