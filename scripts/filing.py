@@ -135,6 +135,8 @@ def compare(name: str, note: str, out_dir: str, minutes: float | None, command: 
             scalars = {k: v for k, v in m.items() if isinstance(v, int | float) or v is None}
             if "per_episode" in m:  # the episodes the tables' intervals are drawn from
                 scalars["per_episode"] = m["per_episode"]
+            if m.get("bandwidth_by_kind"):  # hetero: latent and BEV messages
+                scalars["bandwidth_by_kind"] = m["bandwidth_by_kind"]
             entry.setdefault("roads", {})[m["map"]] = scalars
         runs.append(entry)
     if not runs:

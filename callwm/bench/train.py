@@ -179,6 +179,11 @@ def _group_actors(args: argparse.Namespace) -> dict:
             raise UserError("--group-actors needs at least 2 agents: set sim.agents")
         groups = f"model.groups=[{{agents: {half}}}, {{agents: {cfg.sim.agents - half}}}]"
         overrides.append(groups)
+    if args.steps <= cfg.train.prefill:
+        raise UserError(
+            f"--steps {args.steps} ends within the prefill of {cfg.train.prefill} steps, so "
+            "there is no update to time: give more --steps or --set train.prefill=N"
+        )
     runs = []
     with tempfile.TemporaryDirectory() as tmp, ray_session(args.ray_address, 2):
         for actors in (False, True):

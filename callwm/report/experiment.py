@@ -248,7 +248,7 @@ def write_report(
     lines += [ACCURACY_NOTE, "", ACCURACY_DIFFERENCE + " " + budget_difference(meta), ""]
     lines += _ablations(runs, metrics, horizons, fig_dir)
     if "hetero" in metrics:
-        lines += _hetero(runs, metrics, horizons, fig_dir)
+        lines += _hetero(metrics, horizons, fig_dir)
     if meta.get("eval_maps"):
         lines += _generalisation(runs, meta, horizons)
     if scale:
@@ -458,11 +458,14 @@ HETERO_NOTE = (
 )
 
 
-def _hetero(runs, metrics, horizons, fig_dir: Path) -> list[str]:
+def hetero_summary(
+    metrics: dict[str, list[dict[str, Any]]], horizons
+) -> tuple[list[str], list[list[str]], str]:
     """Heterogeneous agents: hetero against lsi (one shared model) and local on driving,
-    prediction and bandwidth by message kind, with the paired differences and a figure."""
+    prediction and bandwidth by message kind. (table header, rows, the paired
+    differences as a sentence); ``metrics``: per setting, its runs' metrics.json dicts."""
     names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
-    ms = {s: [_by_kind(m) for m in metrics[s]] for s in names}
+    ms = {s: [_by_kind({"setting": s, **m}) for m in metrics[s]] for s in names}
     keys = ("success_rate", "collision_rate", "avg_return")
     keys += tuple(f"iou@{h}" for h in horizons)
     keys += ("bandwidth_mb", "bandwidth_mb_latent", "bandwidth_mb_bev")
@@ -476,11 +479,21 @@ def _hetero(runs, metrics, horizons, fig_dir: Path) -> list[str]:
     claims += [(f"iou@{h}", f"IoU at {h} steps", 3) for h in horizons]
     parts = []
     for other in ("lsi", "local"):
-        if other in ms:
+        if other in ms and "hetero" in ms:
             said = [_claim(ms["hetero"], ms[other], *c, who="hetero") for c in claims]
             said = [c for c in said if c is not None]
             if said:
                 parts.append(f"Hetero against {label(other)}: " + "; ".join(said) + ".")
+    text = " ".join(parts) or "Hetero was run alone; no comparison."
+    return header, rows, "Differences paired by evaluation seed (mean [95 % interval]). " + text
+
+
+def _hetero(metrics, horizons, fig_dir: Path) -> list[str]:
+    """The report's section of ``hetero_summary``, with its figure: success and IoU with
+    their intervals, bandwidth by message kind."""
+    header, rows, text = hetero_summary(metrics, horizons)
+    names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
+    ms = {s: [_by_kind(m) for m in metrics[s]] for s in names}
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     mid = horizons[len(horizons) // 2]
     panels = (("success_rate", "success rate (%)"), (f"iou@{mid}", f"IoU @{mid}"))
@@ -508,14 +521,13 @@ def _hetero(runs, metrics, horizons, fig_dir: Path) -> list[str]:
     fig.tight_layout()
     name = "hetero.png"
     save_figure(fig, fig_dir / name)
-    text = " ".join(parts) or "Hetero was run alone; no comparison."
     return [
         "## Heterogeneous agents",
         "",
         markdown_table(header, rows),
         HETERO_NOTE,
         "",
-        "Differences paired by evaluation seed (mean [95 % interval]). " + text,
+        text,
         "",
         f"![Heterogeneous agents]({fig_dir.name}/{name})",
         "",

@@ -24,6 +24,7 @@ BLOCK = re.compile(r"(<!-- results (\S+) (\S+) -->\n)(.*?)(<!-- /results -->)", 
 
 TABLES: dict[str, Callable[[dict], str]] = {
     "compare": compare.compare,
+    "hetero": compare.hetero,
     "keyframes": keyframes.keyframes,
     "keyframe_history": keyframes.keyframe_history,
     "keyframe_resync": keyframes.keyframe_resync,
@@ -39,6 +40,7 @@ TABLES: dict[str, Callable[[dict], str]] = {
     "params": bench.params,
     "train": bench.train,
     "learners": bench.learners,
+    "group_actors": bench.group_actors,
     "learn": learn.learn,
     "route_reward": misses.route_reward,
     "policy_misses": misses.policy_misses,

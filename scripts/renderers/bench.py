@@ -134,3 +134,28 @@ def learners(data: dict) -> str:
             )
     header = ["size", "batch", "learners", *[f"`{k}`" for k in keys], "x one learner"]
     return table(header, rows) + source(data)
+
+
+def group_actors(data: dict) -> str:
+    """``callwm bench train --group-actors``: the same run with the groups learning in
+    the run's process and in one Ray actor each."""
+    rows = []
+    for r in data["runs"]:
+        res = r["result"]
+        groups = " + ".join(f"{g['agents']} {g['size']}" for g in res["groups"])
+        for n in res["runs"]:
+            where = "one actor per group" if n["group_actors"] else "the run's process"
+            speed = res["speedup"] if n["group_actors"] else 1.0
+            rows.append(
+                [
+                    groups,
+                    where,
+                    res["steps"],
+                    n["updates"],
+                    fmt(n["seconds"]),
+                    fmt(n["updates_per_s"]),
+                    fmt(speed),
+                ]  # fmt: skip
+            )
+    header = ["groups", "learning in", "env steps", "updates", "seconds", "`updates_per_s`"]
+    return table([*header, "x in process"], rows) + source(data)

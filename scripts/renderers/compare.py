@@ -56,6 +56,17 @@ def compare(data: dict) -> str:
     return table(header, rows) + source(data)
 
 
+def hetero(data: dict) -> str:
+    """A compare of ``hetero`` beside ``lsi`` and ``local`` on the training road: the
+    report's heterogeneous-agents table and its paired differences."""
+    from callwm.report.experiment import hetero_summary
+
+    meta, settings = _per_setting(data)
+    metrics = {s: [r["roads"][meta["map"]] for r in runs] for s, runs in settings.items()}
+    header, rows, text = hetero_summary(metrics, meta["horizons"])
+    return table(header, rows) + "\n" + text + "\n\n" + source(data)
+
+
 def _all(settings: dict[str, list[dict]]) -> list[dict]:
     """Every run's metrics on every road."""
     return [m for runs in settings.values() for r in runs for m in r["roads"].values()]

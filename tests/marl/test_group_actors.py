@@ -100,3 +100,9 @@ def test_bench_train_takes_learners_or_group_actors():
     proc = cli("bench", "train", "--group-actors", "--learners", "1,2", "--json")
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 2 and "give one" in err and "Traceback" not in err
+
+
+def test_bench_train_of_group_actors_refuses_a_run_without_updates():
+    proc = cli("bench", "train", "--group-actors", "--steps", "240", "--json")  # quick: 500
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "within the prefill of 500 steps" in err
