@@ -22,8 +22,8 @@ def import_ray():
         import ray
     except ImportError:
         raise UserError(
-            "train.workers > 0 (--workers) runs rollouts on Ray, which is not installed: "
-            "pip install -e '.[ray]'"
+            "Ray rollout workers (--workers), Ray Train learners and group actors "
+            "(train.group_actors) need Ray, which is not installed: pip install -e '.[ray]'"
         ) from None
     return ray
 
