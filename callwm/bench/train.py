@@ -221,9 +221,8 @@ def _group_actors(args: argparse.Namespace) -> dict:
 def _timed_updates(job: dict) -> float:
     """One rank of ``_learners``: rank 0 fills a replay, shares out batches and times the
     updates; the others follow. Returns rank 0's best round in seconds (None elsewhere)."""
-    import time
-
     import numpy as np
+    import torch.distributed as dist
 
     from callwm.bev.frame import CHANNELS
     from callwm.dreamer.replay import Replay
@@ -233,7 +232,7 @@ def _timed_updates(job: dict) -> float:
     cfg, n = job["cfg"], job["cfg"].train.learners
     if n > 1:
         cfg = join_group(cfg)
-        if Ranks.rank() > 0:
+        if dist.get_rank() > 0:
             follow(make_trainers(cfg, cfg.seed)[0])  # one group: several refuse learners
             return None
     t = cfg.train

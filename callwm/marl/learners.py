@@ -100,11 +100,6 @@ class Ranks:
         self.dp = DataParallel()
         self.marker, self.synced = marker, False
 
-    @staticmethod
-    def rank() -> int:
-        """This process's rank in the group."""
-        return dist.get_rank()
-
     def opened(self, run_dir: Path) -> None:
         """The run's directory exists: a restarted group resumes it (``marker``)."""
         if self.marker is not None:
