@@ -7,6 +7,8 @@ import os
 import shutil
 
 import pytest
+from callwm_process import cli
+from test_groups import _equal, _weights
 
 from callwm.config import load_config
 from callwm.errors import ConfigError
@@ -14,8 +16,6 @@ from callwm.layout import RunDir, of_group
 from callwm.marl.loop import run
 from callwm.marl.ray_session import ray_session
 from callwm.marl.train import InProcess, train
-from tests.callwm_process import cli
-from tests.marl.test_groups import _equal, _weights
 
 pytestmark = pytest.mark.slow
 
