@@ -458,14 +458,21 @@ HETERO_NOTE = (
 )
 
 
+def _hetero_runs(metrics: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
+    """The settings the hetero section sets side by side, in order, each run's metrics
+    with its bandwidth by kind (``_by_kind``)."""
+    names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
+    return {s: [_by_kind({"setting": s, **m}) for m in metrics[s]] for s in names}
+
+
 def hetero_summary(
     metrics: dict[str, list[dict[str, Any]]], horizons
 ) -> tuple[list[str], list[list[str]], str]:
     """Heterogeneous agents: hetero against lsi (one shared model) and local on driving,
     prediction and bandwidth by message kind. (table header, rows, the paired
     differences as a sentence); ``metrics``: per setting, its runs' metrics.json dicts."""
-    names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
-    ms = {s: [_by_kind({"setting": s, **m}) for m in metrics[s]] for s in names}
+    ms = _hetero_runs(metrics)
+    names = list(ms)
     keys = ("success_rate", "collision_rate", "avg_return")
     keys += tuple(f"iou@{h}" for h in horizons)
     keys += ("bandwidth_mb", "bandwidth_mb_latent", "bandwidth_mb_bev")
@@ -492,8 +499,8 @@ def _hetero(metrics, horizons, fig_dir: Path) -> list[str]:
     """The report's section of ``hetero_summary``, with its figure: success and IoU with
     their intervals, bandwidth by message kind."""
     header, rows, text = hetero_summary(metrics, horizons)
-    names = [s for s in ("hetero", "lsi", "local", "full") if s in metrics]
-    ms = {s: [_by_kind(m) for m in metrics[s]] for s in names}
+    ms = _hetero_runs(metrics)
+    names = list(ms)
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     mid = horizons[len(horizons) // 2]
     panels = (("success_rate", "success rate (%)"), (f"iou@{mid}", f"IoU @{mid}"))
